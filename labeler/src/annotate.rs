@@ -1,0 +1,407 @@
+//! The labelling pipeline for one object: mesh in, annotation out.
+
+use crate::cluster::{candidates, Candidate};
+use crate::hull::ConvexHull;
+use crate::mass::{mass_properties, MassSource};
+use crate::mesh::{Mesh, MeshError};
+use crate::params::{Params, ParamsError};
+use crate::physics::orientations::{dedupe_by_down, down_in_object, sample};
+use crate::physics::{run_trials, RigidModel, SimSettings, TrialResult};
+use crate::support::{sample_surface, support_mask, SurfaceSample};
+use glam::{DQuat, DVec3};
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// Standard gravity, m/s².
+pub const GRAVITY: f64 = 9.81;
+/// Voxel columns across the largest side for union-of-parts mass properties.
+const VOXELS: usize = 128;
+
+#[derive(Debug, Error)]
+pub enum LabelError {
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    #[error("{path}: {reason}")]
+    Geometry { path: String, reason: String },
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DropStats {
+    /// Drops requested (each orientation of the sampling).
+    pub total: usize,
+    /// Drops that came to rest within the step limit.
+    pub settled: usize,
+    /// Drops that never settled.
+    pub unsettled: usize,
+    /// Distinct physical drops actually simulated (yaw-equivalent drops are simulated once).
+    pub simulated: usize,
+    /// Mean simulated steps per simulated drop.
+    pub mean_steps: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TiltTrial {
+    /// Direction the table slopes down, relative to the plane's weakest direction, degrees.
+    pub azimuth_deg: f64,
+    pub rotation_deg: f64,
+    /// Distance slid, in metres at the normalised scale.
+    pub slide_m: f64,
+    /// `U` at the end of the trial.
+    pub instability: f64,
+    pub stable: bool,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Plane {
+    /// Outward unit normal of the face it stands on (object → table), input frame.
+    pub normal: [f64; 3],
+    /// Drops that came to rest on it.
+    pub drops: usize,
+    /// The tilt verdict: it held on every tilted trial.
+    pub stable: bool,
+    /// Analytic quasi-static tilt margin from the hull and the centre of mass, degrees.
+    pub tilt_margin_deg: f64,
+    /// Whether the analytic margin exceeds the test tilt: an independent check of `stable`.
+    pub analytic_stable: bool,
+    /// Surface samples in its support region.
+    pub support_points: usize,
+    /// Whether `normal` was snapped to the hull facet it rests on.
+    pub refined: bool,
+    /// Weakest tipping direction (unit, input frame, in the plane).
+    pub weakest_direction: [f64; 3],
+    pub tilt_trials: Vec<TiltTrial>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MassReport {
+    pub mass_kg: f64,
+    /// Volume in m³ at the normalised scale.
+    pub volume_m3: f64,
+    /// Inertia about the centre of mass, kg·m², at the normalised scale (row-major 3×3).
+    pub inertia: [[f64; 3]; 3],
+    pub shells: usize,
+    pub closed_shells: usize,
+    pub flipped_triangles: usize,
+}
+
+/// The labelled surface cloud (not part of the JSON summary).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LabelledSurface {
+    /// Points in the input frame and units.
+    pub points: Vec<[f64; 3]>,
+    pub normals: Vec<[f64; 3]>,
+    /// For each plane (same order as `planes`), the indices of its support points.
+    pub support: Vec<Vec<u32>>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Annotation {
+    pub mesh: String,
+    pub mesh_sha256: String,
+    pub vertices: usize,
+    pub triangles: usize,
+    pub parts: usize,
+    /// Factor from input units to metres at the normalised size.
+    pub scale: f64,
+    pub mass_source: MassSource,
+    /// Centre of mass in input units and frame.
+    pub center_of_mass: [f64; 3],
+    pub mass: MassReport,
+    pub hull_vertices: usize,
+    pub hull_facets: usize,
+    pub drops: DropStats,
+    pub planes: Vec<Plane>,
+    pub params_sha256: String,
+    pub params: Params,
+    #[serde(skip)]
+    pub surface: LabelledSurface,
+}
+
+/// Wall time per stage, for benchmarks. Never part of an annotation: it would break determinism.
+#[derive(Debug, Clone, Default)]
+pub struct StageTimes {
+    pub prepare: Duration,
+    pub drops: Duration,
+    pub cluster: Duration,
+    pub tilt: Duration,
+    pub support: Duration,
+}
+
+/// Labels mesh bytes; `name` is the path reported in the annotation and in errors.
+pub fn label_bytes(name: &str, bytes: &[u8], params: &Params) -> Result<Annotation, LabelError> {
+    let mesh = crate::mesh::load_mesh_bytes(name, bytes)?;
+    let sha = hex::encode(Sha256::digest(bytes));
+    label_mesh(name, &sha, &mesh, params, &mut StageTimes::default())
+}
+
+/// Labels a file.
+pub fn label_file(path: &std::path::Path, params: &Params) -> Result<Annotation, LabelError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
+        path: name.clone(),
+        source,
+    })?;
+    label_bytes(&name, &bytes, params)
+}
+
+fn arr(v: DVec3) -> [f64; 3] {
+    // Round-trip-stable and free of negative zeros, so JSON bytes are canonical.
+    v.to_array().map(|x| if x == 0.0 { 0.0 } else { x })
+}
+
+/// Labels an already loaded and validated mesh.
+pub fn label_mesh(
+    name: &str,
+    sha256: &str,
+    mesh: &Mesh,
+    params: &Params,
+    times: &mut StageTimes,
+) -> Result<Annotation, LabelError> {
+    params.validate()?;
+    let t0 = Instant::now();
+    let geometry = |reason: String| LabelError::Geometry {
+        path: name.to_string(),
+        reason,
+    };
+
+    // Normalise: keep orientation, centre the bounding box, scale the largest side.
+    let (lo, hi) = mesh.bounds().ok_or_else(|| geometry("mesh has no vertices".into()))?;
+    let centre = (DVec3::from_array(lo) + DVec3::from_array(hi)) * 0.5;
+    let extent = mesh.max_extent();
+    let scale = match params.target_size {
+        Some(s) => s / extent,
+        None => 1.0,
+    };
+    let mut norm = mesh.clone();
+    for v in &mut norm.vertices {
+        *v = ((DVec3::from_array(*v) - centre) * scale).to_array();
+    }
+    let size = extent * scale;
+
+    let pts: Vec<DVec3> = norm.vertices.iter().map(|v| DVec3::from_array(*v)).collect();
+    let hull = ConvexHull::new(&pts).map_err(|e| geometry(e.to_string()))?;
+    let props = mass_properties(&norm, params.density, (&hull.vertices, &hull.triangles), VOXELS)
+        .ok_or_else(|| geometry("mesh encloses no volume".into()))?;
+    let com = props.com;
+    let model = RigidModel {
+        hull: hull.vertices.iter().map(|v| *v - com).collect(),
+        mass: props.mass,
+        inertia: props.inertia,
+        size,
+    };
+    times.prepare += t0.elapsed();
+
+    // Drops.
+    let t1 = Instant::now();
+    let orients = sample(params);
+    let groups: Vec<(DQuat, Vec<usize>)> = if params.dedupe_yaw {
+        dedupe_by_down(&orients)
+    } else {
+        orients.iter().enumerate().map(|(i, q)| (*q, vec![i])).collect()
+    };
+    let starts: Vec<DQuat> = groups.iter().map(|g| g.0).collect();
+    let drop_settings = SimSettings {
+        dt: params.dt,
+        gravity: DVec3::new(0.0, 0.0, -GRAVITY),
+        friction: params.friction,
+        solver_iterations: params.solver_iterations,
+        window: params.window,
+        stop_at_rest: true,
+        eps_rest: params.eps_rest,
+        max_steps: params.max_steps,
+        gap: params.release_gap * size,
+    };
+    let results = run_trials(&model, &starts, &drop_settings);
+    let mut downs = Vec::new();
+    let mut settled = 0;
+    for (g, r) in groups.iter().zip(&results) {
+        if r.settled {
+            settled += g.1.len();
+            let d = down_in_object(r.rotation);
+            downs.extend(std::iter::repeat_n(d, g.1.len()));
+        }
+    }
+    let total = orients.len();
+    let mean_steps = results.iter().map(|r| r.steps as f64).sum::<f64>() / results.len().max(1) as f64;
+    times.drops += t1.elapsed();
+
+    // Clustering; the hull is in the normalised frame, whose axes are the input's.
+    let t2 = Instant::now();
+    let cands = candidates(
+        &downs,
+        &hull,
+        params.cluster_eps_deg,
+        params.cluster_min_drops,
+        params.refine_max_angle_deg,
+        params.merge_angle_deg,
+    );
+    times.cluster += t2.elapsed();
+
+    let t3 = Instant::now();
+    let com_hull = ConvexHull {
+        vertices: model.hull.clone(),
+        triangles: hull.triangles.clone(),
+        facets: Vec::new(),
+    };
+    let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
+    times.tilt += t3.elapsed();
+
+    // Support labels on the input-frame surface.
+    let t4 = Instant::now();
+    let sample = sample_surface(&norm, params.surface_points, params.seed);
+    let mut surface = LabelledSurface {
+        points: sample
+            .points
+            .iter()
+            .map(|p| arr(*p / scale + centre))
+            .collect(),
+        normals: sample.normals.iter().map(|n| arr(*n)).collect(),
+        support: Vec::with_capacity(cands.len()),
+    };
+    let mut planes = Vec::with_capacity(cands.len());
+    for (c, v) in cands.iter().zip(verdicts) {
+        let mask = support_mask(
+            &sample.points,
+            c.normal,
+            hull.min_along(c.normal),
+            hull.support(c.normal),
+            params.support_fraction,
+        );
+        planes.push(Plane {
+            normal: arr(c.normal),
+            drops: c.drops,
+            stable: v.stable,
+            tilt_margin_deg: v.margin_deg,
+            analytic_stable: v.margin_deg > params.tilt_deg,
+            support_points: mask.len(),
+            refined: c.refined,
+            weakest_direction: arr(v.weakest),
+            tilt_trials: v.trials,
+        });
+        surface.support.push(mask);
+    }
+    let _: &SurfaceSample = &sample;
+    times.support += t4.elapsed();
+
+    let c = props.inertia;
+    Ok(Annotation {
+        mesh: name.to_string(),
+        mesh_sha256: sha256.to_string(),
+        vertices: mesh.vertices.len(),
+        triangles: mesh.triangles.len(),
+        parts: mesh.parts.len(),
+        scale,
+        mass_source: props.source,
+        center_of_mass: arr(com / scale + centre),
+        mass: MassReport {
+            mass_kg: props.mass,
+            volume_m3: props.volume,
+            inertia: [
+                [c.x_axis.x, c.y_axis.x, c.z_axis.x],
+                [c.x_axis.y, c.y_axis.y, c.z_axis.y],
+                [c.x_axis.z, c.y_axis.z, c.z_axis.z],
+            ],
+            shells: props.shells,
+            closed_shells: props.closed_shells,
+            flipped_triangles: props.flipped_triangles,
+        },
+        hull_vertices: hull.vertices.len(),
+        hull_facets: hull.facets.len(),
+        drops: DropStats {
+            total,
+            settled,
+            unsettled: total - settled,
+            simulated: starts.len(),
+            mean_steps,
+        },
+        planes,
+        params_sha256: params.hash_hex(),
+        params: params.clone(),
+        surface,
+    })
+}
+
+struct Verdict {
+    stable: bool,
+    margin_deg: f64,
+    weakest: DVec3,
+    trials: Vec<TiltTrial>,
+}
+
+/// Rests the object on each candidate on a table tilted by `tilt_deg`, downhill first towards
+/// the plane's weakest direction, then at evenly spaced azimuths from it.
+fn tilt_verify(
+    model: &RigidModel,
+    hull: &ConvexHull,
+    cands: &[Candidate],
+    params: &Params,
+    size: f64,
+) -> Vec<Verdict> {
+    let k = params.tilt_azimuths + 1;
+    let mut starts = Vec::with_capacity(cands.len() * k);
+    let mut azimuths = Vec::with_capacity(cands.len() * k);
+    let mut margins = Vec::with_capacity(cands.len());
+    for c in cands {
+        let (margin, weakest) = hull.tilt_margin(c.normal, DVec3::ZERO);
+        margins.push((margin, weakest));
+        // Plane normal onto −z, then yaw so the weakest direction points downhill (+x).
+        let r0 = DQuat::from_rotation_arc(c.normal, -DVec3::Z);
+        let w = r0 * weakest;
+        let w_az = w.y.atan2(w.x);
+        for j in 0..k {
+            let az = std::f64::consts::TAU * j as f64 / k as f64;
+            starts.push(DQuat::from_rotation_z(az - w_az) * r0);
+            azimuths.push(az.to_degrees());
+        }
+    }
+    let th = params.tilt_deg.to_radians();
+    let settings = SimSettings {
+        dt: params.dt,
+        gravity: DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY,
+        friction: params.friction,
+        solver_iterations: params.solver_iterations,
+        window: params.window,
+        stop_at_rest: false,
+        eps_rest: params.eps_tilt,
+        max_steps: params.tilt_steps,
+        gap: 0.0,
+    };
+    let results: Vec<TrialResult> = if starts.is_empty() {
+        Vec::new()
+    } else {
+        run_trials(model, &starts, &settings)
+    };
+    cands
+        .iter()
+        .enumerate()
+        .map(|(ci, _)| {
+            let trials: Vec<TiltTrial> = (0..k)
+                .map(|j| {
+                    let r = &results[ci * k + j];
+                    let rot = r.rotation_deg();
+                    let slide = r.displacement.length();
+                    let u = r.instability.unwrap_or(f64::INFINITY);
+                    TiltTrial {
+                        azimuth_deg: azimuths[ci * k + j],
+                        rotation_deg: rot,
+                        slide_m: slide,
+                        instability: u,
+                        stable: u < params.eps_tilt
+                            && rot < params.tilt_max_rotation_deg
+                            && slide < params.tilt_max_slide * size,
+                    }
+                })
+                .collect();
+            Verdict {
+                stable: trials.iter().all(|t| t.stable),
+                margin_deg: margins[ci].0,
+                weakest: margins[ci].1,
+                trials,
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,14 @@
+//! uop-labeler: physics-verified stable placement planes for arbitrary meshes.
+pub mod mesh;
+pub mod synth;
+pub mod hull;
+pub mod mass;
+pub mod params;
+pub mod physics;
+pub mod annotate;
+pub mod cluster;
+pub mod support;
+
+pub use annotate::{label_bytes, label_file, label_mesh, Annotation, LabelError, StageTimes};
+pub use mesh::{Mesh, MeshError};
+pub use params::Params;

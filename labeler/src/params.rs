@@ -1,0 +1,234 @@
+//! Labelling parameters: every knob of the pipeline, with defaults and why they are what they are.
+//!
+//! Parameters travel with a job (the farm sends them to every worker) and are hashed into each
+//! annotation, so two annotations are comparable exactly when their parameter hashes match.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use thiserror::Error;
+
+/// How the drop orientations are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OrientationSampling {
+    /// Roll, pitch and yaw each at 0°, 45°, …, 315°: 512 distinct orientations.
+    EulerGrid,
+    /// `drops` orientations whose "down" directions are spread uniformly over the sphere
+    /// (a Fibonacci lattice), each with a seeded random yaw.
+    Sphere,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Params {
+    /// Largest bounding-box side after normalisation, in metres (reference code: 0.2 m).
+    /// `None` keeps the source units (they are then taken as metres).
+    pub target_size: Option<f64>,
+    /// Uniform density in kg/m³ (reference: 500).
+    pub density: f64,
+
+    pub orientation_sampling: OrientationSampling,
+    /// Number of drops for `Sphere` sampling (the Euler grid always has 512).
+    pub drops: usize,
+    /// On a level table a drop only depends on the object's "down" direction, not on the yaw
+    /// about gravity; drops that differ only by yaw are simulated once and counted for each.
+    pub dedupe_yaw: bool,
+    /// Gap between the lowest hull point and the table at release, as a fraction of the object's
+    /// largest side (0.01 → 2 mm at 0.2 m): "just above the table", so the drop does not bounce.
+    pub release_gap: f64,
+
+    /// Physics time step in seconds. 1/240 s is PyBullet's default, which the reference labels
+    /// used, and keeps 1 cm features stable with the custom contact hook.
+    pub dt: f64,
+    /// Step limit of a drop trial (2400 steps = 10 s of simulated time).
+    pub max_steps: usize,
+    /// Window `L` of paper Eq. 2, in steps (48 steps = 0.2 s).
+    pub window: usize,
+    /// Rest threshold ε₁ on the mean pose change per step `U_i` (Frobenius norm of the 4×4 pose
+    /// difference; metres for translation). 2e-5 per step at 240 Hz is ≈ 5 mm/s or ≈ 0.8°/s:
+    /// far below any motion that changes which face an object ends on, far above solver jitter.
+    pub eps_rest: f64,
+    /// Coulomb friction coefficient between object and table.
+    pub friction: f64,
+    /// Solver iterations per step.
+    pub solver_iterations: usize,
+
+    /// DBSCAN radius on the unit sphere, in degrees of arc between down directions.
+    pub cluster_eps_deg: f64,
+    /// DBSCAN minimum number of drops in a neighbourhood.
+    pub cluster_min_drops: usize,
+    /// Clusters whose refined normals are closer than this are merged.
+    pub merge_angle_deg: f64,
+    /// A cluster's normal snaps to the hull facet it rests on when that facet is this close.
+    pub refine_max_angle_deg: f64,
+
+    /// Table tilt for verification, in degrees (paper: 10°).
+    pub tilt_deg: f64,
+    /// Azimuths tried per plane besides the weakest one (evenly spaced from it).
+    pub tilt_azimuths: usize,
+    /// Duration of a tilt trial in steps (360 = 1.5 s).
+    pub tilt_steps: usize,
+    /// Stability threshold ε₂ on `U` at the end of a tilt trial.
+    pub eps_tilt: f64,
+    /// A plane also fails if the object turned more than this during the trial (degrees)...
+    pub tilt_max_rotation_deg: f64,
+    /// ...or slid further than this fraction of its largest side.
+    pub tilt_max_slide: f64,
+
+    /// Surface samples for support labels.
+    pub surface_points: usize,
+    /// A point supports plane k when its height along the normal is within this fraction of the
+    /// object's extent from the table (paper: bottom 5 %).
+    pub support_fraction: f64,
+
+    /// Seed for every random choice (sphere yaws, surface samples).
+    pub seed: u64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            target_size: Some(0.2),
+            density: 500.0,
+            orientation_sampling: OrientationSampling::EulerGrid,
+            drops: 512,
+            dedupe_yaw: true,
+            release_gap: 0.01,
+            dt: 1.0 / 240.0,
+            max_steps: 2400,
+            window: 48,
+            eps_rest: 2e-5,
+            friction: 0.5,
+            solver_iterations: 4,
+            cluster_eps_deg: 6.0,
+            cluster_min_drops: 3,
+            merge_angle_deg: 3.0,
+            refine_max_angle_deg: 8.0,
+            tilt_deg: 10.0,
+            tilt_azimuths: 4,
+            tilt_steps: 360,
+            eps_tilt: 2e-5,
+            tilt_max_rotation_deg: 2.0,
+            tilt_max_slide: 0.025,
+            surface_points: 10_000,
+            support_fraction: 0.05,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum ParamsError {
+    #[error("invalid parameter `{name}`: {reason}")]
+    Invalid { name: &'static str, reason: String },
+    #[error("cannot parse parameters: {0}")]
+    Parse(#[from] toml::de::Error),
+}
+
+fn check(ok: bool, name: &'static str, reason: impl Into<String>) -> Result<(), ParamsError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ParamsError::Invalid {
+            name,
+            reason: reason.into(),
+        })
+    }
+}
+
+impl Params {
+    /// Parses a TOML document; missing keys take their defaults, unknown keys are an error.
+    pub fn from_toml(text: &str) -> Result<Self, ParamsError> {
+        let p: Params = toml::from_str(text)?;
+        p.validate()?;
+        Ok(p)
+    }
+
+    pub fn validate(&self) -> Result<(), ParamsError> {
+        let pos = |x: f64| x.is_finite() && x > 0.0;
+        if let Some(s) = self.target_size {
+            check(pos(s) && s <= 100.0, "target_size", "must be in (0, 100] metres")?;
+        }
+        check(pos(self.density), "density", "must be positive")?;
+        check(
+            (1..=100_000).contains(&self.drops),
+            "drops",
+            "must be in 1..=100000",
+        )?;
+        check(
+            self.release_gap.is_finite() && (0.0..=1.0).contains(&self.release_gap),
+            "release_gap",
+            "must be in [0, 1]",
+        )?;
+        check(pos(self.dt) && self.dt <= 0.05, "dt", "must be in (0, 0.05] s")?;
+        check(self.window >= 2, "window", "must be at least 2 steps")?;
+        check(
+            self.max_steps > self.window && self.max_steps <= 1_000_000,
+            "max_steps",
+            "must exceed `window` and be at most 1e6",
+        )?;
+        check(pos(self.eps_rest), "eps_rest", "must be positive")?;
+        check(pos(self.eps_tilt), "eps_tilt", "must be positive")?;
+        check(
+            self.friction.is_finite() && self.friction >= 0.0,
+            "friction",
+            "must be non-negative",
+        )?;
+        check(
+            (1..=100).contains(&self.solver_iterations),
+            "solver_iterations",
+            "must be in 1..=100",
+        )?;
+        let angle = |x: f64| x.is_finite() && x > 0.0 && x < 90.0;
+        check(angle(self.cluster_eps_deg), "cluster_eps_deg", "must be in (0, 90)")?;
+        check(self.cluster_min_drops >= 1, "cluster_min_drops", "must be ≥ 1")?;
+        check(angle(self.merge_angle_deg), "merge_angle_deg", "must be in (0, 90)")?;
+        check(
+            angle(self.refine_max_angle_deg),
+            "refine_max_angle_deg",
+            "must be in (0, 90)",
+        )?;
+        check(
+            self.tilt_deg.is_finite() && (0.0..90.0).contains(&self.tilt_deg),
+            "tilt_deg",
+            "must be in [0, 90)",
+        )?;
+        check(self.tilt_azimuths <= 64, "tilt_azimuths", "must be at most 64")?;
+        check(
+            self.tilt_steps > self.window,
+            "tilt_steps",
+            "must exceed `window`",
+        )?;
+        check(
+            angle(self.tilt_max_rotation_deg),
+            "tilt_max_rotation_deg",
+            "must be in (0, 90)",
+        )?;
+        check(pos(self.tilt_max_slide), "tilt_max_slide", "must be positive")?;
+        check(
+            (1..=10_000_000).contains(&self.surface_points),
+            "surface_points",
+            "must be in 1..=1e7",
+        )?;
+        check(
+            self.support_fraction > 0.0 && self.support_fraction < 1.0,
+            "support_fraction",
+            "must be in (0, 1)",
+        )?;
+        Ok(())
+    }
+
+    /// Number of drops actually requested.
+    pub fn drop_count(&self) -> usize {
+        match self.orientation_sampling {
+            OrientationSampling::EulerGrid => 512,
+            OrientationSampling::Sphere => self.drops,
+        }
+    }
+
+    /// SHA-256 of the canonical JSON encoding: identifies the parameter set in annotations.
+    pub fn hash_hex(&self) -> String {
+        let bytes = serde_json::to_vec(self).unwrap_or_default();
+        hex::encode(Sha256::digest(bytes))
+    }
+}
