@@ -40,7 +40,7 @@ pub fn dbg_main() {
     println!("poly {:?}", h.support_polygon(-DVec3::Z, 1e-5));
     println!("margin {:?}", h.tilt_margin(-DVec3::Z, DVec3::ZERO));
     let model = physics::RigidModel { hull: h.vertices.clone(), mass: 1.0, inertia: DMat3::from_diagonal(DVec3::splat(0.01)), size: 0.3 };
-    let s = physics::SimSettings { dt: 1.0/240.0, gravity: DVec3::new(0.0,0.0,-9.81), friction: 0.5, solver_iterations: 4, window: 48, stop_at_rest: false, eps_rest: 1e-5, max_steps: 100, gap: 0.01 };
+    let s = physics::SimSettings { dt: 1.0/240.0, gravity: DVec3::new(0.0,0.0,-9.81), friction: 0.5, solver_iterations: 4, window: 48, stop_at_rest: false, eps_rest: 1e-5, max_steps: 100, gap: 0.01, abort_beyond: None, full_support_contacts: true };
     let r = physics::run_trials(&model, &[DQuat::from_rotation_x(0.785)], &s);
     println!("{:?}", r);
 }
@@ -51,7 +51,7 @@ pub fn dbg2() {
     let pts: Vec<DVec3> = m.vertices.iter().map(|v| DVec3::from_array(*v)).collect();
     let h = hull::ConvexHull::new(&pts).unwrap();
     let model = physics::RigidModel { hull: h.vertices.clone(), mass: 0.89, inertia: DMat3::from_diagonal(DVec3::new(0.0043,0.0033,0.0016)), size: 0.2 };
-    let s = physics::SimSettings { dt: 1.0/240.0, gravity: DVec3::new(0.0,0.0,-9.81), friction: 0.5, solver_iterations: 4, window: 48, stop_at_rest: true, eps_rest: 2e-5, max_steps: 2400, gap: 0.002 };
+    let s = physics::SimSettings { dt: 1.0/240.0, gravity: DVec3::new(0.0,0.0,-9.81), friction: 0.5, solver_iterations: 4, window: 48, stop_at_rest: true, eps_rest: 2e-5, max_steps: 2400, gap: 0.002, abort_beyond: None, full_support_contacts: true };
     let g = physics::orientations::dedupe_by_down(&physics::orientations::euler_grid());
     let starts: Vec<DQuat> = g.iter().map(|x| x.0).collect();
     for r in physics::run_trials(&model, &starts, &s) { println!("settled {} steps {} U {:?} rot {:.1} disp {:.4?}", r.settled, r.steps, r.instability, r.rotation_deg(), r.displacement); }

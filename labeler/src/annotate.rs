@@ -203,7 +203,11 @@ pub fn label_mesh(
     } else {
         orients.iter().enumerate().map(|(i, q)| (*q, vec![i])).collect()
     };
-    let starts: Vec<DQuat> = groups.iter().map(|g| g.0).collect();
+    let jitter = DQuat::from_axis_angle(
+        DVec3::new(1.0, 2.0, 3.0).normalize(),
+        params.release_jitter_deg.to_radians(),
+    );
+    let starts: Vec<DQuat> = groups.iter().map(|g| g.0 * jitter).collect();
     let drop_settings = SimSettings {
         dt: params.dt,
         gravity: DVec3::new(0.0, 0.0, -GRAVITY),
@@ -214,6 +218,8 @@ pub fn label_mesh(
         eps_rest: params.eps_rest,
         max_steps: params.max_steps,
         gap: params.release_gap * size,
+        abort_beyond: None,
+        full_support_contacts: params.full_support_contacts,
     };
     let results = run_trials(&model, &starts, &drop_settings);
     let mut downs = Vec::new();
@@ -369,6 +375,11 @@ fn tilt_verify(
         eps_rest: params.eps_tilt,
         max_steps: params.tilt_steps,
         gap: 0.0,
+        abort_beyond: Some((
+            params.tilt_max_rotation_deg,
+            params.tilt_max_slide * size,
+        )),
+        full_support_contacts: params.full_support_contacts,
     };
     let results: Vec<TrialResult> = if starts.is_empty() {
         Vec::new()
@@ -384,7 +395,12 @@ fn tilt_verify(
                     let r = &results[ci * k + j];
                     let rot = r.rotation_deg();
                     let slide = r.displacement.length();
-                    let u = r.instability.unwrap_or(f64::INFINITY);
+                    // An aborted trial has no final `U`: it already moved too far.
+                    let u = if r.steps < params.tilt_steps {
+                        f64::INFINITY
+                    } else {
+                        r.instability.unwrap_or(f64::INFINITY)
+                    };
                     TiltTrial {
                         azimuth_deg: azimuths[ci * k + j],
                         rotation_deg: rot,

@@ -36,6 +36,10 @@ pub struct Params {
     /// Gap between the lowest hull point and the table at release, as a fraction of the object's
     /// largest side (0.01 → 2 mm at 0.2 m): "just above the table", so the drop does not bounce.
     pub release_gap: f64,
+    /// Each simulated drop starts turned by this angle (about a fixed oblique object axis): a
+    /// perfectly symmetric drop onto an edge would otherwise balance there forever, which no
+    /// real drop does.
+    pub release_jitter_deg: f64,
 
     /// Physics time step in seconds. 1/240 s is PyBullet's default, which the reference labels
     /// used, and keeps 1 cm features stable with the custom contact hook.
@@ -52,6 +56,9 @@ pub struct Params {
     pub friction: f64,
     /// Solver iterations per step.
     pub solver_iterations: usize,
+    /// Replace parry's ≤ 4-vertex face contacts with contacts spread over the whole support
+    /// polygon (see `physics::contact`). Off reproduces stock rapier, for comparison only.
+    pub full_support_contacts: bool,
 
     /// DBSCAN radius on the unit sphere, in degrees of arc between down directions.
     pub cluster_eps_deg: f64,
@@ -94,12 +101,14 @@ impl Default for Params {
             drops: 512,
             dedupe_yaw: true,
             release_gap: 0.01,
+            release_jitter_deg: 1.0,
             dt: 1.0 / 240.0,
             max_steps: 2400,
             window: 48,
             eps_rest: 2e-5,
             friction: 0.5,
             solver_iterations: 4,
+            full_support_contacts: true,
             cluster_eps_deg: 6.0,
             cluster_min_drops: 3,
             merge_angle_deg: 3.0,
@@ -159,6 +168,11 @@ impl Params {
             self.release_gap.is_finite() && (0.0..=1.0).contains(&self.release_gap),
             "release_gap",
             "must be in [0, 1]",
+        )?;
+        check(
+            self.release_jitter_deg.is_finite() && (0.0..=10.0).contains(&self.release_jitter_deg),
+            "release_jitter_deg",
+            "must be in [0, 10] degrees",
         )?;
         check(pos(self.dt) && self.dt <= 0.05, "dt", "must be in (0, 0.05] s")?;
         check(self.window >= 2, "window", "must be at least 2 steps")?;

@@ -64,7 +64,10 @@ fn expect_err(name: &str, bytes: &[u8]) -> MeshError {
             m.triangles.len()
         ),
         Err(e) => {
-            assert!(e.to_string().contains(name), "{name}: message lacks the name: {e}");
+            assert!(
+                e.to_string().contains(name),
+                "{name}: message lacks the name: {e}"
+            );
             assert_eq!(e.path(), name);
             e
         }
@@ -119,7 +122,12 @@ fn assert_is_box(name: &str, mesh: &Mesh, vertices: Option<usize>) {
         assert_close(hi[k], BOX_MAX[k], 1e-6, name);
     }
     assert_close(mesh.area(), BOX_AREA, 1e-6, &format!("{name}: area"));
-    assert_close(signed_volume(mesh), BOX_VOLUME, 1e-6, &format!("{name}: volume"));
+    assert_close(
+        signed_volume(mesh),
+        BOX_VOLUME,
+        1e-6,
+        &format!("{name}: volume"),
+    );
 }
 
 fn box_obj() -> String {
@@ -156,9 +164,19 @@ fn box_ply_ascii() -> Vec<u8> {
 /// `vertex_index` list of `uint` to cover the other property types.
 fn box_ply_binary(big: bool) -> Vec<u8> {
     let mut out = if big {
-        ply_header("binary_big_endian", "double", "list uchar uint vertex_index", 12)
+        ply_header(
+            "binary_big_endian",
+            "double",
+            "list uchar uint vertex_index",
+            12,
+        )
     } else {
-        ply_header("binary_little_endian", "float", "list uchar int vertex_indices", 12)
+        ply_header(
+            "binary_little_endian",
+            "float",
+            "list uchar int vertex_indices",
+            12,
+        )
     }
     .into_bytes();
     for v in box_corners() {
@@ -299,14 +317,21 @@ fn glb(json: &str, bin: &[u8]) -> Vec<u8> {
 }
 
 fn box_glb() -> Vec<u8> {
-    glb(&box_gltf_json(r#"[{"mesh":0}]"#, r#"{"byteLength":168}"#), &box_bin())
+    glb(
+        &box_gltf_json(r#"[{"mesh":0}]"#, r#"{"byteLength":168}"#),
+        &box_bin(),
+    )
 }
 
 fn base64(data: &[u8]) -> String {
     const ALPHABET: &[u8] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut out = String::new();
     for chunk in data.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
+        let b = [
+            chunk[0],
+            *chunk.get(1).unwrap_or(&0),
+            *chunk.get(2).unwrap_or(&0),
+        ];
         let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
         for k in 0..4 {
             if k <= chunk.len() {
@@ -320,7 +345,10 @@ fn base64(data: &[u8]) -> String {
 }
 
 fn box_gltf_data_uri() -> Vec<u8> {
-    let uri = format!("data:application/octet-stream;base64,{}", base64(&box_bin()));
+    let uri = format!(
+        "data:application/octet-stream;base64,{}",
+        base64(&box_bin())
+    );
     box_gltf_json(
         r#"[{"mesh":0}]"#,
         &format!(r#"{{"byteLength":168,"uri":"{uri}"}}"#),
@@ -377,7 +405,8 @@ fn content_sniffing_without_extension() {
         let mesh = load_mesh_bytes(&unnamed, &bytes).unwrap_or_else(|e| panic!("{e}"));
         assert_is_box(&unnamed, &mesh, vertices);
         // An unrelated extension also falls back to the content.
-        let mesh = load_mesh_bytes(&format!("{name}.bak"), &bytes).unwrap_or_else(|e| panic!("{e}"));
+        let mesh =
+            load_mesh_bytes(&format!("{name}.bak"), &bytes).unwrap_or_else(|e| panic!("{e}"));
         assert_is_box(name, &mesh, vertices);
     }
 }
@@ -407,7 +436,11 @@ fn ascii_stl_with_several_solids_has_several_parts() {
     assert_close(mesh.area(), BOX_AREA, 1e-6, "area");
     // A bare `solid` line (no name) is accepted too.
     let bare = stl_solid("x", &tris).replacen("solid x\n", "solid\n", 1);
-    assert_is_box("bare.stl", &load_mesh_bytes("bare.stl", bare.as_bytes()).unwrap(), None);
+    assert_is_box(
+        "bare.stl",
+        &load_mesh_bytes("bare.stl", bare.as_bytes()).unwrap(),
+        None,
+    );
 }
 
 #[test]
@@ -427,11 +460,16 @@ fn obj_objects_become_parts_and_share_vertices() {
     let mesh = load_mesh_bytes("parts.obj", s.as_bytes()).unwrap();
     assert_eq!(mesh.parts, vec![0..4, 4..8, 8..12]);
     // Each object holds two quads, whose corners are shared within the object.
-    assert!(mesh.vertices.len() <= 3 * 8, "{} vertices", mesh.vertices.len());
+    assert!(
+        mesh.vertices.len() <= 3 * 8,
+        "{} vertices",
+        mesh.vertices.len()
+    );
     assert_close(mesh.area(), BOX_AREA, 1e-9, "area");
     assert_close(signed_volume(&mesh), BOX_VOLUME, 1e-9, "volume");
     // Negative (relative) indices.
-    let rel = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 -1\n";
+    let rel =
+        "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -2 -3\nf -4 -3 -1\nf -4 -1 -2\nf -3 -2 -1\n";
     let tet = load_mesh_bytes("tet.obj", rel.as_bytes()).unwrap();
     assert_eq!(tet.triangles.len(), 4);
     assert_close(signed_volume(&tet), 1.0 / 6.0, 1e-12, "tet volume");
@@ -527,7 +565,9 @@ fn garbage_bytes_never_panic() {
             assert!(
                 matches!(
                     err,
-                    MeshError::Parse { .. } | MeshError::Truncated { .. } | MeshError::NoFaces { .. }
+                    MeshError::Parse { .. }
+                        | MeshError::Truncated { .. }
+                        | MeshError::NoFaces { .. }
                 ),
                 "{name}: {err}"
             );
@@ -605,7 +645,12 @@ fn obj_face_index_out_of_range() {
     assert!(
         matches!(
             err,
-            MeshError::IndexOutOfRange { face: 6, index: 8, vertices: 8, .. }
+            MeshError::IndexOutOfRange {
+                face: 6,
+                index: 8,
+                vertices: 8,
+                ..
+            }
         ),
         "{err}"
     );
@@ -620,12 +665,19 @@ fn obj_face_index_out_of_range() {
 fn obj_with_nan_vertex() {
     let text = box_obj().replacen("v 1 0 0", "v nan 0 0", 1);
     let err = expect_err("nan.obj", text.as_bytes());
-    assert!(matches!(err, MeshError::NonFinite { vertex: 1, .. }), "{err}");
+    assert!(
+        matches!(err, MeshError::NonFinite { vertex: 1, .. }),
+        "{err}"
+    );
 }
 
 #[test]
 fn obj_without_faces() {
-    let text: String = box_obj().lines().filter(|l| !l.starts_with('f')).map(|l| l.to_string() + "\n").collect();
+    let text: String = box_obj()
+        .lines()
+        .filter(|l| !l.starts_with('f'))
+        .map(|l| l.to_string() + "\n")
+        .collect();
     let err = expect_err("points.obj", text.as_bytes());
     assert!(matches!(err, MeshError::NoFaces { .. }), "{err}");
 }
@@ -641,11 +693,18 @@ fn all_vertices_coincide() {
 #[test]
 fn truncated_binary_ply() {
     let bytes = box_ply_binary(false);
-    let body = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let body = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n")
+        .unwrap()
+        + 11;
     // Mid-vertex (the header's size check) and mid-face (found while reading).
     for cut in [body + 40, bytes.len() - 3] {
         let err = expect_err("cut.ply", &bytes[..cut]);
-        assert!(matches!(err, MeshError::Truncated { .. }), "cut at {cut}: {err}");
+        assert!(
+            matches!(err, MeshError::Truncated { .. }),
+            "cut at {cut}: {err}"
+        );
     }
     // Big-endian too.
     let bytes = box_ply_binary(true);
@@ -665,7 +724,10 @@ fn ply_with_absurd_counts() {
     assert!(matches!(err, MeshError::Parse { .. }), "{err}");
     // Over the vertex limit, with the data to back it up... is never needed: refused early.
     let mut bin = box_ply_binary(false);
-    let at = bin.windows(16).position(|w| w == b"element vertex 8").unwrap();
+    let at = bin
+        .windows(16)
+        .position(|w| w == b"element vertex 8")
+        .unwrap();
     bin.splice(at..at + 16, b"element vertex 4294967296".iter().copied());
     let err = expect_err("huge-bin.ply", &bin);
     assert!(matches!(err, MeshError::Truncated { .. }), "{err}");
@@ -677,10 +739,20 @@ fn ply_with_absurd_counts() {
 
 #[test]
 fn ply_face_index_out_of_range() {
-    let text = String::from_utf8(box_ply_ascii()).unwrap().replace("4 1 3 7 5", "4 1 3 7 8");
+    let text = String::from_utf8(box_ply_ascii())
+        .unwrap()
+        .replace("4 1 3 7 5", "4 1 3 7 8");
     let err = expect_err("bad.ply", text.as_bytes());
     assert!(
-        matches!(err, MeshError::IndexOutOfRange { face: 5, index: 8, vertices: 8, .. }),
+        matches!(
+            err,
+            MeshError::IndexOutOfRange {
+                face: 5,
+                index: 8,
+                vertices: 8,
+                ..
+            }
+        ),
         "{err}"
     );
 }
@@ -695,10 +767,21 @@ fn off_with_too_few_vertices() {
     let text = "OFF\n4 1 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 7\n";
     let err = expect_err("bad.off", text.as_bytes());
     assert!(
-        matches!(err, MeshError::IndexOutOfRange { face: 0, index: 7, vertices: 4, .. }),
+        matches!(
+            err,
+            MeshError::IndexOutOfRange {
+                face: 0,
+                index: 7,
+                vertices: 4,
+                ..
+            }
+        ),
         "{err}"
     );
-    let err = expect_err("neg.off", b"OFF\n4 1 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 -1 2\n");
+    let err = expect_err(
+        "neg.off",
+        b"OFF\n4 1 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 -1 2\n",
+    );
     assert!(matches!(err, MeshError::Parse { .. }), "{err}");
     let err = expect_err("huge.off", b"OFF\n99999999999 1 0\n0 0 0\n");
     assert!(matches!(err, MeshError::TooLarge { .. }), "{err}");
@@ -709,21 +792,48 @@ fn malformed_gltf() {
     let json = box_gltf_json(r#"[{"mesh":0}]"#, r#"{"byteLength":168}"#);
     let cases: Vec<(&str, Vec<u8>)> = vec![
         // POSITION pointing at a missing accessor (panics inside the crate's validator).
-        ("no-accessor.glb", glb(&json.replace(r#""POSITION":0"#, r#""POSITION":9"#), &box_bin())),
+        (
+            "no-accessor.glb",
+            glb(
+                &json.replace(r#""POSITION":0"#, r#""POSITION":9"#),
+                &box_bin(),
+            ),
+        ),
         // Index accessor reading past its view.
-        ("long-view.glb", glb(&json.replace(r#""count":36"#, r#""count":3600"#), &box_bin())),
+        (
+            "long-view.glb",
+            glb(
+                &json.replace(r#""count":36"#, r#""count":3600"#),
+                &box_bin(),
+            ),
+        ),
         // Wrong accessor type for POSITION.
-        ("vec2.glb", glb(&json.replacen(r#""type":"VEC3""#, r#""type":"VEC2""#, 1), &box_bin())),
-        // Zero-count accessor (the crate's reader underflows on it).
-        ("zero.glb", glb(&json.replace(r#""count":36"#, r#""count":0"#), &box_bin())),
+        (
+            "vec2.glb",
+            glb(
+                &json.replacen(r#""type":"VEC3""#, r#""type":"VEC2""#, 1),
+                &box_bin(),
+            ),
+        ),
         // A node that is its own child.
-        ("cycle.glb", glb(&json.replace(r#"[{"mesh":0}]"#, r#"[{"mesh":0,"children":[0]}]"#), &box_bin())),
+        (
+            "cycle.glb",
+            glb(
+                &json.replace(r#"[{"mesh":0}]"#, r#"[{"mesh":0,"children":[0]}]"#),
+                &box_bin(),
+            ),
+        ),
         ("not-json.gltf", b"{\"asset\": oops".to_vec()),
     ];
     for (name, bytes) in cases {
         let err = expect_err(name, &bytes);
         assert!(matches!(err, MeshError::Parse { .. }), "{name}: {err}");
     }
+
+    // Zero-count accessors (the crate's reader underflows on them) leave nothing to load.
+    let zero = glb(&json.replace(r#""count":36"#, r#""count":0"#), &box_bin());
+    let err = expect_err("zero.glb", &zero);
+    assert!(matches!(err, MeshError::NoFaces { .. }), "{err}");
 
     let good = box_glb();
     let mut tiny_length = good.clone();
@@ -738,7 +848,15 @@ fn malformed_gltf() {
     bad_index[at..].copy_from_slice(&200u16.to_le_bytes());
     let err = expect_err("index.glb", &bad_index);
     assert!(
-        matches!(err, MeshError::IndexOutOfRange { face: 11, index: 200, vertices: 8, .. }),
+        matches!(
+            err,
+            MeshError::IndexOutOfRange {
+                face: 11,
+                index: 200,
+                vertices: 8,
+                ..
+            }
+        ),
         "{err}"
     );
 }
@@ -757,8 +875,7 @@ fn converted_files_match_their_obj_twins() {
         let (file, format, origin, scale) = (cols[0], cols[1], cols[2], cols[3]);
         let scale: f64 = scale.parse().unwrap();
         let converted = load_mesh_file(&meshes.join(file)).unwrap_or_else(|e| panic!("{e}"));
-        let mut twin = load_mesh_file(&meshes.join("pybullet_data").join(origin.trim_start_matches("pybullet_data/")))
-            .unwrap_or_else(|e| panic!("{e}"));
+        let mut twin = load_mesh_file(&meshes.join(origin)).unwrap_or_else(|e| panic!("{e}"));
         for v in &mut twin.vertices {
             *v = v.map(|c| c * scale);
         }
@@ -767,13 +884,27 @@ fn converted_files_match_their_obj_twins() {
         let (tlo, thi) = used_bounds(&twin);
         let extent = (0..3).map(|k| thi[k] - tlo[k]).fold(0.0, f64::max);
         for k in 0..3 {
-            assert_close(lo[k], tlo[k], 1e-5 * extent, &format!("{file} ({format}) min[{k}]"));
-            assert_close(hi[k], thi[k], 1e-5 * extent, &format!("{file} ({format}) max[{k}]"));
+            assert_close(
+                lo[k],
+                tlo[k],
+                1e-5 * extent,
+                &format!("{file} ({format}) min[{k}]"),
+            );
+            assert_close(
+                hi[k],
+                thi[k],
+                1e-5 * extent,
+                &format!("{file} ({format}) max[{k}]"),
+            );
         }
         let area = twin.area();
         assert_close(converted.area(), area, 1e-4 * area, &format!("{file} area"));
         // Every one of these formats stores the same triangles trimesh was given.
-        assert_eq!(converted.triangles.len(), twin.triangles.len(), "{file} triangles");
+        assert_eq!(
+            converted.triangles.len(),
+            twin.triangles.len(),
+            "{file} triangles"
+        );
         checked += 1;
     }
     assert!(checked >= 20, "only {checked} rows in SOURCES.tsv");
@@ -791,7 +922,11 @@ fn obj_of_nan_vertices_is_rejected() {
 #[test]
 fn multi_object_objs_load_as_several_parts() {
     let Some(shared) = shared() else { return };
-    for rel in ["objects/mug_col.obj", "random_urdfs/000/000.obj", "random_urdfs/008/008.obj"] {
+    for rel in [
+        "objects/mug_col.obj",
+        "random_urdfs/000/000.obj",
+        "random_urdfs/008/008.obj",
+    ] {
         let path = shared.join("meshes/pybullet_data").join(rel);
         let objects = std::fs::read_to_string(&path)
             .unwrap()
@@ -817,5 +952,46 @@ fn binary_stls_from_pybullet_load() {
         assert!(mesh.triangles.len() <= declared && mesh.triangles.len() > declared * 9 / 10);
         // Welding shares corners between facets.
         assert!(mesh.vertices.len() < 3 * declared, "{name}");
+    }
+}
+
+/// Long robustness run over the fixtures and the shared files: `cargo test -- --ignored`.
+#[test]
+#[ignore = "slow; run on demand"]
+fn heavy_fuzz() {
+    let mut inputs: Vec<(String, Vec<u8>)> = fixtures()
+        .into_iter()
+        .map(|(n, b, _)| (n.to_string(), b))
+        .collect();
+    if let Some(shared) = shared() {
+        for entry in std::fs::read_dir(shared.join("meshes/converted")).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e != "tsv") {
+                let name = path.file_name().unwrap().to_string_lossy().into_owned();
+                inputs.push((name, std::fs::read(&path).unwrap()));
+            }
+        }
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for (name, bytes) in &inputs {
+        for _ in 0..200 {
+            let cut = rng.gen_range(0..bytes.len());
+            let _ = load_mesh_bytes(name, &bytes[..cut]);
+        }
+        for _ in 0..3000 {
+            let mut mutated = bytes.clone();
+            for _ in 0..rng.gen_range(1..6) {
+                let at = rng.gen_range(0..mutated.len());
+                mutated[at] = match rng.gen_range(0..4) {
+                    0 => rng.gen(),
+                    1 => b"0123456789-."[rng.gen_range(0..12)],
+                    2 => 0xff,
+                    _ => b' ',
+                };
+            }
+            if let Err(e) = load_mesh_bytes(name, &mutated) {
+                assert!(e.to_string().contains(name.as_str()), "{e}");
+            }
+        }
     }
 }

@@ -15,6 +15,7 @@ use std::path::Path;
 /// files, while a mistaken multi-gigabyte path is refused before it is read.
 pub const MAX_FILE_BYTES: u64 = 2 << 30;
 
+/// The mesh file formats the loader reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MeshFormat {
     Obj,

@@ -30,6 +30,11 @@ pub struct SimSettings {
     pub max_steps: usize,
     /// Height of the lowest hull point above the table at the start.
     pub gap: f64,
+    /// End a trial early once it has turned more than this many degrees or moved more than this
+    /// many metres from its start: its verdict can no longer change (tilts).
+    pub abort_beyond: Option<(f64, f64)>,
+    /// Use the support-polygon contact hook (see `contact`).
+    pub full_support_contacts: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -132,7 +137,11 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
                 .friction(s.friction as f32)
                 .restitution(0.0)
                 .collision_groups(object_groups)
-                .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS)
+                .active_hooks(if s.full_support_contacts {
+                    ActiveHooks::MODIFY_SOLVER_CONTACTS
+                } else {
+                    ActiveHooks::empty()
+                })
                 .build(),
             Some(h),
         );
@@ -163,7 +172,19 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
                 continue;
             };
             let p = rb.position();
-            trackers[i].push(to_rot(&p.rotation), p.translation.as_dvec3());
+            let (rot, pos) = (to_rot(&p.rotation), p.translation.as_dvec3());
+            trackers[i].push(rot, pos);
+            if let Some((deg, dist)) = s.abort_beyond {
+                let turned = 2.0 * (rot * starts[i].inverse()).w.abs().min(1.0).acos();
+                if turned.to_degrees() > deg || (pos - origins[i]).length() > dist {
+                    done[i] = Some(step);
+                    active -= 1;
+                    if let Some(rb) = world.bodies.get_mut(*h) {
+                        rb.set_enabled(false);
+                    }
+                    continue;
+                }
+            }
             if s.stop_at_rest && trackers[i].maybe_below(s.eps_rest) {
                 if let Some(u) = trackers[i].value() {
                     if u < s.eps_rest {
@@ -188,7 +209,7 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
             };
             let instability = trackers[i].value();
             let settled = match done[i] {
-                Some(_) => true,
+                Some(_) => s.stop_at_rest,
                 None => !s.stop_at_rest && instability.is_some_and(|u| u < s.eps_rest),
             };
             TrialResult {

@@ -62,7 +62,38 @@ pub(crate) fn parse(name: &str, bytes: &[u8]) -> Result<Mesh, MeshError> {
         }
         mesh.parts.push(start..mesh.triangles.len());
     }
+    // tobj renumbers positions in order of first use; report a bad coordinate by its place in
+    // the file instead, which is what a user can look up.
+    if mesh.vertices.iter().flatten().any(|c| !c.is_finite()) {
+        if let Some(err) = non_finite_in_file(name, &text) {
+            return Err(err);
+        }
+    }
     Ok(mesh)
+}
+
+/// The first `v` statement (0-based among `v` statements) with a non-finite coordinate.
+fn non_finite_in_file(name: &str, text: &str) -> Option<MeshError> {
+    let mut vertex = 0;
+    for line in text.lines() {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("v") {
+            continue;
+        }
+        let mut value = [0.0f64; 3];
+        for c in &mut value {
+            *c = words.next().and_then(|w| w.parse().ok()).unwrap_or(0.0);
+        }
+        if value.iter().any(|c| !c.is_finite()) {
+            return Some(MeshError::NonFinite {
+                path: name.to_string(),
+                vertex,
+                value,
+            });
+        }
+        vertex += 1;
+    }
+    None
 }
 
 /// Checks every vertex reference of every face before tobj sees it.

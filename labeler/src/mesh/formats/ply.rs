@@ -123,9 +123,6 @@ fn check_header<'h>(
             None => return Err(ctx.parse("face element has no vertex_indices list")),
         }
     }
-    // A face yields at least one triangle, so its count bounds the triangle count from below.
-    ctx.check_limits(vertex.count as u64, face.map_or(0, |f| f.count as u64))?;
-
     let mut needed: u128 = 0;
     for def in header.elements.values() {
         if def.count > 0 && def.properties.is_empty() {
@@ -140,6 +137,8 @@ fn check_header<'h>(
             "header declares elements needing at least {needed} bytes, {body_len} bytes follow it"
         )));
     }
+    // A face yields at least one triangle, so its count bounds the triangle count from below.
+    ctx.check_limits(vertex.count as u64, face.map_or(0, |f| f.count as u64))?;
     Ok((vertex, face))
 }
 

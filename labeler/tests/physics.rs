@@ -1,0 +1,185 @@
+//! Stable planes against analytic answers.
+
+use glam::DVec3;
+use uop_labeler::synth::{box_mesh, cone, hemisphere, prism, table, uv_sphere};
+use uop_labeler::{label_mesh, Annotation, Mesh, Params, StageTimes};
+
+fn label(mesh: &Mesh, params: &Params) -> Annotation {
+    label_mesh("test", "", mesh, params, &mut StageTimes::default()).expect("labels")
+}
+
+fn stable(a: &Annotation) -> Vec<DVec3> {
+    a.planes
+        .iter()
+        .filter(|p| p.stable)
+        .map(|p| DVec3::from_array(p.normal))
+        .collect()
+}
+
+fn angle_deg(a: DVec3, b: DVec3) -> f64 {
+    a.normalize().dot(b.normalize()).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+fn has_normal(ns: &[DVec3], n: DVec3, tol_deg: f64) -> bool {
+    ns.iter().any(|m| angle_deg(*m, n) < tol_deg)
+}
+
+/// The simulated verdict and the analytic tilt margin are independent checks of each other.
+fn assert_verdicts_agree(a: &Annotation, tilt: f64) {
+    for p in &a.planes {
+        // Planes within a degree of the tilt are physically marginal; skip those.
+        if (p.tilt_margin_deg - tilt).abs() > 1.0 {
+            assert_eq!(
+                p.stable,
+                p.tilt_margin_deg > tilt,
+                "plane {:?}: simulated {} but analytic margin {:.2}°",
+                p.normal,
+                p.stable,
+                p.tilt_margin_deg
+            );
+        }
+    }
+}
+
+#[test]
+fn box_has_exactly_six_stable_faces() {
+    let a = label(&box_mesh(0.1, 0.2, 0.3), &Params::default());
+    let s = stable(&a);
+    assert_eq!(s.len(), 6, "{:#?}", a.planes);
+    for axis in [DVec3::X, DVec3::Y, DVec3::Z] {
+        assert!(has_normal(&s, axis, 2.0) && has_normal(&s, -axis, 2.0));
+    }
+    assert_eq!(a.drops.total, 512);
+    assert_eq!(a.drops.unsettled, 0);
+    assert_verdicts_agree(&a, 10.0);
+    // Margins: atan(half-width / half-height) for each face.
+    let bottom = a.planes.iter().find(|p| p.normal[2] < -0.99).unwrap();
+    assert!((bottom.tilt_margin_deg - (0.05f64 / 0.15).atan().to_degrees()).abs() < 0.1);
+}
+
+#[test]
+fn cylinder_32_stands_only_on_its_caps_even_tilted() {
+    let a = label(&prism(32, 0.05, 0.1), &Params::default());
+    let s = stable(&a);
+    assert_eq!(s.len(), 2, "{:#?}", a.planes);
+    assert!(has_normal(&s, DVec3::Z, 2.0) && has_normal(&s, -DVec3::Z, 2.0));
+    // The cap trials held on the 10° table, downhill towards the weakest side and around.
+    for cap in a.planes.iter().filter(|p| p.stable) {
+        assert!(cap.tilt_trials.len() >= 5);
+        for t in &cap.tilt_trials {
+            assert!(t.slide_m < 1e-3 && t.rotation_deg < 0.5, "{t:?}");
+        }
+    }
+    // Its side facets were found and rejected: it rolls.
+    assert!(a.planes.iter().any(|p| !p.stable && p.normal[2].abs() < 0.01));
+    assert_verdicts_agree(&a, 10.0);
+}
+
+/// The trap: stock parry contacts use 4 of the cap's 32 vertices. Measured here so the hook's
+/// necessity stays proven: without it the cylinder does not stand on its cap on a 10° table.
+#[test]
+fn stock_contacts_lose_the_cylinder_caps() {
+    let p = Params {
+        full_support_contacts: false,
+        ..Params::default()
+    };
+    let a = label(&prism(32, 0.05, 0.1), &p);
+    let caps_stable = stable(&a)
+        .iter()
+        .filter(|n| n.z.abs() > 0.99)
+        .count();
+    assert!(caps_stable < 2, "stock contacts unexpectedly held both caps");
+}
+
+#[test]
+fn prism_24_stands_on_its_large_faces() {
+    let a = label(&prism(24, 0.05, 0.04), &Params::default());
+    let s = stable(&a);
+    assert!(has_normal(&s, DVec3::Z, 2.0) && has_normal(&s, -DVec3::Z, 2.0), "{s:?}");
+    assert_eq!(s.len(), 2);
+}
+
+#[test]
+fn cone_base_only() {
+    let a = label(&cone(32, 0.05, 0.12), &Params::default());
+    let s = stable(&a);
+    assert_eq!(s.len(), 1, "{:#?}", a.planes);
+    assert!(has_normal(&s, -DVec3::Z, 2.0));
+}
+
+#[test]
+fn sphere_has_no_stable_plane() {
+    let a = label(&uv_sphere(0.05, 48, 24), &Params::default());
+    assert!(stable(&a).is_empty(), "{:#?}", a.planes);
+}
+
+#[test]
+fn hemisphere_flat_face_only() {
+    let a = label(&hemisphere(0.05, 64, 32), &Params::default());
+    let s = stable(&a);
+    assert_eq!(s.len(), 1, "{:#?}", a.planes);
+    assert!(has_normal(&s, -DVec3::Z, 1.0));
+}
+
+#[test]
+fn four_legged_table_stands_on_the_implicit_plane_under_its_legs() {
+    let a = label(&table(0.2, 0.12, 0.015, 0.1, 0.015), &Params::default());
+    let under_legs = a
+        .planes
+        .iter()
+        .find(|p| angle_deg(DVec3::from_array(p.normal), -DVec3::Z) < 1.0)
+        .expect("implicit plane under the legs");
+    assert!(under_legs.stable);
+    assert!(under_legs.refined, "normal comes from the hull facet spanning the legs");
+    // Support points are only on the four leg ends.
+    assert!(under_legs.support_points > 0);
+}
+
+#[test]
+fn cylinder_16_side_facets_hold_at_10_but_tip_past_11_25_degrees() {
+    // Adjacent side facets of a 16-gon meet at 22.5°: a facet rolls over only when the table
+    // tilts past half of that, 11.25°.
+    let mesh = prism(16, 0.04, 0.2);
+    let at10 = label(&mesh, &Params::default());
+    let sides: Vec<_> = at10
+        .planes
+        .iter()
+        .filter(|p| p.normal[2].abs() < 0.01 && p.refined)
+        .collect();
+    assert!(sides.len() >= 4, "{:#?}", at10.planes);
+    for s in &sides {
+        assert!((s.tilt_margin_deg - 11.25).abs() < 0.05, "{}", s.tilt_margin_deg);
+        assert!(s.stable, "side facet {:?} fell at 10°", s.normal);
+    }
+    let at13 = label(
+        &mesh,
+        &Params {
+            tilt_deg: 13.0,
+            ..Params::default()
+        },
+    );
+    for s in at13.planes.iter().filter(|p| p.normal[2].abs() < 0.01) {
+        assert!(!s.stable, "side facet {:?} held at 13°", s.normal);
+    }
+}
+
+#[test]
+fn same_input_same_bytes() {
+    let mesh = prism(7, 0.05, 0.08);
+    let p = Params {
+        seed: 42,
+        ..Params::default()
+    };
+    let a = serde_json::to_vec(&label(&mesh, &p)).unwrap();
+    let b = serde_json::to_vec(&label(&mesh, &p)).unwrap();
+    assert_eq!(a, b);
+    let other = serde_json::to_vec(&label(
+        &mesh,
+        &Params {
+            seed: 43,
+            ..Params::default()
+        },
+    ))
+    .unwrap();
+    assert_ne!(a, other, "the seed reaches the annotation");
+}
