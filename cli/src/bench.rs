@@ -96,7 +96,11 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
     }
     let busy = total.prepare + total.drops + total.cluster + total.tilt + total.support;
     let core_secs = wall.as_secs_f64() * a.threads as f64;
-    println!("objects            {} labelled, {} failed", ok, results.len() - ok);
+    println!(
+        "objects            {} labelled, {} failed",
+        ok,
+        results.len() - ok
+    );
     println!("threads            {}", a.threads);
     println!("wall time          {:.2} s", wall.as_secs_f64());
     println!(
@@ -108,7 +112,10 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
         "vs PyBullet        {:.1}x (reference: ~1,200 objects per core-hour)",
         ok as f64 * 3600.0 / core_secs / 1200.0
     );
-    println!("simulated drops    {:.1} per object", sims as f64 / ok.max(1) as f64);
+    println!(
+        "simulated drops    {:.1} per object",
+        sims as f64 / ok.max(1) as f64
+    );
     let row = |name: &str, d: Duration| {
         println!(
             "  {:<16} {:>8.1} ms/object  {:>5.1} %",

@@ -77,7 +77,19 @@ impl ParamArgs {
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { p.$f = v; } )* };
         }
-        set!(seed, density, drops, tilt_deg, dt, max_steps, window, eps_rest, eps_tilt, friction, surface_points);
+        set!(
+            seed,
+            density,
+            drops,
+            tilt_deg,
+            dt,
+            max_steps,
+            window,
+            eps_rest,
+            eps_tilt,
+            friction,
+            surface_points
+        );
         if let Some(s) = self.target_size {
             p.target_size = Some(s);
         }

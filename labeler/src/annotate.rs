@@ -50,8 +50,9 @@ pub struct TiltTrial {
     pub rotation_deg: f64,
     /// Distance slid, in metres at the normalised scale.
     pub slide_m: f64,
-    /// `U` at the end of the trial.
-    pub instability: f64,
+    /// `U` at the end of the trial; `None` when the trial was cut short because the object had
+    /// already turned or slid past the limits.
+    pub instability: Option<f64>,
     pub stable: bool,
 }
 
@@ -66,6 +67,9 @@ pub struct Plane {
     /// Analytic quasi-static tilt margin from the hull and the centre of mass, degrees.
     pub tilt_margin_deg: f64,
     /// Whether the analytic margin exceeds the test tilt: an independent check of `stable`.
+    /// On real meshes the simulation may also hold a plane whose own facet margin is smaller,
+    /// when the object rocks onto a near-coplanar neighbouring facet within
+    /// `tilt_max_rotation_deg` and stops there.
     pub analytic_stable: bool,
     /// Surface samples in its support region.
     pub support_points: usize,
@@ -169,7 +173,9 @@ pub fn label_mesh(
     };
 
     // Normalise: keep orientation, centre the bounding box, scale the largest side.
-    let (lo, hi) = mesh.bounds().ok_or_else(|| geometry("mesh has no vertices".into()))?;
+    let (lo, hi) = mesh
+        .bounds()
+        .ok_or_else(|| geometry("mesh has no vertices".into()))?;
     let centre = (DVec3::from_array(lo) + DVec3::from_array(hi)) * 0.5;
     let extent = mesh.max_extent();
     let scale = match params.target_size {
@@ -182,10 +188,19 @@ pub fn label_mesh(
     }
     let size = extent * scale;
 
-    let pts: Vec<DVec3> = norm.vertices.iter().map(|v| DVec3::from_array(*v)).collect();
+    let pts: Vec<DVec3> = norm
+        .vertices
+        .iter()
+        .map(|v| DVec3::from_array(*v))
+        .collect();
     let hull = ConvexHull::new(&pts).map_err(|e| geometry(e.to_string()))?;
-    let props = mass_properties(&norm, params.density, (&hull.vertices, &hull.triangles), VOXELS)
-        .ok_or_else(|| geometry("mesh encloses no volume".into()))?;
+    let props = mass_properties(
+        &norm,
+        params.density,
+        (&hull.vertices, &hull.triangles),
+        VOXELS,
+    )
+    .ok_or_else(|| geometry("mesh encloses no volume".into()))?;
     let com = props.com;
     let model = RigidModel {
         hull: hull.vertices.iter().map(|v| *v - com).collect(),
@@ -201,7 +216,11 @@ pub fn label_mesh(
     let groups: Vec<(DQuat, Vec<usize>)> = if params.dedupe_yaw {
         dedupe_by_down(&orients)
     } else {
-        orients.iter().enumerate().map(|(i, q)| (*q, vec![i])).collect()
+        orients
+            .iter()
+            .enumerate()
+            .map(|(i, q)| (*q, vec![i]))
+            .collect()
     };
     let jitter = DQuat::from_axis_angle(
         DVec3::new(1.0, 2.0, 3.0).normalize(),
@@ -232,7 +251,8 @@ pub fn label_mesh(
         }
     }
     let total = orients.len();
-    let mean_steps = results.iter().map(|r| r.steps as f64).sum::<f64>() / results.len().max(1) as f64;
+    let mean_steps =
+        results.iter().map(|r| r.steps as f64).sum::<f64>() / results.len().max(1) as f64;
     times.drops += t1.elapsed();
 
     // Clustering; the hull is in the normalised frame, whose axes are the input's.
@@ -375,10 +395,7 @@ fn tilt_verify(
         eps_rest: params.eps_tilt,
         max_steps: params.tilt_steps,
         gap: 0.0,
-        abort_beyond: Some((
-            params.tilt_max_rotation_deg,
-            params.tilt_max_slide * size,
-        )),
+        abort_beyond: Some((params.tilt_max_rotation_deg, params.tilt_max_slide * size)),
         full_support_contacts: params.full_support_contacts,
     };
     let results: Vec<TrialResult> = if starts.is_empty() {
@@ -397,16 +414,16 @@ fn tilt_verify(
                     let slide = r.displacement.length();
                     // An aborted trial has no final `U`: it already moved too far.
                     let u = if r.steps < params.tilt_steps {
-                        f64::INFINITY
+                        None
                     } else {
-                        r.instability.unwrap_or(f64::INFINITY)
+                        r.instability
                     };
                     TiltTrial {
                         azimuth_deg: azimuths[ci * k + j],
                         rotation_deg: rot,
                         slide_m: slide,
                         instability: u,
-                        stable: u < params.eps_tilt
+                        stable: u.is_some_and(|u| u < params.eps_tilt)
                             && rot < params.tilt_max_rotation_deg
                             && slide < params.tilt_max_slide * size,
                     }

@@ -154,7 +154,9 @@ impl ConvexHull {
 
 fn bbox_diag(v: &[DVec3]) -> f64 {
     let lo = v.iter().fold(DVec3::splat(f64::INFINITY), |a, b| a.min(*b));
-    let hi = v.iter().fold(DVec3::splat(f64::NEG_INFINITY), |a, b| a.max(*b));
+    let hi = v
+        .iter()
+        .fold(DVec3::splat(f64::NEG_INFINITY), |a, b| a.max(*b));
     (hi - lo).length()
 }
 
@@ -240,8 +242,14 @@ mod tests {
         assert_eq!(h.facets.len(), 6);
         // Standing on -z: half-width 0.05 over height 0.15 → atan(1/3).
         let (m, dir) = h.tilt_margin(-DVec3::Z, DVec3::ZERO);
-        assert!((m - (0.05f64 / 0.15).atan().to_degrees()).abs() < 1e-3, "{m}");
-        assert!(dir.x.abs() > 0.999, "weakest direction is along the short side: {dir:?}");
+        assert!(
+            (m - (0.05f64 / 0.15).atan().to_degrees()).abs() < 1e-3,
+            "{m}"
+        );
+        assert!(
+            dir.x.abs() > 0.999,
+            "weakest direction is along the short side: {dir:?}"
+        );
         // Off-centre mass beyond the edge cannot stand.
         let (m, _) = h.tilt_margin(-DVec3::Z, DVec3::new(0.07, 0.0, 0.0));
         assert!(m < 0.0);

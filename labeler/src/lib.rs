@@ -1,13 +1,13 @@
 //! uop-labeler: physics-verified stable placement planes for arbitrary meshes.
-pub mod mesh;
-pub mod synth;
-pub mod hull;
-pub mod mass;
-pub mod params;
-pub mod physics;
 pub mod annotate;
 pub mod cluster;
+pub mod hull;
+pub mod mass;
+pub mod mesh;
+pub mod params;
+pub mod physics;
 pub mod support;
+pub mod synth;
 
 pub use annotate::{label_bytes, label_file, label_mesh, Annotation, LabelError, StageTimes};
 pub use mesh::{Mesh, MeshError};

@@ -2,7 +2,8 @@
 //! are not one clean closed surface.
 //!
 //! Policy (recorded as [`MassSource`] in every annotation):
-//! 1. Vertices are welded and the mesh is split into connected shells.
+//! 1. Vertices are welded within each declared part (OBJ object, glTF primitive, ...) and each
+//!    part is split into connected shells.
 //! 2. A shell whose every edge is shared by exactly two triangles is *closed*; its triangles are
 //!    re-oriented consistently (breadth-first over shared edges) and flipped outward if its
 //!    signed volume is negative. Inconsistent winding is therefore repaired, not rejected.
@@ -119,30 +120,36 @@ struct Shell {
     closed: bool,
 }
 
-/// Welds vertices closer than `tol` (by grid rounding) and returns the triangle list on the
-/// welded vertex indices, with degenerate triangles removed.
+/// Welds vertices closer than `tol` (by grid rounding) within each declared part and returns
+/// the triangle list on the welded vertex indices, with degenerate triangles removed. Parts are
+/// welded separately: touching parts of a decomposition share positions, and joining them would
+/// make one non-manifold shell out of several closed ones.
 fn weld(mesh: &Mesh, tol: f64) -> (Vec<DVec3>, Vec<[u32; 3]>) {
-    let mut map: HashMap<[i64; 3], u32> = HashMap::new();
+    let mut map: HashMap<(usize, [i64; 3]), u32> = HashMap::new();
     let mut verts = Vec::new();
-    let mut remap = Vec::with_capacity(mesh.vertices.len());
-    for v in &mesh.vertices {
-        let key = [
-            (v[0] / tol).round() as i64,
-            (v[1] / tol).round() as i64,
-            (v[2] / tol).round() as i64,
-        ];
-        let id = *map.entry(key).or_insert_with(|| {
-            verts.push(DVec3::from_array(*v));
-            (verts.len() - 1) as u32
-        });
-        remap.push(id);
+    let mut tris = Vec::with_capacity(mesh.triangles.len());
+    for (part, range) in mesh.parts.iter().enumerate() {
+        for t in &mesh.triangles[range.clone()] {
+            let w = t.map(|i| {
+                let v = mesh.vertices[i as usize];
+                let key = (
+                    part,
+                    [
+                        (v[0] / tol).round() as i64,
+                        (v[1] / tol).round() as i64,
+                        (v[2] / tol).round() as i64,
+                    ],
+                );
+                *map.entry(key).or_insert_with(|| {
+                    verts.push(DVec3::from_array(v));
+                    (verts.len() - 1) as u32
+                })
+            });
+            if w[0] != w[1] && w[1] != w[2] && w[0] != w[2] {
+                tris.push(w);
+            }
+        }
     }
-    let tris = mesh
-        .triangles
-        .iter()
-        .map(|t| [remap[t[0] as usize], remap[t[1] as usize], remap[t[2] as usize]])
-        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
-        .collect();
     (verts, tris)
 }
 
@@ -243,7 +250,11 @@ fn same_direction(a: &[u32; 3], b: &[u32; 3]) -> bool {
 fn moments_of(verts: &[DVec3], tris: &[[u32; 3]]) -> Moments {
     let mut m = Moments::default();
     for t in tris {
-        m.add_triangle(verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]);
+        m.add_triangle(
+            verts[t[0] as usize],
+            verts[t[1] as usize],
+            verts[t[2] as usize],
+        );
     }
     m
 }
@@ -327,7 +338,10 @@ fn union_voxels(verts: &[DVec3], shells: &[&[[u32; 3]]], resolution: usize) -> M
     let nx = ((size.x / cell).ceil() as usize).max(1);
     let ny = ((size.y / cell).ceil() as usize).max(1);
     // Column centres offset by an irrational fraction so rays almost never graze an edge.
-    let off = (0.5 + 1e-4 * std::f64::consts::SQRT_2, 0.5 + 1e-4 * std::f64::consts::PI);
+    let off = (
+        0.5 + 1e-4 * std::f64::consts::SQRT_2,
+        0.5 + 1e-4 * std::f64::consts::PI,
+    );
     let col_x = |i: usize| lo.x + (i as f64 + off.0) * cell;
     let col_y = |j: usize| lo.y + (j as f64 + off.1) * cell;
 
@@ -338,7 +352,11 @@ fn union_voxels(verts: &[DVec3], shells: &[&[[u32; 3]]], resolution: usize) -> M
             c.clear();
         }
         for t in s.iter() {
-            let (a, b, c) = (verts[t[0] as usize], verts[t[1] as usize], verts[t[2] as usize]);
+            let (a, b, c) = (
+                verts[t[0] as usize],
+                verts[t[1] as usize],
+                verts[t[2] as usize],
+            );
             let tmin = a.min(b).min(c);
             let tmax = a.max(b).max(c);
             let i0 = (((tmin.x - lo.x) / cell - off.0).ceil().max(0.0)) as usize;
@@ -381,7 +399,10 @@ fn union_voxels(verts: &[DVec3], shells: &[&[[u32; 3]]], resolution: usize) -> M
                 continue;
             }
             col.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-            let (x, y) = (lo.x + (i as f64 + 0.5) * cell, lo.y + (j as f64 + 0.5) * cell);
+            let (x, y) = (
+                lo.x + (i as f64 + 0.5) * cell,
+                lo.y + (j as f64 + 0.5) * cell,
+            );
             let mut merged: Vec<(f64, f64)> = Vec::new();
             for &(z0, z1) in col.iter() {
                 match merged.last_mut() {
@@ -398,8 +419,8 @@ fn union_voxels(verts: &[DVec3], shells: &[&[[u32; 3]]], resolution: usize) -> M
                 m.vol += vol;
                 m.first += c * vol;
                 let own = DVec3::new(cell * cell, cell * cell, h * h) * (vol / 12.0);
-                m.second += DMat3::from_cols(c * c.x, c * c.y, c * c.z) * vol
-                    + DMat3::from_diagonal(own);
+                m.second +=
+                    DMat3::from_cols(c * c.x, c * c.y, c * c.z) * vol + DMat3::from_diagonal(own);
             }
         }
     }
@@ -421,8 +442,18 @@ mod tests {
             }
         }
         let t = vec![
-            [0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
-            [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5],
+            [0, 2, 1],
+            [1, 2, 3],
+            [4, 5, 6],
+            [5, 7, 6],
+            [0, 1, 4],
+            [1, 5, 4],
+            [2, 6, 3],
+            [3, 6, 7],
+            [0, 4, 2],
+            [2, 4, 6],
+            [1, 3, 5],
+            [3, 7, 5],
         ];
         Mesh::new(v, t)
     }
@@ -438,7 +469,11 @@ mod tests {
         assert!((p.volume - 1.0).abs() < 1e-12);
         assert!((p.com - DVec3::new(1.0, 2.0, 3.0)).length() < 1e-12);
         // I = m s² / 6 on the diagonal.
-        assert!((p.inertia.x_axis.x - 1000.0 / 6.0).abs() < 1e-9, "{:?}", p.inertia);
+        assert!(
+            (p.inertia.x_axis.x - 1000.0 / 6.0).abs() < 1e-9,
+            "{:?}",
+            p.inertia
+        );
         assert!(p.inertia.x_axis.y.abs() < 1e-9);
     }
 
@@ -480,9 +515,13 @@ mod tests {
     fn open_mesh_falls_back_to_hull() {
         let mut m = cube([0.0; 3], 1.0);
         m.triangles.truncate(10);
-        m.parts = vec![0..10];
+        m.parts = std::iter::once(0..10).collect();
         let closed = cube([0.0; 3], 1.0);
-        let hv: Vec<DVec3> = closed.vertices.iter().map(|v| DVec3::from_array(*v)).collect();
+        let hv: Vec<DVec3> = closed
+            .vertices
+            .iter()
+            .map(|v| DVec3::from_array(*v))
+            .collect();
         let p = mass_properties(&m, 1.0, (&hv, &closed.triangles), 64).unwrap();
         assert_eq!(p.source, MassSource::Hull);
         assert!((p.volume - 1.0).abs() < 1e-12);

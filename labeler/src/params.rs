@@ -156,7 +156,11 @@ impl Params {
     pub fn validate(&self) -> Result<(), ParamsError> {
         let pos = |x: f64| x.is_finite() && x > 0.0;
         if let Some(s) = self.target_size {
-            check(pos(s) && s <= 100.0, "target_size", "must be in (0, 100] metres")?;
+            check(
+                pos(s) && s <= 100.0,
+                "target_size",
+                "must be in (0, 100] metres",
+            )?;
         }
         check(pos(self.density), "density", "must be positive")?;
         check(
@@ -174,7 +178,11 @@ impl Params {
             "release_jitter_deg",
             "must be in [0, 10] degrees",
         )?;
-        check(pos(self.dt) && self.dt <= 0.05, "dt", "must be in (0, 0.05] s")?;
+        check(
+            pos(self.dt) && self.dt <= 0.05,
+            "dt",
+            "must be in (0, 0.05] s",
+        )?;
         check(self.window >= 2, "window", "must be at least 2 steps")?;
         check(
             self.max_steps > self.window && self.max_steps <= 1_000_000,
@@ -194,9 +202,21 @@ impl Params {
             "must be in 1..=100",
         )?;
         let angle = |x: f64| x.is_finite() && x > 0.0 && x < 90.0;
-        check(angle(self.cluster_eps_deg), "cluster_eps_deg", "must be in (0, 90)")?;
-        check(self.cluster_min_drops >= 1, "cluster_min_drops", "must be ≥ 1")?;
-        check(angle(self.merge_angle_deg), "merge_angle_deg", "must be in (0, 90)")?;
+        check(
+            angle(self.cluster_eps_deg),
+            "cluster_eps_deg",
+            "must be in (0, 90)",
+        )?;
+        check(
+            self.cluster_min_drops >= 1,
+            "cluster_min_drops",
+            "must be ≥ 1",
+        )?;
+        check(
+            angle(self.merge_angle_deg),
+            "merge_angle_deg",
+            "must be in (0, 90)",
+        )?;
         check(
             angle(self.refine_max_angle_deg),
             "refine_max_angle_deg",
@@ -207,7 +227,11 @@ impl Params {
             "tilt_deg",
             "must be in [0, 90)",
         )?;
-        check(self.tilt_azimuths <= 64, "tilt_azimuths", "must be at most 64")?;
+        check(
+            self.tilt_azimuths <= 64,
+            "tilt_azimuths",
+            "must be at most 64",
+        )?;
         check(
             self.tilt_steps > self.window,
             "tilt_steps",
@@ -218,7 +242,11 @@ impl Params {
             "tilt_max_rotation_deg",
             "must be in (0, 90)",
         )?;
-        check(pos(self.tilt_max_slide), "tilt_max_slide", "must be positive")?;
+        check(
+            pos(self.tilt_max_slide),
+            "tilt_max_slide",
+            "must be positive",
+        )?;
         check(
             (1..=10_000_000).contains(&self.surface_points),
             "surface_points",

@@ -40,7 +40,8 @@ pub fn sample_surface(mesh: &Mesh, n: usize, seed: u64) -> SurfaceSample {
             v = 1.0 - v;
         }
         let t = tris[k];
-        out.points.push(t[0] + (t[1] - t[0]) * u + (t[2] - t[0]) * v);
+        out.points
+            .push(t[0] + (t[1] - t[0]) * u + (t[2] - t[0]) * v);
         out.normals
             .push((t[1] - t[0]).cross(t[2] - t[0]).normalize_or_zero());
         out.triangles.push(k as u32);

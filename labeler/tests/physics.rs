@@ -17,7 +17,11 @@ fn stable(a: &Annotation) -> Vec<DVec3> {
 }
 
 fn angle_deg(a: DVec3, b: DVec3) -> f64 {
-    a.normalize().dot(b.normalize()).clamp(-1.0, 1.0).acos().to_degrees()
+    a.normalize()
+        .dot(b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 fn has_normal(ns: &[DVec3], n: DVec3, tol_deg: f64) -> bool {
@@ -71,7 +75,10 @@ fn cylinder_32_stands_only_on_its_caps_even_tilted() {
         }
     }
     // Its side facets were found and rejected: it rolls.
-    assert!(a.planes.iter().any(|p| !p.stable && p.normal[2].abs() < 0.01));
+    assert!(a
+        .planes
+        .iter()
+        .any(|p| !p.stable && p.normal[2].abs() < 0.01));
     assert_verdicts_agree(&a, 10.0);
 }
 
@@ -84,18 +91,21 @@ fn stock_contacts_lose_the_cylinder_caps() {
         ..Params::default()
     };
     let a = label(&prism(32, 0.05, 0.1), &p);
-    let caps_stable = stable(&a)
-        .iter()
-        .filter(|n| n.z.abs() > 0.99)
-        .count();
-    assert!(caps_stable < 2, "stock contacts unexpectedly held both caps");
+    let caps_stable = stable(&a).iter().filter(|n| n.z.abs() > 0.99).count();
+    assert!(
+        caps_stable < 2,
+        "stock contacts unexpectedly held both caps"
+    );
 }
 
 #[test]
 fn prism_24_stands_on_its_large_faces() {
     let a = label(&prism(24, 0.05, 0.04), &Params::default());
     let s = stable(&a);
-    assert!(has_normal(&s, DVec3::Z, 2.0) && has_normal(&s, -DVec3::Z, 2.0), "{s:?}");
+    assert!(
+        has_normal(&s, DVec3::Z, 2.0) && has_normal(&s, -DVec3::Z, 2.0),
+        "{s:?}"
+    );
     assert_eq!(s.len(), 2);
 }
 
@@ -130,7 +140,10 @@ fn four_legged_table_stands_on_the_implicit_plane_under_its_legs() {
         .find(|p| angle_deg(DVec3::from_array(p.normal), -DVec3::Z) < 1.0)
         .expect("implicit plane under the legs");
     assert!(under_legs.stable);
-    assert!(under_legs.refined, "normal comes from the hull facet spanning the legs");
+    assert!(
+        under_legs.refined,
+        "normal comes from the hull facet spanning the legs"
+    );
     // Support points are only on the four leg ends.
     assert!(under_legs.support_points > 0);
 }
@@ -148,7 +161,11 @@ fn cylinder_16_side_facets_hold_at_10_but_tip_past_11_25_degrees() {
         .collect();
     assert!(sides.len() >= 4, "{:#?}", at10.planes);
     for s in &sides {
-        assert!((s.tilt_margin_deg - 11.25).abs() < 0.05, "{}", s.tilt_margin_deg);
+        assert!(
+            (s.tilt_margin_deg - 11.25).abs() < 0.05,
+            "{}",
+            s.tilt_margin_deg
+        );
         assert!(s.stable, "side facet {:?} fell at 10°", s.normal);
     }
     let at13 = label(

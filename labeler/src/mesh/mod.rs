@@ -31,7 +31,7 @@ impl Mesh {
         Self {
             vertices,
             triangles,
-            parts: vec![0..n],
+            parts: std::iter::once(0..n).collect(),
         }
     }
 
@@ -59,10 +59,7 @@ impl Mesh {
 
     /// Total surface area.
     pub fn area(&self) -> f64 {
-        self.triangles
-            .iter()
-            .map(|t| tri_area(self.tri(t)))
-            .sum()
+        self.triangles.iter().map(|t| tri_area(self.tri(t))).sum()
     }
 
     pub(crate) fn tri(&self, t: &[u32; 3]) -> [[f64; 3]; 3] {
@@ -169,7 +166,9 @@ impl Mesh {
         self.triangles = kept;
         self.parts = parts;
         // A flat mesh (all points on a plane) has no volume and cannot stand.
-        let (lo, hi) = self.bounds().ok_or(MeshError::NoFaces { path: path.clone() })?;
+        let (lo, hi) = self
+            .bounds()
+            .ok_or(MeshError::NoFaces { path: path.clone() })?;
         let min_side = (0..3).map(|k| hi[k] - lo[k]).fold(f64::INFINITY, f64::min);
         if min_side <= scale * 1e-6 {
             return Err(MeshError::ZeroExtent { path });

@@ -5,8 +5,8 @@
 //! cylinder's 32-gon cap is held up by four arbitrary rim vertices, or none of the lowest ones:
 //! it sinks, will not stand on its cap and slides off a 10° table. This hook rewrites each
 //! object–table manifold every step: from all hull vertices below the table or at most a band
-//! above the lowest one (heights predicted one step ahead), it keeps the deepest and the
-//! best-spread others, one per manifold slot.
+//! above the lowest one (heights predicted one step ahead), it keeps the best-spread ones, one
+//! per manifold slot.
 //!
 //! Constraints from rapier: a solver contact's `contact_id` indexes the manifold's points (warm
 //! starting), so we can only fill as many slots as parry produced; the world uses a prediction
@@ -93,34 +93,44 @@ impl PhysicsHooks for SupportContacts {
             sc.tangent_velocity = Vector::ZERO;
             rigid.solver_contacts.push(sc);
         }
-        *rigid.normal = if object_is_first { -Vector::Z } else { Vector::Z };
+        *rigid.normal = if object_is_first {
+            -Vector::Z
+        } else {
+            Vector::Z
+        };
     }
 }
 
-/// The deepest candidate plus up to `k − 1` others that spread the contact patch: the one
-/// farthest from it, the one farthest from that line, and the one farthest on the other side.
+/// Up to `k` candidates that spread the contact patch: the one farthest from the candidates'
+/// centroid, the one farthest from it, the one farthest from that line, and the one farthest on
+/// the other side. The choice depends only on where the candidates are, not on which is deepest,
+/// and near-ties go to the lowest vertex index: a resting face then keeps the same contacts
+/// from step to step, where re-picking among equally low vertices would make it vibrate.
 fn spread(world: &[(Vector, f32)], cand: &[usize], k: usize) -> Vec<usize> {
     if cand.len() <= k {
         return cand.to_vec();
     }
     let xy = |i: usize| (world[i].0.x, world[i].0.y);
-    let deepest = *cand
-        .iter()
-        .min_by(|&&a, &&b| world[a].1.total_cmp(&world[b].1).then(a.cmp(&b)))
-        .unwrap_or(&cand[0]);
-    let mut out = vec![deepest];
-    let (ax, ay) = xy(deepest);
-    let far = argmax(cand, |i| {
+    let n = cand.len() as f32;
+    let (cx, cy) = cand.iter().fold((0.0, 0.0), |(sx, sy), &i| {
         let (x, y) = xy(i);
-        (x - ax).powi(2) + (y - ay).powi(2)
+        (sx + x / n, sy + y / n)
     });
-    if k >= 2 {
-        out.push(far);
-    }
-    let (bx, by) = xy(far);
+    let a = argmax(cand, |i| {
+        let (x, y) = xy(i);
+        (x - cx).hypot(y - cy)
+    });
+    let (ax, ay) = xy(a);
+    let b = argmax(cand, |i| {
+        let (x, y) = xy(i);
+        (x - ax).hypot(y - ay)
+    });
+    let mut out = vec![a, b];
+    let (bx, by) = xy(b);
+    let len = (bx - ax).hypot(by - ay).max(f32::MIN_POSITIVE);
     let side = |i: usize| {
         let (x, y) = xy(i);
-        (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+        ((bx - ax) * (y - ay) - (by - ay) * (x - ax)) / len
     };
     if k >= 3 {
         let c = argmax(cand, |i| side(i).abs());
@@ -133,22 +143,19 @@ fn spread(world: &[(Vector, f32)], cand: &[usize], k: usize) -> Vec<usize> {
             }
         }
     }
-    out.dedup();
+    out.truncate(k);
     out.sort_unstable();
     out.dedup();
     out
 }
 
+/// The lowest-index candidate whose value is within a relative 1e-4 of the maximum.
 fn argmax(cand: &[usize], f: impl Fn(usize) -> f32) -> usize {
-    let mut best = cand[0];
-    let mut best_v = f32::NEG_INFINITY;
-    for &i in cand {
-        let v = f(i);
-        if v > best_v {
-            best = i;
-            best_v = v;
-        }
-    }
-    best
+    let best = cand.iter().map(|&i| f(i)).fold(f32::NEG_INFINITY, f32::max);
+    let tol = best.abs() * 1e-4;
+    cand.iter()
+        .copied()
+        .filter(|&i| f(i) >= best - tol)
+        .min()
+        .unwrap_or(cand[0])
 }
-

@@ -155,8 +155,10 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
         band: (2.5e-4 * model.size) as f32,
         dt: s.dt as f32,
     };
-    let mut trackers: Vec<InstabilityTracker> =
-        starts.iter().map(|_| InstabilityTracker::new(s.window)).collect();
+    let mut trackers: Vec<InstabilityTracker> = starts
+        .iter()
+        .map(|_| InstabilityTracker::new(s.window))
+        .collect();
     let mut done: Vec<Option<usize>> = vec![None; starts.len()];
     let mut active = starts.len();
     for step in 1..=s.max_steps {
@@ -204,7 +206,10 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
         .enumerate()
         .map(|(i, h)| {
             let (rotation, pos) = match world.bodies.get(*h) {
-                Some(rb) => (to_rot(&rb.position().rotation), rb.position().translation.as_dvec3()),
+                Some(rb) => (
+                    to_rot(&rb.position().rotation),
+                    rb.position().translation.as_dvec3(),
+                ),
                 None => (starts[i], origins[i]),
             };
             let instability = trackers[i].value();
