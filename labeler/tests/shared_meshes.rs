@@ -45,16 +45,28 @@ fn nan_mesh_is_rejected_with_its_name() {
     };
     let e = label_file(&path, &Params::default()).unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains("168.obj") && msg.contains("not finite"), "{msg}");
+    assert!(
+        msg.contains("168.obj") && msg.contains("not finite"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn converted_twins_get_the_same_stable_planes() {
     // The same object written by another program (already scaled by 0.015) must label the same.
     for (twin, obj) in [
-        ("converted/rnd_002.off", "pybullet_data/random_urdfs/002/002.obj"),
-        ("converted/rnd_004.glb", "pybullet_data/random_urdfs/004/004.obj"),
-        ("converted/mug_col.ascii.stl", "pybullet_data/objects/mug_col.obj"),
+        (
+            "converted/rnd_002.off",
+            "pybullet_data/random_urdfs/002/002.obj",
+        ),
+        (
+            "converted/rnd_004.glb",
+            "pybullet_data/random_urdfs/004/004.obj",
+        ),
+        (
+            "converted/mug_col.ascii.stl",
+            "pybullet_data/objects/mug_col.obj",
+        ),
     ] {
         let (Some(t), Some(o)) = (shared(twin), shared(obj)) else {
             return;

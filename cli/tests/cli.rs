@@ -1,0 +1,218 @@
+//! The `uop` binary as a user runs it.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn uop(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uop"))
+        .args(args)
+        .output()
+        .expect("run uop")
+}
+
+fn write_box(dir: &Path) -> PathBuf {
+    let path = dir.join("box.obj");
+    let mut f = std::fs::File::create(&path).unwrap();
+    uop_labeler::synth::write_obj(&uop_labeler::synth::box_mesh(0.1, 0.2, 0.3), &mut f).unwrap();
+    path
+}
+
+#[test]
+fn label_json_has_the_documented_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_box(dir.path());
+    let out = uop(&["label", mesh.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+    for key in [
+        "mesh",
+        "mesh_sha256",
+        "scale",
+        "mass_source",
+        "center_of_mass",
+        "drops",
+        "planes",
+        "params",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(v["drops"]["total"], 512);
+    assert!(v["drops"]["settled"].as_u64().unwrap() <= 512);
+    assert_eq!(v["mass_source"], "volume");
+    assert_eq!(v["mesh_sha256"].as_str().unwrap().len(), 64);
+    // 0.2 m / 0.3 m.
+    assert!((v["scale"].as_f64().unwrap() - 0.2 / 0.3).abs() < 1e-9);
+    let planes = v["planes"].as_array().unwrap();
+    let stable: Vec<_> = planes.iter().filter(|p| p["stable"] == true).collect();
+    assert_eq!(stable.len(), 6);
+    for p in planes {
+        for key in [
+            "normal",
+            "drops",
+            "stable",
+            "tilt_margin_deg",
+            "support_points",
+        ] {
+            assert!(p.get(key).is_some(), "plane misses {key}");
+        }
+    }
+    assert_eq!(v["params"]["tilt_deg"], 10.0);
+}
+
+#[test]
+fn label_is_byte_identical_across_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_box(dir.path());
+    let a = uop(&["label", mesh.to_str().unwrap(), "--json", "--seed", "3"]);
+    let b = uop(&["label", mesh.to_str().unwrap(), "--json", "--seed", "3"]);
+    assert!(a.status.success());
+    assert_eq!(a.stdout, b.stdout);
+}
+
+#[test]
+fn params_file_and_flags_are_applied_and_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = write_box(dir.path());
+    let params = dir.path().join("p.toml");
+    std::fs::write(&params, "tilt_deg = 5.0\nsurface_points = 2000\n").unwrap();
+    let out = uop(&[
+        "label",
+        mesh.to_str().unwrap(),
+        "--json",
+        "--params",
+        params.to_str().unwrap(),
+        "--friction",
+        "0.7",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["params"]["tilt_deg"], 5.0);
+    assert_eq!(v["params"]["surface_points"], 2000);
+    assert_eq!(v["params"]["friction"], 0.7);
+
+    std::fs::write(&params, "tilt_degrees = 5.0\n").unwrap();
+    let out = uop(&[
+        "label",
+        mesh.to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tilt_degrees"));
+
+    let out = uop(&["label", mesh.to_str().unwrap(), "--tilt-deg", "95"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tilt_deg"));
+}
+
+#[test]
+fn bad_meshes_fail_with_the_reason_and_the_others_still_label() {
+    let dir = tempfile::tempdir().unwrap();
+    write_box(dir.path());
+    std::fs::write(
+        dir.path().join("nan.obj"),
+        "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("garbage.stl"), [0x13u8; 300]).unwrap();
+
+    let out = uop(&["label", dir.path().join("nan.obj").to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("nan.obj") && err.contains("not finite"),
+        "{err}"
+    );
+
+    let jsonl = dir.path().join("out.jsonl");
+    let out = uop(&[
+        "label",
+        dir.path().to_str().unwrap(),
+        "--out",
+        jsonl.to_str().unwrap(),
+    ]);
+    assert!(
+        !out.status.success(),
+        "a failed mesh makes the run exit non-zero"
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("garbage.stl") && err.contains("nan.obj"),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(&jsonl).unwrap();
+    assert_eq!(text.lines().count(), 1, "the good mesh is still labelled");
+
+    let out = uop(&["label", "/nonexistent/mesh.obj"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/mesh.obj"));
+}
+
+#[test]
+fn synth_is_deterministic_and_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    for d in [&a, &b] {
+        let out = uop(&[
+            "synth",
+            "--out",
+            d.to_str().unwrap(),
+            "--count",
+            "4",
+            "--seed",
+            "9",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let mut names: Vec<_> = std::fs::read_dir(&a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 5, "4 meshes and synth.json: {names:?}");
+    for n in &names {
+        assert_eq!(
+            std::fs::read(a.join(n)).unwrap(),
+            std::fs::read(b.join(n)).unwrap()
+        );
+    }
+    let jsonl = dir.path().join("labels.jsonl");
+    let out = uop(&[
+        "label",
+        a.to_str().unwrap(),
+        "--out",
+        jsonl.to_str().unwrap(),
+        "--surface-points",
+        "500",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read_to_string(&jsonl).unwrap().lines().count(), 4);
+}
+
+#[test]
+fn help_explains_the_commands() {
+    let out = uop(&["--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for cmd in ["synth", "label", "bench"] {
+        assert!(text.contains(cmd));
+    }
+    let out = uop(&["label", "--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("--params") && text.contains("--json") && text.contains("--tilt-deg"));
+}
