@@ -206,6 +206,35 @@ fn synth_is_deterministic_and_labels() {
 }
 
 #[test]
+fn output_bytes_do_not_depend_on_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = dir.path().join("m");
+    let out = uop(&["synth", "--out", meshes.to_str().unwrap(), "--count", "6"]);
+    assert!(out.status.success());
+    let mut outputs = Vec::new();
+    for threads in ["1", "2"] {
+        let f = dir.path().join(format!("t{threads}.jsonl"));
+        let out = uop(&[
+            "label",
+            meshes.to_str().unwrap(),
+            "--out",
+            f.to_str().unwrap(),
+            "--threads",
+            threads,
+            "--surface-points",
+            "300",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        outputs.push(std::fs::read(&f).unwrap());
+    }
+    assert_eq!(outputs[0], outputs[1]);
+}
+
+#[test]
 fn help_explains_the_commands() {
     let out = uop(&["--help"]);
     let text = String::from_utf8_lossy(&out.stdout);
