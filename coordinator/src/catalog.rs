@@ -1,0 +1,214 @@
+//! The mesh catalog: a directory scan or a list file, each mesh with a stable object id.
+
+use crate::error::CoordinatorError;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+pub const MESH_EXTENSIONS: [&str; 6] = ["obj", "ply", "stl", "off", "gltf", "glb"];
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CatalogEntry {
+    /// Stable across runs and machines: a hash of the relative path.
+    pub object_id: String,
+    /// Path relative to the catalog root, `/`-separated.
+    pub rel_path: String,
+    /// The source data set: the first folder of the relative path, or the root's name.
+    pub source: String,
+    pub bytes: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Catalog {
+    /// Where relative paths resolve.
+    pub root: PathBuf,
+    /// Sorted by object id.
+    pub entries: Vec<CatalogEntry>,
+}
+
+/// Object id of a relative path: 16 hex digits of its SHA-256.
+pub fn object_id(rel_path: &str) -> String {
+    hex::encode(&Sha256::digest(rel_path.as_bytes())[..8])
+}
+
+fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
+    CoordinatorError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn is_mesh(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
+}
+
+impl Catalog {
+    /// Every mesh file below `root` (recursively, following no symlinked folders).
+    pub fn scan(root: &Path) -> Result<Catalog, CoordinatorError> {
+        let meta = std::fs::metadata(root).map_err(|e| io(root, e))?;
+        if !meta.is_dir() {
+            return Err(CoordinatorError::Catalog {
+                path: root.display().to_string(),
+                reason: "not a directory".into(),
+            });
+        }
+        let root_name = root
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "meshes".into());
+        let mut rels = Vec::new();
+        let mut stack = vec![root.to_path_buf()];
+        while let Some(dir) = stack.pop() {
+            for entry in std::fs::read_dir(&dir).map_err(|e| io(&dir, e))? {
+                let entry = entry.map_err(|e| io(&dir, e))?;
+                let ft = entry.file_type().map_err(|e| io(&entry.path(), e))?;
+                let path = entry.path();
+                if ft.is_dir() {
+                    stack.push(path);
+                } else if (ft.is_file() || ft.is_symlink()) && is_mesh(&path) {
+                    let bytes = entry.metadata().map(|m| m.len()).unwrap_or(0);
+                    let rel = path
+                        .strip_prefix(root)
+                        .map_err(|_| CoordinatorError::Catalog {
+                            path: path.display().to_string(),
+                            reason: "outside the catalog root".into(),
+                        })?
+                        .components()
+                        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                        .collect::<Vec<_>>()
+                        .join("/");
+                    rels.push((rel, bytes));
+                }
+            }
+        }
+        Ok(Self::from_rel_paths(root, &root_name, rels))
+    }
+
+    /// A list file: one mesh path per line (relative to the list file's folder, or absolute);
+    /// blank lines and `#` comments are ignored.
+    pub fn from_list(list: &Path) -> Result<Catalog, CoordinatorError> {
+        let text = std::fs::read_to_string(list).map_err(|e| io(list, e))?;
+        let base = list.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let mut rels = Vec::new();
+        for (n, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            if !is_mesh(Path::new(line)) {
+                return Err(CoordinatorError::Catalog {
+                    path: list.display().to_string(),
+                    reason: format!("line {}: {line:?} is not a mesh file name", n + 1),
+                });
+            }
+            let bytes = std::fs::metadata(base.join(line))
+                .map(|m| m.len())
+                .unwrap_or(0);
+            rels.push((line.to_string(), bytes));
+        }
+        let name = base
+            .canonicalize()
+            .ok()
+            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+            .unwrap_or_else(|| "meshes".into());
+        Ok(Self::from_rel_paths(&base, &name, rels))
+    }
+
+    fn from_rel_paths(root: &Path, root_name: &str, rels: Vec<(String, u64)>) -> Catalog {
+        let mut entries: Vec<CatalogEntry> = rels
+            .into_iter()
+            .map(|(rel, bytes)| {
+                let source = match rel.split_once('/') {
+                    Some((first, _)) => first.to_string(),
+                    None => root_name.to_string(),
+                };
+                CatalogEntry {
+                    object_id: object_id(&rel),
+                    rel_path: rel,
+                    source,
+                    bytes,
+                }
+            })
+            .collect();
+        entries.sort_by(|a, b| {
+            a.object_id
+                .cmp(&b.object_id)
+                .then(a.rel_path.cmp(&b.rel_path))
+        });
+        entries.dedup_by(|a, b| a.rel_path == b.rel_path);
+        Catalog {
+            root: root.to_path_buf(),
+            entries,
+        }
+    }
+
+    /// Identifies the catalog's content (paths and ids), not where it lives.
+    pub fn digest(&self) -> String {
+        let mut h = Sha256::new();
+        for e in &self.entries {
+            h.update(e.object_id.as_bytes());
+            h.update([0]);
+            h.update(e.rel_path.as_bytes());
+            h.update([0]);
+        }
+        hex::encode(h.finalize())
+    }
+
+    pub fn path_of(&self, entry: &CatalogEntry) -> PathBuf {
+        let p = Path::new(&entry.rel_path);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.root.join(p)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scan_is_sorted_stable_and_sourced() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("ycb/a")).unwrap();
+        std::fs::write(dir.path().join("ycb/a/mug.obj"), "v 0 0 0").unwrap();
+        std::fs::write(dir.path().join("top.STL"), "x").unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "x").unwrap();
+        let c = Catalog::scan(dir.path()).unwrap();
+        assert_eq!(c.entries.len(), 2);
+        let mug = c
+            .entries
+            .iter()
+            .find(|e| e.rel_path == "ycb/a/mug.obj")
+            .unwrap();
+        assert_eq!(mug.source, "ycb");
+        assert_eq!(mug.object_id, object_id("ycb/a/mug.obj"));
+        assert!(c
+            .entries
+            .windows(2)
+            .all(|w| w[0].object_id <= w[1].object_id));
+        // Same content elsewhere: same digest and ids.
+        let other = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(other.path().join("ycb/a")).unwrap();
+        std::fs::write(other.path().join("ycb/a/mug.obj"), "v 0 0 0").unwrap();
+        std::fs::write(other.path().join("top.STL"), "x").unwrap();
+        assert_eq!(Catalog::scan(other.path()).unwrap().digest(), c.digest());
+    }
+
+    #[test]
+    fn list_file_errors_name_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let list = dir.path().join("list.txt");
+        std::fs::write(&list, "# meshes\na/b.obj\n\nc.ply\n").unwrap();
+        let c = Catalog::from_list(&list).unwrap();
+        assert_eq!(c.entries.len(), 2);
+        std::fs::write(&list, "a/b.obj\nreadme.md\n").unwrap();
+        let e = Catalog::from_list(&list).unwrap_err().to_string();
+        assert!(e.contains("line 2"), "{e}");
+        assert!(Catalog::scan(&dir.path().join("missing")).is_err());
+    }
+}

@@ -1,0 +1,137 @@
+//! Durable job state in redb: every change is one committed transaction before it is answered.
+
+use crate::error::CoordinatorError;
+use redb::{Database, ReadableDatabase, ReadableTable, TableDefinition};
+use serde::{de::DeserializeOwned, Serialize};
+use std::path::Path;
+
+const META: TableDefinition<&str, &[u8]> = TableDefinition::new("meta");
+const SHARDS: TableDefinition<u32, &[u8]> = TableDefinition::new("shards");
+const WORKERS: TableDefinition<&str, &[u8]> = TableDefinition::new("workers");
+
+pub struct Store {
+    db: Database,
+    path: String,
+}
+
+/// One batch of writes, committed atomically by [`Store::commit`].
+#[derive(Default)]
+pub struct Batch {
+    meta: Vec<(String, Vec<u8>)>,
+    shards: Vec<(u32, Vec<u8>)>,
+    workers: Vec<(String, Vec<u8>)>,
+}
+
+impl Batch {
+    pub fn meta<T: Serialize>(&mut self, key: &str, v: &T) -> &mut Self {
+        self.meta
+            .push((key.to_string(), serde_json::to_vec(v).unwrap_or_default()));
+        self
+    }
+    pub fn shard<T: Serialize>(&mut self, k: u32, v: &T) -> &mut Self {
+        self.shards
+            .push((k, serde_json::to_vec(v).unwrap_or_default()));
+        self
+    }
+    pub fn worker<T: Serialize>(&mut self, id: &str, v: &T) -> &mut Self {
+        self.workers
+            .push((id.to_string(), serde_json::to_vec(v).unwrap_or_default()));
+        self
+    }
+}
+
+impl Store {
+    pub fn open(path: &Path) -> Result<Store, CoordinatorError> {
+        let p = path.display().to_string();
+        if let Some(parent) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|source| CoordinatorError::Io {
+                path: parent.display().to_string(),
+                source,
+            })?;
+        }
+        let db = Database::create(path).map_err(|e| CoordinatorError::store(&p, e))?;
+        // Create the tables so reads of a fresh store find them.
+        let tx = db
+            .begin_write()
+            .map_err(|e| CoordinatorError::store(&p, e))?;
+        {
+            tx.open_table(META)
+                .map_err(|e| CoordinatorError::store(&p, e))?;
+            tx.open_table(SHARDS)
+                .map_err(|e| CoordinatorError::store(&p, e))?;
+            tx.open_table(WORKERS)
+                .map_err(|e| CoordinatorError::store(&p, e))?;
+        }
+        tx.commit().map_err(|e| CoordinatorError::store(&p, e))?;
+        Ok(Store { db, path: p })
+    }
+
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    fn err(&self, e: impl std::fmt::Display) -> CoordinatorError {
+        CoordinatorError::store(&self.path, e)
+    }
+
+    pub fn commit(&self, batch: Batch) -> Result<(), CoordinatorError> {
+        let tx = self.db.begin_write().map_err(|e| self.err(e))?;
+        {
+            let mut meta = tx.open_table(META).map_err(|e| self.err(e))?;
+            for (k, v) in &batch.meta {
+                meta.insert(k.as_str(), v.as_slice())
+                    .map_err(|e| self.err(e))?;
+            }
+            let mut shards = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
+            for (k, v) in &batch.shards {
+                shards.insert(*k, v.as_slice()).map_err(|e| self.err(e))?;
+            }
+            let mut workers = tx.open_table(WORKERS).map_err(|e| self.err(e))?;
+            for (k, v) in &batch.workers {
+                workers
+                    .insert(k.as_str(), v.as_slice())
+                    .map_err(|e| self.err(e))?;
+            }
+        }
+        tx.commit().map_err(|e| self.err(e))
+    }
+
+    pub fn get_meta<T: DeserializeOwned>(&self, key: &str) -> Result<Option<T>, CoordinatorError> {
+        let tx = self.db.begin_read().map_err(|e| self.err(e))?;
+        let t = tx.open_table(META).map_err(|e| self.err(e))?;
+        let value = t.get(key).map_err(|e| self.err(e))?;
+        let out = match value {
+            Some(v) => serde_json::from_slice(v.value())
+                .map(Some)
+                .map_err(|e| self.err(format!("corrupt `{key}` record: {e}"))),
+            None => Ok(None),
+        };
+        out
+    }
+
+    pub fn all_shards<T: DeserializeOwned>(&self) -> Result<Vec<(u32, T)>, CoordinatorError> {
+        let tx = self.db.begin_read().map_err(|e| self.err(e))?;
+        let t = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
+        let mut out = Vec::new();
+        for row in t.iter().map_err(|e| self.err(e))? {
+            let (k, v) = row.map_err(|e| self.err(e))?;
+            let rec = serde_json::from_slice(v.value())
+                .map_err(|e| self.err(format!("corrupt shard {} record: {e}", k.value())))?;
+            out.push((k.value(), rec));
+        }
+        Ok(out)
+    }
+
+    pub fn all_workers<T: DeserializeOwned>(&self) -> Result<Vec<(String, T)>, CoordinatorError> {
+        let tx = self.db.begin_read().map_err(|e| self.err(e))?;
+        let t = tx.open_table(WORKERS).map_err(|e| self.err(e))?;
+        let mut out = Vec::new();
+        for row in t.iter().map_err(|e| self.err(e))? {
+            let (k, v) = row.map_err(|e| self.err(e))?;
+            let rec = serde_json::from_slice(v.value())
+                .map_err(|e| self.err(format!("corrupt worker record: {e}")))?;
+            out.push((k.value().to_string(), rec));
+        }
+        Ok(out)
+    }
+}
