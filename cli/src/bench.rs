@@ -86,6 +86,7 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
         total.cluster += t.cluster;
         total.tilt += t.tilt;
         total.support += t.support;
+        total.views += t.views;
         match r {
             Ok(s) => {
                 ok += 1;
@@ -94,7 +95,8 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
             Err(e) => eprintln!("failed: {e}"),
         }
     }
-    let busy = total.prepare + total.drops + total.cluster + total.tilt + total.support;
+    let busy =
+        total.prepare + total.drops + total.cluster + total.tilt + total.support + total.views;
     let core_secs = wall.as_secs_f64() * a.threads as f64;
     println!(
         "objects            {} labelled, {} failed",
@@ -130,5 +132,6 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
     row("cluster", total.cluster);
     row("tilt", total.tilt);
     row("support", total.support);
+    row("views", total.views);
     Ok(ExitCode::SUCCESS)
 }

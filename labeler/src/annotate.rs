@@ -7,7 +7,8 @@ use crate::mesh::{Mesh, MeshError};
 use crate::params::{Params, ParamsError};
 use crate::physics::orientations::{dedupe_by_down, down_in_object, sample};
 use crate::physics::{run_trials, RigidModel, SimSettings, TrialResult};
-use crate::support::{sample_surface, support_mask, SurfaceSample};
+use crate::support::{sample_surface, support_mask};
+use crate::views::{SupportLabels, SupportPlane, ViewScene};
 use glam::{DQuat, DVec3};
 use serde::Serialize;
 use sha2::{Digest, Sha256};
@@ -93,11 +94,20 @@ pub struct MassReport {
 }
 
 /// The labelled surface cloud (not part of the JSON summary).
+///
+/// Like the partial views it lives in the *normalised object frame*: the input's axes, origin at
+/// the input's bounding-box centre, metres at the normalised size. An input-frame point is
+/// `p / scale + bbox_center`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LabelledSurface {
-    /// Points in the input frame and units.
-    pub points: Vec<[f64; 3]>,
-    pub normals: Vec<[f64; 3]>,
+    pub points: Vec<[f32; 3]>,
+    pub normals: Vec<[f32; 3]>,
+    /// Per point: in the support region of a stable plane.
+    pub stable: Vec<bool>,
+    /// Per point: index (into `planes`) of the first stable plane whose region holds it, or −1.
+    pub instance: Vec<i32>,
+    /// Per point: bit k set when plane k's support region holds it.
+    pub plane_mask: Vec<u64>,
     /// For each plane (same order as `planes`), the indices of its support points.
     pub support: Vec<Vec<u32>>,
 }
@@ -112,6 +122,8 @@ pub struct Annotation {
     /// Factor from input units to metres at the normalised size.
     pub scale: f64,
     pub mass_source: MassSource,
+    /// Centre of the input's bounding box, input units: the origin of the normalised frame.
+    pub bbox_center: [f64; 3],
     /// Centre of mass in input units and frame.
     pub center_of_mass: [f64; 3],
     pub mass: MassReport,
@@ -119,10 +131,14 @@ pub struct Annotation {
     pub hull_facets: usize,
     pub drops: DropStats,
     pub planes: Vec<Plane>,
+    /// Partial views rendered (`params.views.views`).
+    pub views_rendered: usize,
     pub params_sha256: String,
     pub params: Params,
     #[serde(skip)]
     pub surface: LabelledSurface,
+    #[serde(skip)]
+    pub views: Vec<crate::views::PartialView>,
 }
 
 /// Wall time per stage, for benchmarks. Never part of an annotation: it would break determinism.
@@ -133,6 +149,7 @@ pub struct StageTimes {
     pub cluster: Duration,
     pub tilt: Duration,
     pub support: Duration,
+    pub views: Duration,
 }
 
 /// Labels mesh bytes; `name` is the path reported in the annotation and in errors.
@@ -276,18 +293,45 @@ pub fn label_mesh(
     let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
     times.tilt += t3.elapsed();
 
-    // Support labels on the input-frame surface.
+    // Support labels on the surface, in the normalised frame.
     let t4 = Instant::now();
     let sample = sample_surface(&norm, params.surface_points, params.seed);
+    let labels = SupportLabels {
+        planes: cands
+            .iter()
+            .zip(&verdicts)
+            .map(|(c, v)| {
+                SupportPlane::from_extent(
+                    c.normal,
+                    hull.min_along(c.normal),
+                    hull.support(c.normal),
+                    params.support_fraction,
+                    v.stable,
+                )
+            })
+            .collect(),
+    };
     let mut surface = LabelledSurface {
         points: sample
             .points
             .iter()
-            .map(|p| arr(*p / scale + centre))
+            .map(|p| p.as_vec3().to_array())
             .collect(),
-        normals: sample.normals.iter().map(|n| arr(*n)).collect(),
+        normals: sample
+            .normals
+            .iter()
+            .map(|n| n.as_vec3().to_array())
+            .collect(),
+        stable: Vec::with_capacity(sample.points.len()),
+        instance: Vec::with_capacity(sample.points.len()),
+        plane_mask: sample.points.iter().map(|p| labels.mask(*p)).collect(),
         support: Vec::with_capacity(cands.len()),
     };
+    for p in &sample.points {
+        let (st, inst) = labels.label(*p);
+        surface.stable.push(st);
+        surface.instance.push(inst);
+    }
     let mut planes = Vec::with_capacity(cands.len());
     for (c, v) in cands.iter().zip(verdicts) {
         let mask = support_mask(
@@ -310,8 +354,17 @@ pub fn label_mesh(
         });
         surface.support.push(mask);
     }
-    let _: &SurfaceSample = &sample;
     times.support += t4.elapsed();
+
+    let t5 = Instant::now();
+    let views = if params.views.views > 0 {
+        ViewScene::new(&norm, labels)
+            .map_err(|e| geometry(e.to_string()))?
+            .render_views(&params.views, params.seed)
+    } else {
+        Vec::new()
+    };
+    times.views += t5.elapsed();
 
     let c = props.inertia;
     Ok(Annotation {
@@ -322,6 +375,7 @@ pub fn label_mesh(
         parts: mesh.parts.len(),
         scale,
         mass_source: props.source,
+        bbox_center: arr(centre),
         center_of_mass: arr(com / scale + centre),
         mass: MassReport {
             mass_kg: props.mass,
@@ -345,9 +399,11 @@ pub fn label_mesh(
             mean_steps,
         },
         planes,
+        views_rendered: views.len(),
         params_sha256: params.hash_hex(),
         params: params.clone(),
         surface,
+        views,
     })
 }
 

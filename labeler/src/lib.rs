@@ -8,6 +8,7 @@ pub mod params;
 pub mod physics;
 pub mod support;
 pub mod synth;
+pub mod views;
 
 pub use annotate::{label_bytes, label_file, label_mesh, Annotation, LabelError, StageTimes};
 pub use mesh::{Mesh, MeshError};

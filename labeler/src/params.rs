@@ -88,7 +88,10 @@ pub struct Params {
     /// object's extent from the table (paper: bottom 5 %).
     pub support_fraction: f64,
 
-    /// Seed for every random choice (sphere yaws, surface samples).
+    /// Partial (single-view) point clouds rendered per object for the dataset.
+    pub views: crate::views::ViewParams,
+
+    /// Seed for every random choice (sphere yaws, surface samples, camera poses).
     pub seed: u64,
 }
 
@@ -121,6 +124,7 @@ impl Default for Params {
             tilt_max_slide: 0.025,
             surface_points: 10_000,
             support_fraction: 0.05,
+            views: crate::views::ViewParams::default(),
             seed: 0,
         }
     }
@@ -257,6 +261,12 @@ impl Params {
             "support_fraction",
             "must be in (0, 1)",
         )?;
+        self.views
+            .validate()
+            .map_err(|reason| ParamsError::Invalid {
+                name: "views",
+                reason,
+            })?;
         Ok(())
     }
 

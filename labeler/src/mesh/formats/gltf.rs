@@ -404,7 +404,7 @@ impl Builder<'_, '_> {
             };
             match mode {
                 Mode::Triangles => {
-                    if indices.len() % 3 != 0 {
+                    if !indices.len().is_multiple_of(3) {
                         return Err(self.ctx.parse(format!(
                             "{what}: {} triangle indices is not a multiple of 3",
                             indices.len()
