@@ -1,0 +1,3 @@
+//! uop-worker: the lease loop, heartbeats, labelling a shard and committing it.
+
+pub mod output;

@@ -1,0 +1,87 @@
+//! Shards published to a real local S3 server (moto, from PyPI; `.ci/run` installs it).
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use uop_worker::output::Output;
+
+struct Moto(Child, u16);
+
+impl Drop for Moto {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn http(port: u16, req: &str) -> Option<String> {
+    let mut s = TcpStream::connect(("127.0.0.1", port)).ok()?;
+    s.write_all(req.as_bytes()).ok()?;
+    let mut out = String::new();
+    s.read_to_string(&mut out).ok()?;
+    Some(out)
+}
+
+/// Starts moto on a free loopback port, or says why the test is skipped.
+fn moto() -> Option<Moto> {
+    let port = free_port();
+    let child = Command::new("moto_server")
+        .args(["-H", "127.0.0.1", "-p", &port.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn();
+    let Ok(child) = child else {
+        assert!(
+            std::env::var("UOP_REQUIRE_S3").is_err(),
+            "moto_server is required (UOP_REQUIRE_S3 is set) but cannot be started"
+        );
+        eprintln!("skipping: moto_server not installed (pip install 'moto[server]')");
+        return None;
+    };
+    let moto = Moto(child, port);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        if http(port, "GET / HTTP/1.0\r\n\r\n").is_some() {
+            return Some(moto);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("moto_server did not start on port {port}");
+}
+
+#[tokio::test]
+async fn publish_and_read_back_through_s3() {
+    let Some(m) = moto() else { return };
+    let req = format!(
+        "PUT /shards HTTP/1.0\r\nHost: 127.0.0.1:{}\r\nContent-Length: 0\r\n\r\n",
+        m.1
+    );
+    let r = http(m.1, &req).unwrap();
+    assert!(
+        r.starts_with("HTTP/1.0 200") || r.starts_with("HTTP/1.1 200"),
+        "{r}"
+    );
+    // The S3 client reads its endpoint and credentials from the environment, as in production.
+    std::env::set_var("AWS_ENDPOINT_URL", format!("http://127.0.0.1:{}", m.1));
+    std::env::set_var("AWS_ALLOW_HTTP", "true");
+    std::env::set_var("AWS_ACCESS_KEY_ID", "test");
+    std::env::set_var("AWS_SECRET_ACCESS_KEY", "test");
+    std::env::set_var("AWS_REGION", "us-east-1");
+    let out = Output::parse("s3://shards/run-1").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let local = dir.path().join("x");
+    std::fs::write(&local, b"mcap bytes").unwrap();
+    let loc = out.publish(&local, "shard-00003.mcap").await.unwrap();
+    assert_eq!(loc, "s3://shards/run-1/shard-00003.mcap");
+    assert_eq!(out.read("shard-00003.mcap").await.unwrap(), b"mcap bytes");
+    assert!(out.read("shard-00004.mcap").await.is_err());
+}
