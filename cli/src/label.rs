@@ -18,8 +18,9 @@ pub struct LabelArgs {
     /// Print the annotation as JSON (one document for one mesh, JSON lines for several).
     #[arg(long)]
     pub json: bool,
-    /// Write JSON lines to this file instead of stdout (shows a progress bar).
-    #[arg(long, value_name = "FILE.jsonl")]
+    /// Write to this file instead of stdout, with a progress bar: JSON lines, or with a
+    /// `.mcap` name a dataset shard (annotations, labelled surface clouds and partial views).
+    #[arg(long, value_name = "FILE.jsonl|FILE.mcap")]
     pub out: Option<PathBuf>,
     /// Worker threads [default: all cores].
     #[arg(long)]
@@ -106,6 +107,13 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
     let meshes = collect_meshes(&a.inputs)?;
     anyhow::ensure!(!meshes.is_empty(), "no mesh files found in the given paths");
 
+    if let Some(out) = a
+        .out
+        .as_ref()
+        .filter(|o| o.extension().is_some_and(|e| e == "mcap"))
+    {
+        return write_mcap(&meshes, &a.inputs, out, &params, a.threads);
+    }
     if meshes.len() == 1 && a.out.is_none() {
         let ann = label_file(&meshes[0], &params)?;
         if a.json {
@@ -173,6 +181,111 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
         ExitCode::SUCCESS
     } else {
         eprintln!("{} meshes failed (reasons above)", failed.len());
+        ExitCode::FAILURE
+    })
+}
+
+/// Object id and source of a mesh named on the command line: its path relative to the input
+/// directory it was found in (or its file name), as the farm's catalog would name it.
+fn catalog_name(mesh: &Path, inputs: &[PathBuf]) -> (String, String) {
+    for i in inputs.iter().filter(|i| i.is_dir()) {
+        if let Ok(rel) = mesh.strip_prefix(i) {
+            let rel = rel
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join("/");
+            let source = match rel.split_once('/') {
+                Some((first, _)) => first.to_string(),
+                None => i
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| "meshes".into()),
+            };
+            return (rel, source);
+        }
+    }
+    let name = mesh
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    (name, "cli".into())
+}
+
+fn write_mcap(
+    meshes: &[PathBuf],
+    inputs: &[PathBuf],
+    out: &Path,
+    params: &uop_labeler::Params,
+    threads: Option<usize>,
+) -> Result<ExitCode> {
+    let pool = thread_pool(threads)?;
+    let dir = out
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let file = out
+        .file_name()
+        .and_then(|f| f.to_str())
+        .context("the output needs a file name")?;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let meta = uop_dataset::ShardMeta {
+        shard_index: 0,
+        generator_version: uop_labeler::record::GENERATOR_VERSION.to_string(),
+        params_json: serde_json::to_string(params)?,
+        params_sha256: params.hash_hex(),
+        seed: params.seed,
+    };
+    let mut writer = uop_dataset::ShardWriter::create(dir, file, meta)?;
+    let bar = ProgressBar::new(meshes.len() as u64);
+    let mut failed = 0;
+    for chunk in meshes.chunks(16) {
+        let recs: Vec<Result<uop_dataset::ObjectRecord, String>> = pool.install(|| {
+            chunk
+                .par_iter()
+                .map(|m| {
+                    let (rel, source) = catalog_name(m, inputs);
+                    let r = label_file(m, params)
+                        .map(|mut ann| {
+                            ann.mesh = rel.clone();
+                            let id = uop_coordinator::catalog::object_id(&rel);
+                            let r = uop_labeler::record::to_records(&ann, &id, &source);
+                            uop_dataset::ObjectRecord {
+                                annotation: r.annotation,
+                                surface: r.surface,
+                                views: r.views,
+                            }
+                        })
+                        .map_err(|e| e.to_string());
+                    bar.inc(1);
+                    r
+                })
+                .collect()
+        });
+        for r in recs {
+            match r {
+                Ok(rec) => writer.write(&rec)?,
+                Err(e) => {
+                    failed += 1;
+                    bar.suspend(|| eprintln!("failed: {e}"));
+                }
+            }
+        }
+    }
+    let info = writer.finish()?;
+    bar.finish_and_clear();
+    eprintln!(
+        "wrote {} objects ({} views) to {} ({} bytes, sha256 {})",
+        info.objects,
+        info.views,
+        info.path.display(),
+        info.bytes,
+        info.sha256
+    );
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        eprintln!("{failed} meshes failed (reasons above)");
         ExitCode::FAILURE
     })
 }

@@ -1,6 +1,7 @@
 //! `uop`: the uop-farm command line.
 
 mod bench;
+mod dataset;
 mod label;
 mod params_args;
 mod synth;
@@ -29,6 +30,9 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Label meshes: drop trials, stable planes, tilt verification, support points.
     Label(label::LabelArgs),
+    /// Inspect, verify, print and export MCAP dataset shards.
+    #[command(subcommand)]
+    Dataset(dataset::DatasetCommand),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -46,6 +50,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Label(a) => label::run(a),
+        Command::Dataset(d) => dataset::run(d),
         Command::Bench(b) => bench::run(b),
     };
     match result {

@@ -245,3 +245,60 @@ fn help_explains_the_commands() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("--params") && text.contains("--json") && text.contains("--tilt-deg"));
 }
+
+#[test]
+fn label_into_an_mcap_shard_that_verifies_and_decodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = dir.path().join("m");
+    assert!(
+        uop(&["synth", "--out", meshes.to_str().unwrap(), "--count", "3"])
+            .status
+            .success()
+    );
+    let shard = dir.path().join("one.mcap");
+    let out = uop(&[
+        "label",
+        meshes.to_str().unwrap(),
+        "--out",
+        shard.to_str().unwrap(),
+        "--surface-points",
+        "1000",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = uop(&["dataset", "verify", shard.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stdout));
+    let cat = uop(&[
+        "dataset",
+        "cat",
+        shard.to_str().unwrap(),
+        "--topic",
+        "annotation",
+    ]);
+    assert!(cat.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&cat.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 3);
+    for l in &lines {
+        assert_eq!(l["source"], "m");
+        assert!(l["source_path"].as_str().unwrap().ends_with(".obj"));
+        assert_eq!(l["num_views"], 8);
+    }
+    // A cut shard fails verification, naming it.
+    let bytes = std::fs::read(&shard).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let v = uop(&["dataset", "verify", cut.to_str().unwrap()]);
+    assert!(!v.status.success());
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&v.stdout),
+        String::from_utf8_lossy(&v.stderr)
+    );
+    assert!(text.contains("cut.mcap"), "{text}");
+}

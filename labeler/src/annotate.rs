@@ -124,6 +124,8 @@ pub struct Annotation {
     pub mass_source: MassSource,
     /// Centre of the input's bounding box, input units: the origin of the normalised frame.
     pub bbox_center: [f64; 3],
+    /// Sides of the input's bounding box, input units.
+    pub bbox_size: [f64; 3],
     /// Centre of mass in input units and frame.
     pub center_of_mass: [f64; 3],
     pub mass: MassReport,
@@ -376,6 +378,7 @@ pub fn label_mesh(
         scale,
         mass_source: props.source,
         bbox_center: arr(centre),
+        bbox_size: arr(DVec3::from_array(hi) - DVec3::from_array(lo)),
         center_of_mass: arr(com / scale + centre),
         mass: MassReport {
             mass_kg: props.mass,

@@ -6,6 +6,7 @@ pub mod mass;
 pub mod mesh;
 pub mod params;
 pub mod physics;
+pub mod record;
 pub mod support;
 pub mod synth;
 pub mod views;

@@ -1,0 +1,179 @@
+//! `manifest.json`: the list of a dataset directory's shards with their checksums and counts.
+
+use crate::reader::{shard_paths, ShardReader};
+use crate::writer::{sha256_file, write_atomic, ShardInfo};
+use crate::{DatasetError, Result, MANIFEST_FILE};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Value of [`Manifest::format`].
+pub const MANIFEST_FORMAT: &str = "uop-sim-manifest/1";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardEntry {
+    /// File name, relative to the manifest's directory.
+    pub file: String,
+    pub sha256: String,
+    pub bytes: u64,
+    pub objects: u64,
+    pub views: u64,
+    pub object_ids: Vec<String>,
+    pub shard_index: u64,
+    pub params_sha256: String,
+    pub generator_version: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    /// The generator version every shard shares; `None` when shards disagree (see each entry).
+    pub generator_version: Option<String>,
+    /// The parameter hash every shard shares; `None` when shards disagree.
+    pub params_sha256: Option<String>,
+    pub shards: Vec<ShardEntry>,
+    pub total_shards: u64,
+    pub total_objects: u64,
+    pub total_views: u64,
+    pub total_bytes: u64,
+}
+
+fn common<'a>(mut values: impl Iterator<Item = &'a str>) -> Option<String> {
+    let first = values.next()?;
+    values.all(|v| v == first).then(|| first.to_string())
+}
+
+impl Manifest {
+    /// A manifest over the given entries, sorted by file name so the JSON does not depend on
+    /// the order shards finished in.
+    pub fn from_entries(mut shards: Vec<ShardEntry>) -> Self {
+        shards.sort_by(|a, b| a.file.cmp(&b.file));
+        Manifest {
+            format: MANIFEST_FORMAT.into(),
+            generator_version: common(shards.iter().map(|s| s.generator_version.as_str())),
+            params_sha256: common(shards.iter().map(|s| s.params_sha256.as_str())),
+            total_shards: shards.len() as u64,
+            total_objects: shards.iter().map(|s| s.objects).sum(),
+            total_views: shards.iter().map(|s| s.views).sum(),
+            total_bytes: shards.iter().map(|s| s.bytes).sum(),
+            shards,
+        }
+    }
+
+    /// A manifest from what [`ShardWriter::finish`](crate::ShardWriter::finish) returned.
+    pub fn from_shards(infos: &[ShardInfo]) -> Self {
+        Self::from_entries(infos.iter().map(ShardEntry::from).collect())
+    }
+
+    /// Builds the manifest from the shards present in `dir`, checksumming each. A shard that is
+    /// truncated, damaged or lacks its metadata record is an error naming it: the manifest only
+    /// ever lists whole shards.
+    pub fn scan(dir: &Path) -> Result<Self> {
+        let paths = shard_paths(dir)?;
+        let entries: Vec<Result<ShardEntry>> = paths.par_iter().map(|p| scan_one(p)).collect();
+        Ok(Self::from_entries(
+            entries.into_iter().collect::<Result<Vec<_>>>()?,
+        ))
+    }
+
+    /// Reads `path`, or `path/manifest.json` when `path` is a directory.
+    pub fn load(path: &Path) -> Result<Self> {
+        let file = if path.is_dir() {
+            path.join(MANIFEST_FILE)
+        } else {
+            path.to_path_buf()
+        };
+        let text = std::fs::read(&file).map_err(|e| DatasetError::io(&file, e))?;
+        let m: Manifest = serde_json::from_slice(&text).map_err(|source| DatasetError::Json {
+            path: file.clone(),
+            source,
+        })?;
+        if m.format != MANIFEST_FORMAT {
+            return Err(DatasetError::Manifest {
+                path: file,
+                reason: format!("unknown manifest format {:?}", m.format),
+            });
+        }
+        Ok(m)
+    }
+
+    /// The JSON text written by [`write`](Self::write).
+    pub fn to_json(&self) -> String {
+        // A struct of strings and integers always serialises.
+        let mut s = serde_json::to_string_pretty(self).unwrap_or_default();
+        s.push('\n');
+        s
+    }
+
+    /// Writes `dir/manifest.json` atomically; returns its path.
+    pub fn write(&self, dir: &Path) -> Result<PathBuf> {
+        let path = dir.join(MANIFEST_FILE);
+        write_atomic(&path, self.to_json().as_bytes())?;
+        Ok(path)
+    }
+
+    /// Object id → shard file name. Duplicates across shards keep the first.
+    pub fn object_locations(&self) -> BTreeMap<&str, &str> {
+        let mut m = BTreeMap::new();
+        for s in &self.shards {
+            for id in &s.object_ids {
+                m.entry(id.as_str()).or_insert(s.file.as_str());
+            }
+        }
+        m
+    }
+}
+
+impl From<&ShardInfo> for ShardEntry {
+    fn from(i: &ShardInfo) -> Self {
+        ShardEntry {
+            file: i
+                .path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            sha256: i.sha256.clone(),
+            bytes: i.bytes,
+            objects: i.objects,
+            views: i.views,
+            object_ids: i.object_ids.clone(),
+            shard_index: i.shard_index,
+            params_sha256: i.params_sha256.clone(),
+            generator_version: i.generator_version.clone(),
+        }
+    }
+}
+
+fn scan_one(path: &Path) -> Result<ShardEntry> {
+    let reader = ShardReader::open(path)?;
+    let unusable = |reason: String| DatasetError::Manifest {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if let Some(why) = reader.summary_problem() {
+        return Err(unusable(format!(
+            "not a whole shard ({why}); run `uop dataset verify`"
+        )));
+    }
+    let meta = match (reader.metadata(), reader.metadata_problem()) {
+        (Some(m), _) => m.clone(),
+        (None, Some(p)) => return Err(unusable(format!("shard metadata unreadable: {p}"))),
+        (None, None) => return Err(unusable("shard has no uop.shard metadata record".into())),
+    };
+    let (sha256, bytes) = sha256_file(path)?;
+    Ok(ShardEntry {
+        file: path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        sha256,
+        bytes,
+        objects: meta.objects,
+        views: meta.views,
+        object_ids: meta.object_ids,
+        shard_index: meta.shard_index,
+        params_sha256: meta.params_sha256,
+        generator_version: meta.generator_version,
+    })
+}

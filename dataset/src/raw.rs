@@ -1,0 +1,415 @@
+//! A small, strict MCAP record parser for reading shards.
+//!
+//! Writing goes through the `mcap` crate; reading does not, because a damaged shard must give
+//! back every intact chunk and a typed error, never a panic, and the read path must be cheap
+//! enough for 100K annotations per second per core. Every length in the file is untrusted here:
+//! all slicing is checked, and chunk sizes are capped before anything is allocated.
+
+use std::collections::BTreeMap;
+
+pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+pub(crate) mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const ATTACHMENT: u8 = 0x09;
+    pub const ATTACHMENT_INDEX: u8 = 0x0A;
+    pub const STATISTICS: u8 = 0x0B;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// Opcode, record length, then the footer's three fields, then the end magic.
+pub(crate) const FOOTER_TAIL: usize = 1 + 8 + 8 + 8 + 4 + 8;
+
+/// No single chunk of a shard comes near this; a larger declared size is damage, refused before
+/// any allocation.
+pub(crate) const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// Little-endian cursor whose reads fail instead of panicking.
+pub(crate) struct Cur<'a> {
+    b: &'a [u8],
+    p: usize,
+}
+
+impl<'a> Cur<'a> {
+    pub fn new(b: &'a [u8]) -> Self {
+        Cur { b, p: 0 }
+    }
+    pub fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        let end = self.p.checked_add(n)?;
+        let s = self.b.get(self.p..end)?;
+        self.p = end;
+        Some(s)
+    }
+    pub fn rest(&mut self) -> &'a [u8] {
+        let s = self.b.get(self.p..).unwrap_or(&[]);
+        self.p = self.b.len();
+        s
+    }
+    pub fn u16(&mut self) -> Option<u16> {
+        self.take(2)?.try_into().ok().map(u16::from_le_bytes)
+    }
+    pub fn u32(&mut self) -> Option<u32> {
+        self.take(4)?.try_into().ok().map(u32::from_le_bytes)
+    }
+    pub fn u64(&mut self) -> Option<u64> {
+        self.take(8)?.try_into().ok().map(u64::from_le_bytes)
+    }
+    pub fn bytes32(&mut self) -> Option<&'a [u8]> {
+        let n = self.u32()? as usize;
+        self.take(n)
+    }
+    pub fn bytes64(&mut self) -> Option<&'a [u8]> {
+        let n = usize::try_from(self.u64()?).ok()?;
+        self.take(n)
+    }
+    pub fn string(&mut self) -> Option<&'a str> {
+        std::str::from_utf8(self.bytes32()?).ok()
+    }
+    pub fn done(&self) -> bool {
+        self.p == self.b.len()
+    }
+}
+
+/// One record: its opcode, body and where it sits.
+#[derive(Clone, Copy)]
+pub(crate) struct RecordRef<'a> {
+    pub op: u8,
+    pub body: &'a [u8],
+    pub start: usize,
+    pub end: usize,
+}
+
+/// Why a record could not be read at some position.
+pub(crate) enum Framing {
+    /// The bytes end before the record does.
+    Short,
+}
+
+/// The record starting at `pos` of `bytes`.
+pub(crate) fn record_at(bytes: &[u8], pos: usize) -> Result<RecordRef<'_>, Framing> {
+    let mut c = Cur::new(bytes.get(pos..).ok_or(Framing::Short)?);
+    let op = c.take(1).ok_or(Framing::Short)?[0];
+    let len = c.u64().ok_or(Framing::Short)?;
+    let len = usize::try_from(len).map_err(|_| Framing::Short)?;
+    let body = c.take(len).ok_or(Framing::Short)?;
+    Ok(RecordRef {
+        op,
+        body,
+        start: pos,
+        end: pos + 9 + len,
+    })
+}
+
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Footer {
+    pub summary_start: u64,
+    pub summary_crc: u32,
+}
+
+/// Parses the last [`FOOTER_TAIL`] bytes of a file.
+pub(crate) fn parse_footer(tail: &[u8]) -> Result<Footer, String> {
+    if tail.len() != FOOTER_TAIL {
+        return Err("file too short for a footer".into());
+    }
+    if &tail[FOOTER_TAIL - 8..] != MAGIC {
+        return Err("no end magic".into());
+    }
+    let mut c = Cur::new(tail);
+    let opcode = c.take(1).map(|b| b[0]);
+    let len = c.u64();
+    if opcode != Some(op::FOOTER) || len != Some(20) {
+        return Err("malformed footer record".into());
+    }
+    let summary_start = c.u64().ok_or("malformed footer record")?;
+    let _summary_offset_start = c.u64().ok_or("malformed footer record")?;
+    let summary_crc = c.u32().ok_or("malformed footer record")?;
+    Ok(Footer {
+        summary_start,
+        summary_crc,
+    })
+}
+
+pub(crate) struct ChunkHeader<'a> {
+    pub uncompressed_size: u64,
+    pub uncompressed_crc: u32,
+    pub compression: &'a str,
+    pub data: &'a [u8],
+}
+
+pub(crate) fn parse_chunk(body: &[u8]) -> Result<ChunkHeader<'_>, String> {
+    let bad = || "malformed chunk record".to_string();
+    let mut c = Cur::new(body);
+    let _message_start_time = c.u64().ok_or_else(bad)?;
+    let _message_end_time = c.u64().ok_or_else(bad)?;
+    let uncompressed_size = c.u64().ok_or_else(bad)?;
+    let uncompressed_crc = c.u32().ok_or_else(bad)?;
+    let compression = c.string().ok_or_else(bad)?;
+    let data = c.bytes64().ok_or_else(bad)?;
+    Ok(ChunkHeader {
+        uncompressed_size,
+        uncompressed_crc,
+        compression,
+        data,
+    })
+}
+
+/// Decompresses chunks, reusing one zstd context and one buffer across calls: creating a
+/// context per chunk would cost more than decoding a small annotation chunk.
+pub(crate) struct ChunkDecoder {
+    dctx: Option<zstd::bulk::Decompressor<'static>>,
+    buf: Vec<u8>,
+}
+
+impl ChunkDecoder {
+    pub fn new() -> Self {
+        ChunkDecoder {
+            dctx: None,
+            buf: Vec::new(),
+        }
+    }
+
+    /// The uncompressed records of a chunk record body, CRC-checked.
+    pub fn decode<'s>(&'s mut self, chunk_body: &'s [u8]) -> Result<&'s [u8], String> {
+        let h = parse_chunk(chunk_body)?;
+        if h.uncompressed_size > MAX_CHUNK_BYTES {
+            return Err(format!(
+                "chunk claims {} uncompressed bytes",
+                h.uncompressed_size
+            ));
+        }
+        let size = h.uncompressed_size as usize;
+        let out: &[u8] = match h.compression {
+            "" => h.data,
+            "zstd" => {
+                if self.dctx.is_none() {
+                    let d = zstd::bulk::Decompressor::new()
+                        .map_err(|e| format!("zstd context: {e}"))?;
+                    self.dctx = Some(d);
+                }
+                let Some(dctx) = self.dctx.as_mut() else {
+                    return Err("zstd context unavailable".into());
+                };
+                self.buf.clear();
+                self.buf.reserve(size);
+                let n = dctx
+                    .decompress_to_buffer(h.data, &mut self.buf)
+                    .map_err(|e| format!("zstd: {e}"))?;
+                if n != size {
+                    return Err(format!(
+                        "chunk decompressed to {n} bytes, header says {size}"
+                    ));
+                }
+                &self.buf
+            }
+            other => return Err(format!("unsupported chunk compression {other:?}")),
+        };
+        if out.len() != size {
+            return Err(format!(
+                "chunk holds {} bytes, header says {size}",
+                out.len()
+            ));
+        }
+        if h.uncompressed_crc != 0 {
+            let crc = crc32fast::hash(out);
+            if crc != h.uncompressed_crc {
+                return Err(format!(
+                    "chunk CRC mismatch (stored {:08x}, computed {crc:08x})",
+                    h.uncompressed_crc
+                ));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// What a chunk (or the data section) holds that the reader needs.
+pub(crate) enum Item<'a> {
+    Message {
+        channel_id: u16,
+        log_time: u64,
+        data: &'a [u8],
+    },
+    Channel(ChannelInfo),
+    Schema {
+        id: u16,
+        name: String,
+        encoding: String,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct ChannelInfo {
+    pub id: u16,
+    pub schema_id: u16,
+    pub topic: String,
+    pub message_encoding: String,
+}
+
+pub(crate) fn parse_message(body: &[u8]) -> Option<Item<'_>> {
+    let mut c = Cur::new(body);
+    let channel_id = c.u16()?;
+    let _sequence = c.u32()?;
+    let log_time = c.u64()?;
+    let _publish_time = c.u64()?;
+    Some(Item::Message {
+        channel_id,
+        log_time,
+        data: c.rest(),
+    })
+}
+
+pub(crate) fn parse_channel(body: &[u8]) -> Option<ChannelInfo> {
+    let mut c = Cur::new(body);
+    let id = c.u16()?;
+    let schema_id = c.u16()?;
+    let topic = c.string()?.to_string();
+    let message_encoding = c.string()?.to_string();
+    let _metadata = c.bytes32()?;
+    c.done().then_some(ChannelInfo {
+        id,
+        schema_id,
+        topic,
+        message_encoding,
+    })
+}
+
+pub(crate) fn parse_schema(body: &[u8]) -> Option<Item<'_>> {
+    let mut c = Cur::new(body);
+    let id = c.u16()?;
+    let name = c.string()?.to_string();
+    let encoding = c.string()?.to_string();
+    let _data = c.bytes32()?;
+    c.done().then_some(Item::Schema { id, name, encoding })
+}
+
+/// Calls `f` for the messages, channels and schemas of an uncompressed chunk.
+pub(crate) fn for_each_in_chunk<'a>(
+    records: &'a [u8],
+    mut f: impl FnMut(Item<'a>),
+) -> Result<(), String> {
+    let mut pos = 0;
+    while pos < records.len() {
+        let r = record_at(records, pos)
+            .map_err(|_| format!("record at chunk offset {pos} overruns the chunk"))?;
+        match r.op {
+            op::MESSAGE => f(parse_message(r.body)
+                .ok_or_else(|| format!("malformed message at chunk offset {pos}"))?),
+            op::CHANNEL => {
+                f(Item::Channel(parse_channel(r.body).ok_or_else(|| {
+                    format!("malformed channel at chunk offset {pos}")
+                })?))
+            }
+            op::SCHEMA => f(parse_schema(r.body)
+                .ok_or_else(|| format!("malformed schema at chunk offset {pos}"))?),
+            other => return Err(format!("unexpected record 0x{other:02x} inside a chunk")),
+        }
+        pos = r.end;
+    }
+    Ok(())
+}
+
+pub(crate) fn parse_string_map(bytes: &[u8]) -> Option<BTreeMap<String, String>> {
+    let mut c = Cur::new(bytes);
+    let mut map = BTreeMap::new();
+    while !c.done() {
+        let k = c.string()?.to_string();
+        let v = c.string()?.to_string();
+        map.insert(k, v);
+    }
+    Some(map)
+}
+
+/// A Metadata record body: its name and key/value map.
+pub(crate) fn parse_metadata(body: &[u8]) -> Option<(String, BTreeMap<String, String>)> {
+    let mut c = Cur::new(body);
+    let name = c.string()?.to_string();
+    let map = parse_string_map(c.bytes32()?)?;
+    c.done().then_some((name, map))
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct ChunkIndex {
+    pub message_start_time: u64,
+    pub message_end_time: u64,
+    pub chunk_start_offset: u64,
+    pub chunk_length: u64,
+    pub channels: Vec<u16>,
+}
+
+pub(crate) fn parse_chunk_index(body: &[u8]) -> Option<ChunkIndex> {
+    let mut c = Cur::new(body);
+    let message_start_time = c.u64()?;
+    let message_end_time = c.u64()?;
+    let chunk_start_offset = c.u64()?;
+    let chunk_length = c.u64()?;
+    let mut offsets = Cur::new(c.bytes32()?);
+    let mut channels = Vec::new();
+    while !offsets.done() {
+        channels.push(offsets.u16()?);
+        offsets.u64()?;
+    }
+    let _message_index_length = c.u64()?;
+    let _compression = c.string()?;
+    let _compressed = c.u64()?;
+    let _uncompressed = c.u64()?;
+    c.done().then_some(ChunkIndex {
+        message_start_time,
+        message_end_time,
+        chunk_start_offset,
+        chunk_length,
+        channels,
+    })
+}
+
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Statistics {
+    pub chunk_count: u32,
+    pub channel_message_counts: BTreeMap<u16, u64>,
+}
+
+pub(crate) fn parse_statistics(body: &[u8]) -> Option<Statistics> {
+    let mut c = Cur::new(body);
+    let _message_count = c.u64()?;
+    let _schema_count = c.u16()?;
+    let _channel_count = c.u32()?;
+    let _attachment_count = c.u32()?;
+    let _metadata_count = c.u32()?;
+    let chunk_count = c.u32()?;
+    let _start = c.u64()?;
+    let _end = c.u64()?;
+    let mut m = Cur::new(c.bytes32()?);
+    let mut channel_message_counts = BTreeMap::new();
+    while !m.done() {
+        let id = m.u16()?;
+        channel_message_counts.insert(id, m.u64()?);
+    }
+    c.done().then_some(Statistics {
+        chunk_count,
+        channel_message_counts,
+    })
+}
+
+pub(crate) fn parse_metadata_index(body: &[u8]) -> Option<(u64, u64, String)> {
+    let mut c = Cur::new(body);
+    let offset = c.u64()?;
+    let length = c.u64()?;
+    let name = c.string()?.to_string();
+    c.done().then_some((offset, length, name))
+}
+
+/// The data-end record body: the data section CRC.
+pub(crate) fn parse_data_end(body: &[u8]) -> Option<u32> {
+    let mut c = Cur::new(body);
+    let crc = c.u32()?;
+    c.done().then_some(crc)
+}

@@ -1,0 +1,51 @@
+//! Compiles `proto/**/*.proto` with protox (pure Rust, so no system `protoc` is needed) and
+//! generates the Rust types with prost-build from the resulting descriptor set.
+//!
+//! The descriptor set is compiled once and handed to the generator, rather than letting the
+//! generator parse the files, so that the bytes embedded in shards and the generated code come
+//! from the same compilation. A later tonic service can swap `prost_build::Config` for
+//! `tonic_prost_build::configure()`, which takes the same `compile_fds` input.
+
+use prost::Message;
+use std::error::Error;
+use std::path::{Path, PathBuf};
+
+fn proto_files(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+    for entry in std::fs::read_dir(dir)? {
+        let path = entry?.path();
+        if path.is_dir() {
+            proto_files(&path, out)?;
+        } else if path.extension().is_some_and(|e| e == "proto") {
+            out.push(path);
+        }
+    }
+    Ok(())
+}
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let manifest_dir = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR")?);
+    let root = manifest_dir.join("proto");
+    let out_dir = PathBuf::from(std::env::var("OUT_DIR")?);
+    println!("cargo:rerun-if-changed=proto");
+
+    let mut files = Vec::new();
+    proto_files(&root, &mut files)?;
+    // Sorted so that the descriptor set's bytes do not depend on directory order.
+    files.sort();
+    for f in &files {
+        println!("cargo:rerun-if-changed={}", f.display());
+    }
+
+    let fds = protox::Compiler::new([&root])?
+        .include_imports(true)
+        .include_source_info(true)
+        .open_files(&files)?
+        .file_descriptor_set();
+    std::fs::write(out_dir.join("file_descriptor_set.bin"), fds.encode_to_vec())?;
+
+    prost_build::Config::new()
+        .enable_type_names()
+        .type_attribute(".uop.dataset.v1", "#[derive(serde::Serialize)]")
+        .compile_fds(fds)?;
+    Ok(())
+}
