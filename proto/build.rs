@@ -3,8 +3,8 @@
 //!
 //! The descriptor set is compiled once and handed to the generator, rather than letting the
 //! generator parse the files, so that the bytes embedded in shards and the generated code come
-//! from the same compilation. A later tonic service can swap `prost_build::Config` for
-//! `tonic_prost_build::configure()`, which takes the same `compile_fds` input.
+//! from the same compilation. tonic-prost-build generates the `uop.farm.v1` service stubs from
+//! the same descriptor set.
 
 use prost::Message;
 use std::error::Error;
@@ -43,9 +43,14 @@ fn main() -> Result<(), Box<dyn Error>> {
         .file_descriptor_set();
     std::fs::write(out_dir.join("file_descriptor_set.bin"), fds.encode_to_vec())?;
 
-    prost_build::Config::new()
+    let mut config = prost_build::Config::new();
+    config
         .enable_type_names()
-        .type_attribute(".uop.dataset.v1", "#[derive(serde::Serialize)]")
-        .compile_fds(fds)?;
+        .type_attribute(".uop.dataset.v1", "#[derive(serde::Serialize)]");
+    // The farm service gets tonic client and server stubs; messages as above.
+    tonic_prost_build::configure()
+        .build_client(true)
+        .build_server(true)
+        .compile_fds_with_config(fds, config)?;
     Ok(())
 }

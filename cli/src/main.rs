@@ -2,6 +2,8 @@
 
 mod bench;
 mod dataset;
+mod farm;
+mod farm_local;
 mod label;
 mod params_args;
 mod synth;
@@ -15,8 +17,9 @@ use std::process::ExitCode;
     version,
     about = "Physics-labelled stable placement planes for object meshes (UOP-Sim style)",
     long_about = "Physics-labelled stable placement planes for object meshes (UOP-Sim style).\n\n\
-        Typical use: `uop synth --out meshes --count 100` makes procedural meshes, then \
-        `uop label meshes --out labels.jsonl` labels every mesh on all cores.\n\
+        Typical use: `uop farm local` generates meshes and labels them with a local \
+        coordinator and two workers into a verified MCAP dataset; `uop label MESH --json` \
+        labels one mesh.\n\
         Logs go to stderr; set RUST_LOG=debug for more."
 )]
 struct Cli {
@@ -30,6 +33,13 @@ enum Command {
     Synth(synth::SynthArgs),
     /// Label meshes: drop trials, stable planes, tilt verification, support points.
     Label(label::LabelArgs),
+    /// Run the farm's coordinator: catalog, shards, leases, durable state, gRPC, metrics.
+    Coordinator(farm::CoordinatorArgs),
+    /// Run a farm worker: lease shards from a coordinator, label them, commit MCAP shards.
+    Worker(farm::WorkerArgs),
+    /// Farm status, or a whole local farm (coordinator + workers) on this machine.
+    #[command(subcommand)]
+    Farm(farm::FarmCommand),
     /// Inspect, verify, print and export MCAP dataset shards.
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
@@ -50,6 +60,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Label(a) => label::run(a),
+        Command::Coordinator(a) => farm::run_coordinator(a),
+        Command::Worker(a) => farm::run_worker(a),
+        Command::Farm(f) => farm::run_farm(f),
         Command::Dataset(d) => dataset::run(d),
         Command::Bench(b) => bench::run(b),
     };

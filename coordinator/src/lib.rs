@@ -11,3 +11,6 @@ pub use catalog::{Catalog, CatalogEntry};
 pub use error::CoordinatorError;
 pub use jobs::{Completion, Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
 pub use plan::ShardPlan;
+pub mod metrics;
+pub mod server;
+pub mod service;

@@ -11,6 +11,13 @@ pub mod dataset {
     }
 }
 
+/// The coordinator ↔ worker gRPC API (`uop.farm.v1`), with tonic client and server.
+pub mod farm {
+    pub mod v1 {
+        include!(concat!(env!("OUT_DIR"), "/uop.farm.v1.rs"));
+    }
+}
+
 /// Generated types of the `foxglove` package (field numbers as in Foxglove's own schemas).
 pub mod foxglove {
     include!(concat!(env!("OUT_DIR"), "/foxglove.rs"));

@@ -1,0 +1,192 @@
+//! `uop farm local`: a coordinator and N worker processes on this machine.
+
+use crate::farm::{build_coordinator, progress_bar, CoordinatorArgs, LocalArgs};
+use anyhow::{Context, Result};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+use uop_coordinator::server::{serve, ServeConfig};
+
+struct Workers(Vec<Child>);
+
+impl Drop for Workers {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+pub fn run(a: LocalArgs) -> Result<ExitCode> {
+    anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    let meshes = match &a.meshes {
+        Some(m) => m.clone(),
+        None => {
+            let dir = a.out.join("meshes");
+            let n = a.synth.unwrap_or(64);
+            let seed = a.params.seed.unwrap_or(0);
+            uop_labeler::synth::write_dataset(&dir, n, seed)
+                .with_context(|| format!("generating meshes in {}", dir.display()))?;
+            eprintln!("generated {n} meshes in {}", dir.display());
+            dir
+        }
+    };
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let threads = a.threads.unwrap_or((cores / a.workers).max(1));
+    let cargs = CoordinatorArgs {
+        meshes: Some(meshes),
+        list: None,
+        out: a.out.display().to_string(),
+        state: Some(a.out.join("uop-job.redb")),
+        listen: "127.0.0.1:0".parse()?,
+        metrics_listen: "127.0.0.1:0".parse()?,
+        shard_size: a.shard_size,
+        lease_secs: 30,
+        max_attempts: 3,
+        no_speculate: false,
+        token: None,
+        params: a.params.clone(),
+    };
+    let coordinator = build_coordinator(&cargs)?;
+    let total = coordinator.catalog().entries.len() as u64;
+
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let (bound_tx, bound_rx) = std::sync::mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = rt.spawn(async move {
+        serve(
+            coordinator,
+            ServeConfig {
+                listen: cargs.listen,
+                metrics_listen: Some(cargs.metrics_listen),
+                token: None,
+                max_message_bytes: 256 << 20,
+            },
+            move |b| {
+                let _ = bound_tx.send(b);
+            },
+            async move {
+                let _ = stop_rx.await;
+            },
+        )
+        .await
+    });
+    let bound = bound_rx
+        .recv_timeout(Duration::from_secs(30))
+        .context("the coordinator did not start")?;
+    let url = format!("http://{}", bound.grpc);
+    eprintln!(
+        "coordinator on {url} (metrics http://{}/metrics), {} workers × {threads} threads",
+        bound.metrics.map(|m| m.to_string()).unwrap_or_default(),
+        a.workers
+    );
+
+    let exe = std::env::current_exe().context("cannot find the uop executable")?;
+    let mut workers = Workers(Vec::new());
+    for i in 0..a.workers {
+        let child = Command::new(&exe)
+            .args([
+                "worker",
+                "--coordinator",
+                &url,
+                "--threads",
+                &threads.to_string(),
+            ])
+            .args(["--name", &format!("local-{i}")])
+            .arg("--scratch")
+            .arg(a.out.join(".scratch").join(i.to_string()))
+            .stdin(Stdio::null())
+            .spawn()
+            .context("cannot start a worker process")?;
+        workers.0.push(child);
+    }
+
+    let bar = progress_bar(total);
+    let started = Instant::now();
+    let final_status = rt.block_on(async {
+        loop {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            let s = match crate::farm::status_of(&url).await {
+                Ok(s) => s,
+                Err(e) => {
+                    bar.suspend(|| eprintln!("status: {e:#}"));
+                    continue;
+                }
+            };
+            bar.set_position(s.objects_done);
+            bar.set_message(format!(
+                "{} shards done, {} leased, {} failed objects",
+                s.done, s.leased, s.objects_failed
+            ));
+            if s.finished {
+                break Ok::<_, anyhow::Error>(s);
+            }
+            let alive = workers
+                .0
+                .iter_mut()
+                .filter_map(|c| c.try_wait().ok())
+                .filter(|st| st.is_none())
+                .count();
+            if alive == 0 {
+                anyhow::bail!(
+                    "every worker exited before the run finished (see their errors above)"
+                );
+            }
+        }
+    })?;
+    bar.finish_and_clear();
+    // Workers leave by themselves once told the run is finished.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    for c in &mut workers.0 {
+        while matches!(c.try_wait(), Ok(None)) && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    drop(workers);
+    let _ = stop_tx.send(());
+    let _ = rt.block_on(server);
+
+    if !final_status.failures.is_empty() {
+        let report: Vec<_> = final_status
+            .failures
+            .iter()
+            .map(|f| serde_json::json!({"object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
+            .collect();
+        let path = a.out.join("failures.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        for f in &final_status.failures {
+            eprintln!("failed object {}: {}", f.rel_path, f.reason);
+        }
+    }
+    let manifest = uop_dataset::Manifest::scan(&a.out)?;
+    let manifest_path = manifest.write(&a.out)?;
+    let problems = uop_dataset::verify_dir(&a.out)?;
+    eprintln!(
+        "labelled {} objects ({} failed) into {} shards in {:.1} s; manifest {}",
+        final_status.objects_done - final_status.objects_failed,
+        final_status.objects_failed,
+        final_status.done,
+        started.elapsed().as_secs_f64(),
+        manifest_path.display()
+    );
+    for q in &final_status.quarantine {
+        eprintln!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
+    }
+    if problems.is_empty() {
+        eprintln!("verified: dataset in {} is complete", a.out.display());
+        Ok(ExitCode::SUCCESS)
+    } else {
+        for p in &problems {
+            eprintln!("verify: {p}");
+        }
+        Ok(ExitCode::FAILURE)
+    }
+}

@@ -1,0 +1,224 @@
+//! Real coordinator and worker processes on loopback, for the farm tests.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn uop() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_uop"));
+    c.env("RUST_LOG", "info");
+    c
+}
+
+/// A child process killed when dropped; its stderr goes to a log file.
+pub struct Proc {
+    pub child: Child,
+    pub log: PathBuf,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Proc {
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+    pub fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .args([sig, &self.child.id().to_string()])
+            .status()
+            .map(|s| s.success())
+            .unwrap_or(false);
+        assert!(ok, "kill {sig} failed");
+    }
+    /// Waits for the process to exit by itself.
+    pub fn wait(&mut self, limit: Duration) -> Option<std::process::ExitStatus> {
+        let start = Instant::now();
+        while start.elapsed() < limit {
+            if let Ok(Some(st)) = self.child.try_wait() {
+                return Some(st);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+}
+
+pub fn synth(dir: &Path, count: u64) {
+    let out = uop()
+        .args([
+            "synth",
+            "--out",
+            dir.to_str().unwrap(),
+            "--count",
+            &count.to_string(),
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+}
+
+/// Starts `uop coordinator ARGS` on free loopback ports; returns it and its gRPC URL.
+pub fn coordinator(work: &Path, tag: &str, args: &[&str]) -> (Proc, String) {
+    let log = work.join(format!("coordinator-{tag}.log"));
+    let mut child = uop()
+        .arg("coordinator")
+        .args(["--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"])
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let proc = Proc { child, log };
+    let grpc = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("grpc="))
+        .unwrap_or_else(|| panic!("coordinator did not start: {line:?} {}", proc.log_text()))
+        .to_string();
+    (proc, format!("http://{grpc}"))
+}
+
+/// Starts the coordinator on a fixed port (to restart it at the same address).
+pub fn coordinator_at(work: &Path, tag: &str, port: u16, args: &[&str]) -> Proc {
+    let log = work.join(format!("coordinator-{tag}.log"));
+    let child = uop()
+        .arg("coordinator")
+        .args([
+            "--listen",
+            &format!("127.0.0.1:{port}"),
+            "--metrics-listen",
+            "127.0.0.1:0",
+        ])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    Proc { child, log }
+}
+
+pub fn worker(work: &Path, tag: &str, url: &str, extra: &[&str]) -> Proc {
+    let log = work.join(format!("worker-{tag}.log"));
+    let child = uop()
+        .args([
+            "worker",
+            "--coordinator",
+            url,
+            "--threads",
+            "1",
+            "--name",
+            tag,
+        ])
+        .arg("--scratch")
+        .arg(work.join(format!("scratch-{tag}")))
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    Proc { child, log }
+}
+
+pub fn status(url: &str, extra: &[&str]) -> Option<serde_json::Value> {
+    let out = uop()
+        .args(["farm", "status", url, "--json"])
+        .args(extra)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+/// Polls until `pred` holds for the status, or panics after `limit`.
+pub fn wait_for(
+    url: &str,
+    limit: Duration,
+    what: &str,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = status(url, &[]) {
+            if pred(&s) {
+                return s;
+            }
+        }
+        assert!(start.elapsed() < limit, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Object ids of every shard in `dir`, via `uop dataset cat`.
+pub fn object_ids(dir: &Path) -> Vec<String> {
+    let out = uop()
+        .args([
+            "dataset",
+            "cat",
+            dir.to_str().unwrap(),
+            "--topic",
+            "annotation",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["object_id"].as_str().unwrap().to_string()
+        })
+        .collect()
+}
+
+pub fn verify(dir: &Path) -> bool {
+    uop()
+        .args(["dataset", "verify", dir.to_str().unwrap()])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false)
+}
+
+pub fn manifest(dir: &Path) {
+    let out = uop()
+        .args(["dataset", "manifest", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+pub fn shard_files(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    v.sort();
+    v
+}

@@ -1,0 +1,111 @@
+//! Prometheus metrics of the run, served as text on `/metrics`.
+
+use crate::jobs::Status;
+use prometheus_client::encoding::text::encode;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::registry::Registry;
+use std::sync::atomic::AtomicU64;
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, prometheus_client::encoding::EncodeLabelSet)]
+pub struct StateLabel {
+    pub state: String,
+}
+
+pub struct Metrics {
+    registry: Registry,
+    shards: Family<StateLabel, Gauge>,
+    objects_total: Gauge,
+    objects_done: Gauge,
+    objects_failed: Gauge,
+    workers: Gauge,
+    rate: Gauge<f64, AtomicU64>,
+    eta: Gauge<f64, AtomicU64>,
+}
+
+impl Default for Metrics {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Metrics {
+    pub fn new() -> Self {
+        let mut registry = Registry::with_prefix("uop");
+        let shards = Family::<StateLabel, Gauge>::default();
+        registry.register(
+            "shards",
+            "Shards by state (pending, leased, done, quarantined)",
+            shards.clone(),
+        );
+        let objects_total = Gauge::default();
+        registry.register(
+            "objects_total",
+            "Objects in the catalog",
+            objects_total.clone(),
+        );
+        let objects_done = Gauge::default();
+        registry.register(
+            "objects_done",
+            "Objects in committed shards",
+            objects_done.clone(),
+        );
+        let objects_failed = Gauge::default();
+        registry.register(
+            "objects_failed",
+            "Objects that could not be labelled (bad meshes)",
+            objects_failed.clone(),
+        );
+        let workers = Gauge::default();
+        registry.register("workers", "Workers that have registered", workers.clone());
+        let rate = Gauge::<f64, AtomicU64>::default();
+        registry.register(
+            "objects_per_second",
+            "Objects committed per second since the job began",
+            rate.clone(),
+        );
+        let eta = Gauge::<f64, AtomicU64>::default();
+        registry.register(
+            "eta_seconds",
+            "Estimated seconds to finish (-1 unknown)",
+            eta.clone(),
+        );
+        Self {
+            registry,
+            shards,
+            objects_total,
+            objects_done,
+            objects_failed,
+            workers,
+            rate,
+            eta,
+        }
+    }
+
+    pub fn update(&self, s: &Status) {
+        for (state, n) in [
+            ("pending", s.pending),
+            ("leased", s.leased),
+            ("done", s.done),
+            ("quarantined", s.quarantined),
+        ] {
+            self.shards
+                .get_or_create(&StateLabel {
+                    state: state.into(),
+                })
+                .set(n as i64);
+        }
+        self.objects_total.set(s.objects_total as i64);
+        self.objects_done.set(s.objects_done as i64);
+        self.objects_failed.set(s.objects_failed as i64);
+        self.workers.set(s.workers.len() as i64);
+        self.rate.set(s.objects_per_sec);
+        self.eta.set(s.eta_secs.unwrap_or(-1.0));
+    }
+
+    pub fn render(&self) -> String {
+        let mut out = String::new();
+        let _ = encode(&mut out, &self.registry);
+        out
+    }
+}
