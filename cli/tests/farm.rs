@@ -362,3 +362,35 @@ fn the_farm_writes_to_a_local_s3_server() {
     assert!(verify(&local));
     assert_eq!(object_ids(&local).len(), 4);
 }
+
+#[test]
+fn sigterm_releases_the_lease_and_exits_cleanly() {
+    let work = tempfile::tempdir().unwrap();
+    let meshes = work.path().join("meshes");
+    synth(&meshes, 6);
+    let out = work.path().join("out");
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(
+            m,
+            o,
+            &["--no-speculate", "--shard-size", "6", "--lease-secs", "60"],
+        ),
+    );
+    let mut w = worker(work.path(), "w", &url, &[]);
+    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+        s["shards"]["leased"] == 1
+    });
+    w.signal("-TERM");
+    let st = w
+        .wait(Duration::from_secs(30))
+        .expect("the worker exits on SIGTERM");
+    assert!(st.success(), "{}", w.log_text());
+    assert!(w.log_text().contains("released"), "{}", w.log_text());
+    // Released, not left to expire: pending again at once, long before the 60 s lease.
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(s["shards"]["pending"], 1, "{s}");
+    assert_eq!(s["shards"]["leased"], 0);
+}
