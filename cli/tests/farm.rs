@@ -7,6 +7,15 @@ use std::time::Duration;
 
 const FAST: [&str; 2] = ["--surface-points", "500"];
 
+/// A work directory with `n` generated meshes and an output folder name.
+fn setup(n: u64) -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
+    let work = tempfile::tempdir().unwrap();
+    let meshes = work.path().join("meshes");
+    synth(&meshes, n);
+    let out = work.path().join("out");
+    (work, meshes, out)
+}
+
 fn run_local(meshes: &std::path::Path, out: &std::path::Path, workers: &str) -> String {
     let o = uop()
         .args([
@@ -101,10 +110,7 @@ fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec
 
 #[test]
 fn a_killed_worker_loses_nothing() {
-    let work = tempfile::tempdir().unwrap();
-    let meshes = work.path().join("meshes");
-    synth(&meshes, 8);
-    let out = work.path().join("out");
+    let (work, meshes, out) = setup(8);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(
         work.path(),
@@ -133,10 +139,7 @@ fn a_killed_worker_loses_nothing() {
 
 #[test]
 fn a_restarted_coordinator_keeps_commits_and_redoes_none() {
-    let work = tempfile::tempdir().unwrap();
-    let meshes = work.path().join("meshes");
-    synth(&meshes, 10);
-    let out = work.path().join("out");
+    let (work, meshes, out) = setup(10);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let port = free_port();
     let url = format!("http://127.0.0.1:{port}");
@@ -169,10 +172,7 @@ fn a_restarted_coordinator_keeps_commits_and_redoes_none() {
 
 #[test]
 fn a_paused_worker_past_its_lease_is_refused_and_the_shard_is_done_once() {
-    let work = tempfile::tempdir().unwrap();
-    let meshes = work.path().join("meshes");
-    synth(&meshes, 4);
-    let out = work.path().join("out");
+    let (work, meshes, out) = setup(12);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(
         work.path(),
@@ -180,7 +180,7 @@ fn a_paused_worker_past_its_lease_is_refused_and_the_shard_is_done_once() {
         &coordinator_args(
             m,
             o,
-            &["--no-speculate", "--shard-size", "4", "--lease-secs", "1"],
+            &["--no-speculate", "--shard-size", "12", "--lease-secs", "1"],
         ),
     );
     let a = worker(work.path(), "a", &url, &[]);
@@ -214,15 +214,12 @@ fn a_paused_worker_past_its_lease_is_refused_and_the_shard_is_done_once() {
             .sum::<u64>(),
         1
     );
-    assert_eq!(object_ids(&out).len(), 4);
+    assert_eq!(object_ids(&out).len(), 12);
 }
 
 #[test]
 fn a_worker_without_the_token_is_refused() {
-    let work = tempfile::tempdir().unwrap();
-    let meshes = work.path().join("meshes");
-    synth(&meshes, 2);
-    let out = work.path().join("out");
+    let (work, meshes, out) = setup(2);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(
         work.path(),
@@ -365,10 +362,7 @@ fn the_farm_writes_to_a_local_s3_server() {
 
 #[test]
 fn sigterm_releases_the_lease_and_exits_cleanly() {
-    let work = tempfile::tempdir().unwrap();
-    let meshes = work.path().join("meshes");
-    synth(&meshes, 6);
-    let out = work.path().join("out");
+    let (work, meshes, out) = setup(12);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(
         work.path(),
@@ -376,7 +370,7 @@ fn sigterm_releases_the_lease_and_exits_cleanly() {
         &coordinator_args(
             m,
             o,
-            &["--no-speculate", "--shard-size", "6", "--lease-secs", "60"],
+            &["--no-speculate", "--shard-size", "12", "--lease-secs", "60"],
         ),
     );
     let mut w = worker(work.path(), "w", &url, &[]);
