@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio_stream::wrappers::TcpListenerStream;
+use tokio_stream::StreamExt;
 use uop_proto::farm::v1::farm_server::FarmServer;
 
 #[derive(Debug, Error)]
@@ -132,7 +133,16 @@ pub async fn serve(
         .add_service(health_service)
         .add_service(reflection)
         .add_service(farm)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(grpc), shutdown)
+        .serve_with_incoming_shutdown(
+            // Without TCP_NODELAY a small streamed reply waits out the peer's delayed ACK
+            // (~40 ms per mesh fetched).
+            TcpListenerStream::new(grpc).map(|conn| {
+                conn.inspect(|c| {
+                    let _ = c.set_nodelay(true);
+                })
+            }),
+            shutdown,
+        )
         .await?;
     Ok(())
 }

@@ -108,6 +108,7 @@ fn client(cfg: &WorkerConfig) -> Result<Client, WorkerError> {
     let endpoint = Endpoint::from_shared(cfg.coordinator.clone())
         .map_err(|_| WorkerError::Url(cfg.coordinator.clone()))?
         .connect_timeout(Duration::from_secs(5))
+        .tcp_nodelay(true)
         .tcp_keepalive(Some(Duration::from_secs(30)));
     let auth = match &cfg.token {
         Some(t) => Some(
