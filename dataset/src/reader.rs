@@ -404,30 +404,21 @@ impl ShardReader {
 
     /// Every partial view, in shard order.
     pub fn read_views(&self) -> Recovered<PartialView> {
-        let mut cursor = self.cursor(&[Topic::View], None);
-        let mut items = Vec::new();
-        while cursor.step(&mut |topic, _, data, offset, damage| {
-            if topic == Topic::View {
-                match PartialView::decode(data) {
-                    Ok(v) => items.push(v),
-                    Err(e) => damage.push(Damage::corrupt(
-                        offset,
-                        format!("{} message does not decode: {e}", topic.name()),
-                    )),
-                }
-            }
-        }) {}
-        let error = cursor.finish_error(items.len(), 0);
-        Recovered { items, error }
+        self.read_topic(Topic::View)
     }
 
     /// Every surface cloud, in shard order.
     pub fn read_surfaces(&self) -> Recovered<SurfaceCloud> {
-        let mut cursor = self.cursor(&[Topic::Surface], None);
+        self.read_topic(Topic::Surface)
+    }
+
+    /// Every message of one topic, decoded as `M`, in shard order.
+    fn read_topic<M: Message + Default>(&self, want: Topic) -> Recovered<M> {
+        let mut cursor = self.cursor(&[want], None);
         let mut items = Vec::new();
         while cursor.step(&mut |topic, _, data, offset, damage| {
-            if topic == Topic::Surface {
-                match SurfaceCloud::decode(data) {
+            if topic == want {
+                match M::decode(data) {
                     Ok(v) => items.push(v),
                     Err(e) => damage.push(Damage::corrupt(
                         offset,
