@@ -29,8 +29,6 @@ pub struct LabelArgs {
     pub params: ParamArgs,
 }
 
-pub const MESH_EXTENSIONS: [&str; 6] = ["obj", "ply", "stl", "off", "gltf", "glb"];
-
 /// Files under `inputs` with a mesh extension, sorted, so runs are reproducible.
 pub fn collect_meshes(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
@@ -53,11 +51,7 @@ fn scan(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
         let path = entry?.path();
         if path.is_dir() {
             scan(&path, out)?;
-        } else if path
-            .extension()
-            .and_then(|e| e.to_str())
-            .is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
-        {
+        } else if uop_coordinator::catalog::is_mesh(&path) {
             out.push(path);
         }
     }

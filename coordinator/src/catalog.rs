@@ -38,7 +38,8 @@ fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
     }
 }
 
-fn is_mesh(path: &Path) -> bool {
+/// Whether `path` has a mesh file extension (case-insensitive).
+pub fn is_mesh(path: &Path) -> bool {
     path.extension()
         .and_then(|e| e.to_str())
         .is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
