@@ -1,6 +1,7 @@
 //! `uop coordinator`, `uop worker` and `uop farm status|local`.
 
 use crate::params_args::ParamArgs;
+use crate::tls_args::{ClientTlsArgs, ServerTlsArgs};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -33,6 +34,10 @@ pub struct CoordinatorArgs {
     /// Prometheus metrics listen address (`/metrics`, `/healthz`).
     #[arg(long, default_value = "0.0.0.0:9090", env = "UOP_METRICS_LISTEN")]
     pub metrics_listen: SocketAddr,
+    /// Plain-text listener serving only grpc.health.v1, for probes that cannot speak TLS
+    /// (Kubernetes' native gRPC probes) [default: none].
+    #[arg(long, env = "UOP_HEALTH_LISTEN")]
+    pub health_listen: Option<SocketAddr>,
     /// Objects per shard.
     #[arg(long, default_value_t = 64)]
     pub shard_size: usize,
@@ -49,12 +54,14 @@ pub struct CoordinatorArgs {
     #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
     #[command(flatten)]
+    pub tls: ServerTlsArgs,
+    #[command(flatten)]
     pub params: ParamArgs,
 }
 
 #[derive(Args, Clone)]
 pub struct WorkerArgs {
-    /// Coordinator URL, e.g. http://coordinator:50051.
+    /// Coordinator URL, e.g. http://coordinator:50051 (https:// for TLS).
     #[arg(long, env = "UOP_COORDINATOR")]
     pub coordinator: String,
     /// Shared token (also from UOP_TOKEN).
@@ -75,6 +82,8 @@ pub struct WorkerArgs {
     /// Read meshes from this directory instead of fetching them from the coordinator.
     #[arg(long)]
     pub mesh_root: Option<PathBuf>,
+    #[command(flatten)]
+    pub tls: ClientTlsArgs,
 }
 
 #[derive(Subcommand)]
@@ -87,10 +96,13 @@ pub enum FarmCommand {
 
 #[derive(Args)]
 pub struct StatusArgs {
-    /// Coordinator URL.
+    /// Coordinator URL (https:// for TLS).
     pub url: String,
+    /// Shared token (also from UOP_TOKEN).
     #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    #[command(flatten)]
+    pub tls: ClientTlsArgs,
     /// Print JSON instead of a summary.
     #[arg(long)]
     pub json: bool,
@@ -191,6 +203,8 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         metrics_listen: Some(a.metrics_listen),
         token: a.token.clone(),
         max_message_bytes: 256 << 20,
+        tls: a.tls.config()?,
+        health_listen: a.health_listen,
     };
     rt()?.block_on(async move {
         serve(
@@ -199,9 +213,10 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
             |b| {
                 // First line on stdout, for scripts and tests that start us on port 0.
                 println!(
-                    "listening grpc={} metrics={}",
+                    "listening grpc={} metrics={} health={}",
                     b.grpc,
-                    b.metrics.map(|m| m.to_string()).unwrap_or_default()
+                    b.metrics.map(|m| m.to_string()).unwrap_or_default(),
+                    b.health.map(|m| m.to_string()).unwrap_or_default()
                 );
                 eprintln!("coordinator: {objects} objects in {shards} shards");
             },
@@ -231,6 +246,7 @@ pub fn run_worker(a: WorkerArgs) -> Result<ExitCode> {
         scratch: a.scratch.clone(),
         retry_for: Duration::from_secs(a.retry_secs),
         mesh_root: a.mesh_root.clone(),
+        tls: a.tls.config(&a.coordinator)?,
     };
     let exit = rt()?.block_on(async move {
         let (tx, rx) = tokio::sync::watch::channel(false);
@@ -246,16 +262,18 @@ pub fn run_worker(a: WorkerArgs) -> Result<ExitCode> {
 }
 
 pub async fn status_of(url: &str) -> Result<pb::StatusResponse> {
-    status_client(url, None).await
+    status_client(url, None, None).await
 }
 
-async fn status_client(url: &str, token: Option<&str>) -> Result<pb::StatusResponse> {
-    let channel = tonic::transport::Endpoint::from_shared(url.to_string())
-        .with_context(|| format!("invalid coordinator URL {url}"))?
-        .connect_timeout(Duration::from_secs(5))
+async fn status_client(
+    url: &str,
+    token: Option<&str>,
+    tls: Option<&tonic::transport::ClientTlsConfig>,
+) -> Result<pb::StatusResponse> {
+    let channel = uop_worker::run::endpoint(url, tls)?
         .connect()
         .await
-        .with_context(|| format!("coordinator {url} unreachable"))?;
+        .map_err(|e| anyhow::anyhow!("coordinator {url} unreachable: {}", error_chain(&e)))?;
     let mut client = pb::farm_client::FarmClient::new(channel);
     let mut req = tonic::Request::new(pb::StatusRequest {});
     if let Some(t) = token {
@@ -269,14 +287,29 @@ async fn status_client(url: &str, token: Option<&str>) -> Result<pb::StatusRespo
     let r = client
         .status(req)
         .await
-        .map_err(|s| anyhow::anyhow!("{}: {}", url, s.message()))?;
+        .map_err(|s| anyhow::anyhow!("{}: {}", url, uop_worker::run::status_chain(&s)))?;
     Ok(r.into_inner())
+}
+
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !out.contains(&m) {
+            out.push_str(": ");
+            out.push_str(&m);
+        }
+        cur = c.source();
+    }
+    out
 }
 
 pub fn run_farm(cmd: FarmCommand) -> Result<ExitCode> {
     match cmd {
         FarmCommand::Status(a) => {
-            let s = rt()?.block_on(status_client(&a.url, a.token.as_deref()))?;
+            let tls = a.tls.config(&a.url)?;
+            let s = rt()?.block_on(status_client(&a.url, a.token.as_deref(), tls.as_ref()))?;
             if a.json {
                 println!("{}", serde_json::to_string_pretty(&status_json(&s))?);
             } else {

@@ -49,6 +49,8 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         max_attempts: 3,
         no_speculate: false,
         token: None,
+        health_listen: None,
+        tls: Default::default(),
         params: a.params.clone(),
     };
     let coordinator = build_coordinator(&cargs)?;
@@ -68,6 +70,8 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 metrics_listen: Some(cargs.metrics_listen),
                 token: None,
                 max_message_bytes: 256 << 20,
+                tls: None,
+                health_listen: None,
             },
             move |b| {
                 let _ = bound_tx.send(b);

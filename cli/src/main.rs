@@ -7,6 +7,7 @@ mod farm_local;
 mod label;
 mod params_args;
 mod synth;
+mod tls_args;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -34,7 +35,7 @@ enum Command {
     /// Label meshes: drop trials, stable planes, tilt verification, support points.
     Label(label::LabelArgs),
     /// Run the farm's coordinator: catalog, shards, leases, durable state, gRPC, metrics.
-    Coordinator(farm::CoordinatorArgs),
+    Coordinator(Box<farm::CoordinatorArgs>),
     /// Run a farm worker: lease shards from a coordinator, label them, commit MCAP shards.
     Worker(farm::WorkerArgs),
     /// Farm status, or a whole local farm (coordinator + workers) on this machine.
@@ -60,7 +61,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Label(a) => label::run(a),
-        Command::Coordinator(a) => farm::run_coordinator(a),
+        Command::Coordinator(a) => farm::run_coordinator(*a),
         Command::Worker(a) => farm::run_worker(a),
         Command::Farm(f) => farm::run_farm(f),
         Command::Dataset(d) => dataset::run(d),

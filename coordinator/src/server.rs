@@ -10,6 +10,7 @@ use thiserror::Error;
 use tokio::net::TcpListener;
 use tokio_stream::wrappers::TcpListenerStream;
 use tokio_stream::StreamExt;
+use tonic::transport::ServerTlsConfig;
 use uop_proto::farm::v1::farm_server::FarmServer;
 
 #[derive(Debug, Error)]
@@ -24,6 +25,8 @@ pub enum ServeError {
     Transport(#[from] tonic::transport::Error),
     #[error("reflection: {0}")]
     Reflection(String),
+    #[error("TLS: {0}")]
+    Tls(String),
 }
 
 pub struct ServeConfig {
@@ -32,6 +35,11 @@ pub struct ServeConfig {
     pub token: Option<String>,
     /// Maximum size of one gRPC message, bytes.
     pub max_message_bytes: usize,
+    /// TLS on the gRPC listener (server certificate, optionally required client certificates).
+    pub tls: Option<ServerTlsConfig>,
+    /// A plain-text listener that serves only `grpc.health.v1`: Kubernetes' native gRPC
+    /// probes cannot speak TLS, and it reveals nothing but SERVING / NOT_SERVING.
+    pub health_listen: Option<SocketAddr>,
 }
 
 /// Where the servers ended up listening (port 0 picks a free one).
@@ -39,9 +47,10 @@ pub struct ServeConfig {
 pub struct Bound {
     pub grpc: SocketAddr,
     pub metrics: Option<SocketAddr>,
+    pub health: Option<SocketAddr>,
 }
 
-/// Binds both listeners, reports the addresses through `on_bound`, and serves until
+/// Binds the listeners, reports the addresses through `on_bound`, and serves until
 /// `shutdown` resolves.
 pub async fn serve(
     coordinator: Coordinator,
@@ -53,28 +62,22 @@ pub async fn serve(
     metrics.update(&coordinator.status(now_ms()));
     let inner = Arc::new(Mutex::new(coordinator));
 
-    let grpc = TcpListener::bind(cfg.listen)
-        .await
-        .map_err(|source| ServeError::Bind {
-            addr: cfg.listen.to_string(),
-            source,
-        })?;
-    let grpc_addr = grpc.local_addr().map_err(|source| ServeError::Bind {
-        addr: cfg.listen.to_string(),
-        source,
-    })?;
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = cfg.tls {
+        builder = builder
+            .tls_config(tls)
+            .map_err(|e| ServeError::Tls(error_chain(&e)))?;
+    }
+    let (grpc, grpc_addr) = bind(cfg.listen).await?;
     let metrics_listener = match cfg.metrics_listen {
-        Some(addr) => Some(
-            TcpListener::bind(addr)
-                .await
-                .map_err(|source| ServeError::Bind {
-                    addr: addr.to_string(),
-                    source,
-                })?,
-        ),
+        Some(addr) => Some(bind(addr).await?),
         None => None,
     };
-    let metrics_addr = metrics_listener.as_ref().and_then(|l| l.local_addr().ok());
+    let health_listener = match cfg.health_listen {
+        Some(addr) => Some(bind(addr).await?),
+        None => None,
+    };
+    let metrics_addr = metrics_listener.as_ref().map(|(_, a)| *a);
 
     let (health, health_service) = tonic_health::server::health_reporter();
     // Not SERVING until the farm service is mounted and listening.
@@ -93,7 +96,7 @@ pub async fn serve(
         check_token(token),
     );
 
-    if let Some(l) = metrics_listener {
+    if let Some((l, _)) = metrics_listener {
         let m = metrics.clone();
         let c = inner.clone();
         let app = axum::Router::new()
@@ -124,12 +127,29 @@ pub async fn serve(
         });
     }
 
+    let health_addr = health_listener.as_ref().map(|(_, a)| *a);
+    let health_task = health_listener.map(|(l, _)| {
+        let svc = health_service.clone();
+        tokio::spawn(async move {
+            let r = tonic::transport::Server::builder()
+                .add_service(svc)
+                .serve_with_incoming(TcpListenerStream::new(l))
+                .await;
+            if let Err(e) = r {
+                tracing::error!("health listener stopped: {e}");
+            }
+        })
+    });
+
+    // Bound listeners queue connections already, so SERVING may be said before `on_bound`
+    // tells anyone where to connect.
+    health.set_serving::<FarmServer<FarmService>>().await;
     on_bound(Bound {
         grpc: grpc_addr,
         metrics: metrics_addr,
+        health: health_addr,
     });
-    health.set_serving::<FarmServer<FarmService>>().await;
-    tonic::transport::Server::builder()
+    let served = builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(farm)
@@ -143,6 +163,35 @@ pub async fn serve(
             }),
             shutdown,
         )
-        .await?;
+        .await;
+    if let Some(t) = health_task {
+        t.abort();
+    }
+    served?;
     Ok(())
+}
+
+async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError> {
+    let err = |source| ServeError::Bind {
+        addr: addr.to_string(),
+        source,
+    };
+    let l = TcpListener::bind(addr).await.map_err(err)?;
+    let bound = l.local_addr().map_err(err)?;
+    Ok((l, bound))
+}
+
+/// An error and its sources on one line: rustls' reason sits several levels down.
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut cur = e.source();
+    while let Some(c) = cur {
+        let m = c.to_string();
+        if !s.contains(&m) {
+            s.push_str(": ");
+            s.push_str(&m);
+        }
+        cur = c.source();
+    }
+    s
 }

@@ -9,21 +9,24 @@ use std::time::Duration;
 use thiserror::Error;
 use tokio::sync::watch;
 use tonic::codegen::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::{Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request, Status};
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_client::FarmClient;
 
 #[derive(Debug, Error)]
 pub enum WorkerError {
-    #[error("coordinator {url} unreachable for {secs} s: {last}")]
+    #[error("coordinator {url} unreachable for {secs} s: {last}{hint}")]
     Unreachable {
         url: String,
         secs: u64,
         last: String,
+        hint: &'static str,
     },
     #[error("invalid coordinator URL {0}")]
     Url(String),
+    #[error("TLS with coordinator {url}: {reason}")]
+    Tls { url: String, reason: String },
     #[error("coordinator refused: {0}")]
     Refused(String),
     #[error("job parameters: {0}")]
@@ -50,6 +53,8 @@ pub struct WorkerConfig {
     pub retry_for: Duration,
     /// Read meshes from here instead of fetching them from the coordinator.
     pub mesh_root: Option<PathBuf>,
+    /// TLS settings for an `https://` coordinator (trusted CA, client certificate, name).
+    pub tls: Option<ClientTlsConfig>,
 }
 
 #[derive(Clone)]
@@ -84,32 +89,147 @@ where
     loop {
         match f().await {
             Ok(v) => return Ok(v),
+            // A certificate the other side rejects stays rejected: retrying would only hide it.
             Err(s) if retryable(&s) => {
+                if let Some(reason) = tls_cause(&s) {
+                    return Err(WorkerError::Tls {
+                        url: cfg.coordinator.clone(),
+                        reason,
+                    });
+                }
                 if start.elapsed() > cfg.retry_for {
                     return Err(WorkerError::Unreachable {
                         url: cfg.coordinator.clone(),
                         secs: cfg.retry_for.as_secs(),
-                        last: s.message().to_string(),
+                        last: status_chain(&s),
+                        hint: hint(cfg, &s),
                     });
                 }
                 tracing::warn!(
                     "{what}: coordinator unreachable ({}), retrying in {delay:?}",
-                    s.message()
+                    status_chain(&s)
                 );
                 tokio::time::sleep(delay).await;
                 delay = (delay * 2).min(Duration::from_secs(10));
             }
-            Err(s) => return Err(WorkerError::Refused(format!("{what}: {}", s.message()))),
+            Err(s) => {
+                return Err(WorkerError::Refused(format!(
+                    "{what}: {}{}",
+                    status_chain(&s),
+                    hint(cfg, &s)
+                )))
+            }
         }
     }
 }
 
-fn client(cfg: &WorkerConfig) -> Result<Client, WorkerError> {
-    let endpoint = Endpoint::from_shared(cfg.coordinator.clone())
-        .map_err(|_| WorkerError::Url(cfg.coordinator.clone()))?
+/// What a TLS mismatch looks like from here, where the error alone does not say it.
+fn hint(cfg: &WorkerConfig, s: &Status) -> &'static str {
+    let t = status_chain(s);
+    let closed =
+        t.contains("connection closed") || t.contains("reset") || t.contains("broken pipe");
+    if cfg.tls.is_none() && (closed || t.contains("h2 protocol")) {
+        " (a plain-text client talking to a TLS port reads like this: if the coordinator \
+         serves TLS, use an https:// URL and --tls-ca)"
+    } else if cfg.tls.is_some() && closed {
+        // TLS 1.3 checks a client certificate after the client's handshake is done, so a
+        // refusal often arrives as a closed connection rather than as an alert.
+        " (over TLS: a coordinator that requires client certificates closes the connection \
+         of a worker without a trusted one; check --tls-cert and --tls-key)"
+    } else {
+        ""
+    }
+}
+
+/// The rustls error behind a failed call, if TLS is what failed.
+pub fn tls_cause(s: &Status) -> Option<String> {
+    let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
+    while let Some(e) = cur {
+        if let Some(r) = e.downcast_ref::<rustls::Error>() {
+            return Some(r.to_string());
+        }
+        // io::Error::source skips the error it wraps, and tokio-rustls wraps rustls' there.
+        if let Some(io) = e.downcast_ref::<std::io::Error>() {
+            if let Some(r) = io.get_ref().and_then(|i| i.downcast_ref::<rustls::Error>()) {
+                return Some(r.to_string());
+            }
+        }
+        cur = e.source();
+    }
+    // h2 keeps an alert that arrives after the handshake only as text.
+    let text = status_chain(s);
+    if !text.contains("received fatal alert") {
+        return None;
+    }
+    let why = if text.contains("CertificateRequired") {
+        " (the coordinator requires a client certificate: give --tls-cert and --tls-key)"
+    } else if [
+        "UnknownCA",
+        "BadCertificate",
+        "CertificateUnknown",
+        "DecryptError",
+    ]
+    .iter()
+    .any(|a| text.contains(a))
+    {
+        " (the coordinator does not trust this client certificate)"
+    } else {
+        ""
+    };
+    Some(format!("{text}{why}"))
+}
+
+/// A status's message and the causes under it ("transport error" alone says little).
+pub fn status_chain(s: &Status) -> String {
+    let mut out = s.message().to_string();
+    let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
+    while let Some(e) = cur {
+        let m = e.to_string();
+        if !out.contains(&m) {
+            out.push_str(": ");
+            out.push_str(&m);
+        }
+        cur = e.source();
+    }
+    out
+}
+
+/// The channel to the coordinator; TLS when the URL is `https://`.
+pub fn endpoint(url: &str, tls: Option<&ClientTlsConfig>) -> Result<Endpoint, WorkerError> {
+    let mut endpoint = Endpoint::from_shared(url.to_string())
+        .map_err(|_| WorkerError::Url(url.to_string()))?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true)
         .tcp_keepalive(Some(Duration::from_secs(30)));
+    let https = endpoint.uri().scheme_str() == Some("https");
+    match (https, tls) {
+        (true, Some(tls)) => {
+            endpoint = endpoint
+                .tls_config(tls.clone())
+                .map_err(|e| WorkerError::Tls {
+                    url: url.to_string(),
+                    reason: e.to_string(),
+                })?;
+        }
+        (true, None) => {
+            return Err(WorkerError::Tls {
+                url: url.to_string(),
+                reason: "an https:// URL needs TLS settings".into(),
+            })
+        }
+        (false, Some(_)) => {
+            return Err(WorkerError::Tls {
+                url: url.to_string(),
+                reason: "TLS options were given for a plain-text http:// URL; use https://".into(),
+            })
+        }
+        (false, None) => {}
+    }
+    Ok(endpoint)
+}
+
+fn client(cfg: &WorkerConfig) -> Result<Client, WorkerError> {
+    let endpoint = endpoint(&cfg.coordinator, cfg.tls.as_ref())?;
     let auth = match &cfg.token {
         Some(t) => Some(
             format!("Bearer {t}")

@@ -147,9 +147,20 @@ pub fn wait_for(
     what: &str,
     pred: impl Fn(&serde_json::Value) -> bool,
 ) -> serde_json::Value {
+    wait_for_with(url, &[], limit, what, pred)
+}
+
+/// [`wait_for`] with extra `uop farm status` flags (token, TLS).
+pub fn wait_for_with(
+    url: &str,
+    extra: &[&str],
+    limit: Duration,
+    what: &str,
+    pred: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
     let start = Instant::now();
     loop {
-        if let Some(s) = status(url, &[]) {
+        if let Some(s) = status(url, extra) {
             if pred(&s) {
                 return s;
             }
