@@ -335,6 +335,9 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
             "last_seen_unix_ms": w.last_seen_unix_ms})).collect::<Vec<_>>(),
         "quarantine": s.quarantine.iter().map(|q| serde_json::json!({
             "shard": q.shard, "errors": q.errors})).collect::<Vec<_>>(),
+        "failures": s.failures.iter().map(|f| serde_json::json!({
+            "object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
+            .collect::<Vec<_>>(),
     })
 }
 
@@ -365,6 +368,9 @@ fn print_status(s: &pb::StatusResponse) {
     }
     for q in &s.quarantine {
         println!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
+    }
+    for f in &s.failures {
+        println!("failed object {}: {}", f.rel_path, f.reason);
     }
     if s.finished {
         println!("finished");

@@ -66,12 +66,14 @@ spec:
             - secretRef:
                 name: uop-s3
           resources:
+            # cpu = --threads. Memory: a 2-thread worker peaked at 35 MB RSS on the pybullet
+            # meshes; large meshes need more, hence the margin.
             requests:
               cpu: "4"
-              memory: 4Gi
+              memory: 1Gi
             limits:
               cpu: "4"
-              memory: 4Gi
+              memory: 2Gi
           securityContext:
             allowPrivilegeEscalation: false
             readOnlyRootFilesystem: true
