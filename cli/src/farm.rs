@@ -195,6 +195,8 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
 }
 
 pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
+    // Before the job state is opened: a bad certificate should leave nothing behind.
+    let tls = a.tls.config()?;
     let coordinator = build_coordinator(&a)?;
     let objects = coordinator.catalog().entries.len();
     let shards = coordinator.plan().shards;
@@ -203,7 +205,7 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         metrics_listen: Some(a.metrics_listen),
         token: a.token.clone(),
         max_message_bytes: 256 << 20,
-        tls: a.tls.config()?,
+        tls,
         health_listen: a.health_listen,
     };
     rt()?.block_on(async move {

@@ -83,6 +83,12 @@ fn tls_coordinator(
 ) -> (Proc, String, PathBuf) {
     let meshes = work.join("meshes");
     synth(&meshes, objects);
+    // One mesh that cannot be labelled, for the failure report.
+    std::fs::write(
+        meshes.join("nan.obj"),
+        "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    )
+    .unwrap();
     let out = work.join("out");
     let mut args = vec![
         "--meshes",
@@ -191,8 +197,15 @@ fn a_worker_needs_the_right_ca_and_tls() {
         "the run to finish",
         |s| s["finished"] == true,
     );
-    assert_eq!(st["shards"]["done"], 2);
+    assert_eq!(st["shards"]["done"], 3);
     assert_eq!(object_ids(&out).len(), 4);
+    let failures = st["failures"].as_array().unwrap();
+    assert_eq!(failures.len(), 1, "{st}");
+    assert_eq!(failures[0]["path"], "nan.obj");
+    assert!(failures[0]["reason"]
+        .as_str()
+        .unwrap()
+        .contains("not finite"));
     // TLS does not replace the token.
     assert!(
         status(&url, &tls).is_none(),
@@ -249,6 +262,7 @@ fn mutual_tls_refuses_workers_without_a_trusted_client_certificate() {
     assert_eq!(st["finished"], true);
     assert_eq!(st["workers"].as_array().unwrap().len(), 1, "{st}");
     assert_eq!(object_ids(&out).len(), 2);
+    assert_eq!(st["objects"]["failed"], 1, "{st}");
 }
 
 #[test]
@@ -260,7 +274,8 @@ fn bad_pem_files_are_named_at_start() {
     let junk = work.path().join("junk.pem");
     std::fs::write(&junk, "not a certificate\n").unwrap();
     let missing = work.path().join("missing.pem");
-    let base = ["coordinator", "--meshes", s(&meshes), "--out", "out"];
+    let out = work.path().join("out");
+    let base = ["coordinator", "--meshes", s(&meshes), "--out", s(&out)];
     let base = [
         &base[..],
         &["--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"],
@@ -287,6 +302,10 @@ fn bad_pem_files_are_named_at_start() {
     assert!(
         e.contains("cannot read") && e.contains("missing.pem"),
         "{e}"
+    );
+    assert!(
+        !out.join("uop-job.redb").exists(),
+        "a bad certificate leaves no job state behind"
     );
     let e = run(&["--tls-cert", s(&pki.server.0)]);
     assert!(
