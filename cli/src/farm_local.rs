@@ -106,6 +106,12 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             .args(["--name", &format!("local-{i}")])
             .arg("--scratch")
             .arg(a.out.join(".scratch").join(i.to_string()))
+            // The local link is plain text on loopback; an operator's TLS settings in the
+            // environment (meant for a cluster worker) would make the worker refuse it.
+            .env_remove("UOP_TLS_CA")
+            .env_remove("UOP_TLS_CERT")
+            .env_remove("UOP_TLS_KEY")
+            .env_remove("UOP_TLS_DOMAIN")
             .stdin(Stdio::null())
             .spawn()
             .context("cannot start a worker process")?;
