@@ -176,21 +176,35 @@ fn arr(v: DVec3) -> [f64; 3] {
     v.to_array().map(|x| if x == 0.0 { 0.0 } else { x })
 }
 
-/// Labels an already loaded and validated mesh.
-pub fn label_mesh(
+/// An object ready for physics: the mesh in the normalised object frame, its hull, mass
+/// properties and the rigid model simulated by every trial.
+#[derive(Debug, Clone)]
+pub struct PreparedObject {
+    /// The input's axes, origin at its bounding-box centre, metres at the normalised size: the
+    /// frame of the surface clouds and partial views.
+    pub normalised: Mesh,
+    /// Hull of `normalised`, same frame.
+    pub hull: ConvexHull,
+    pub props: crate::mass::MassProps,
+    /// Hull relative to the centre of mass, mass and inertia.
+    pub model: RigidModel,
+    /// Bounding-box centre of the input, input units.
+    pub centre: DVec3,
+    pub scale: f64,
+    /// Largest bounding-box side after normalisation.
+    pub size: f64,
+}
+
+/// Normalises a mesh and computes what its trials need, exactly as [`label_mesh`] does.
+pub fn prepare_object(
     name: &str,
-    sha256: &str,
     mesh: &Mesh,
     params: &Params,
-    times: &mut StageTimes,
-) -> Result<Annotation, LabelError> {
-    params.validate()?;
-    let t0 = Instant::now();
+) -> Result<PreparedObject, LabelError> {
     let geometry = |reason: String| LabelError::Geometry {
         path: name.to_string(),
         reason,
     };
-
     // Normalise: keep orientation, centre the bounding box, scale the largest side.
     let (lo, hi) = mesh
         .bounds()
@@ -227,6 +241,44 @@ pub fn label_mesh(
         inertia: props.inertia,
         size,
     };
+    Ok(PreparedObject {
+        normalised: norm,
+        hull,
+        props,
+        model,
+        centre,
+        scale,
+        size,
+    })
+}
+
+/// Labels an already loaded and validated mesh.
+pub fn label_mesh(
+    name: &str,
+    sha256: &str,
+    mesh: &Mesh,
+    params: &Params,
+    times: &mut StageTimes,
+) -> Result<Annotation, LabelError> {
+    params.validate()?;
+    let t0 = Instant::now();
+    let geometry = |reason: String| LabelError::Geometry {
+        path: name.to_string(),
+        reason,
+    };
+    let PreparedObject {
+        normalised: norm,
+        hull,
+        props,
+        model,
+        centre,
+        scale,
+        size,
+    } = prepare_object(name, mesh, params)?;
+    let (lo, hi) = mesh
+        .bounds()
+        .ok_or_else(|| geometry("mesh has no vertices".into()))?;
+    let com = props.com;
     times.prepare += t0.elapsed();
 
     // Drops.

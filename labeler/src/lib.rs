@@ -11,6 +11,9 @@ pub mod support;
 pub mod synth;
 pub mod views;
 
-pub use annotate::{label_bytes, label_file, label_mesh, Annotation, LabelError, StageTimes};
+pub use annotate::{
+    label_bytes, label_file, label_mesh, prepare_object, Annotation, LabelError, PreparedObject,
+    StageTimes,
+};
 pub use mesh::{Mesh, MeshError};
 pub use params::Params;

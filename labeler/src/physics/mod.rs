@@ -10,4 +10,4 @@ pub mod orientations;
 mod world;
 
 pub use instability::{pose_delta, InstabilityTracker};
-pub use world::{run_trials, RigidModel, SimSettings, TrialResult};
+pub use world::{run_trials, run_trials_observed, RigidModel, SimSettings, TrialResult};

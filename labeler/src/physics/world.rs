@@ -63,6 +63,31 @@ fn to_rot(q: &Rotation) -> DQuat {
 
 /// Simulates one trial per start orientation, all in one world, each body alone with the table.
 pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<TrialResult> {
+    run_observed(model, starts, s, None, &mut |_, _, _, _| {})
+}
+
+/// Like [`run_trials`], and calls `observe(trial, step, rotation, offset)` with every trial's
+/// pose before the first step (step 0) and after each step it simulates, `offset` being the
+/// centre of mass relative to its start. With `rest_hold = Some(n)` a trial ends once
+/// `U < s.eps_rest` has held for `n` consecutive steps (whatever `s.stop_at_rest` says), and
+/// its result counts as settled.
+pub fn run_trials_observed(
+    model: &RigidModel,
+    starts: &[DQuat],
+    s: &SimSettings,
+    rest_hold: Option<usize>,
+    observe: &mut dyn FnMut(usize, usize, DQuat, DVec3),
+) -> Vec<TrialResult> {
+    run_observed(model, starts, s, rest_hold, observe)
+}
+
+fn run_observed(
+    model: &RigidModel,
+    starts: &[DQuat],
+    s: &SimSettings,
+    rest_hold: Option<usize>,
+    observe: &mut dyn FnMut(usize, usize, DQuat, DVec3),
+) -> Vec<TrialResult> {
     let mut world = PhysicsWorld::new();
     world.gravity = s.gravity.as_vec3();
     let ip = &mut world.integration_parameters;
@@ -147,6 +172,7 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
         );
         handles.push(h);
         origins.push(origin);
+        observe(i, 0, *q, DVec3::ZERO);
     }
 
     let hooks = SupportContacts {
@@ -160,6 +186,7 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
         .map(|_| InstabilityTracker::new(s.window))
         .collect();
     let mut done: Vec<Option<usize>> = vec![None; starts.len()];
+    let mut rest_run = vec![0usize; starts.len()];
     let mut active = starts.len();
     for step in 1..=s.max_steps {
         if active == 0 {
@@ -176,6 +203,7 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
             let p = rb.position();
             let (rot, pos) = (to_rot(&p.rotation), p.translation.as_dvec3());
             trackers[i].push(rot, pos);
+            observe(i, step, rot, pos - origins[i]);
             if let Some((deg, dist)) = s.abort_beyond {
                 let turned = 2.0 * (rot * starts[i].inverse()).w.abs().min(1.0).acos();
                 if turned.to_degrees() > deg || (pos - origins[i]).length() > dist {
@@ -187,7 +215,18 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
                     continue;
                 }
             }
-            if s.stop_at_rest && trackers[i].maybe_below(s.eps_rest) {
+            if let Some(hold) = rest_hold {
+                let resting = trackers[i].maybe_below(s.eps_rest)
+                    && trackers[i].value().is_some_and(|u| u < s.eps_rest);
+                rest_run[i] = if resting { rest_run[i] + 1 } else { 0 };
+                if rest_run[i] >= hold.max(1) {
+                    done[i] = Some(step);
+                    active -= 1;
+                    if let Some(rb) = world.bodies.get_mut(*h) {
+                        rb.set_enabled(false);
+                    }
+                }
+            } else if s.stop_at_rest && trackers[i].maybe_below(s.eps_rest) {
                 if let Some(u) = trackers[i].value() {
                     if u < s.eps_rest {
                         done[i] = Some(step);
@@ -214,6 +253,7 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
             };
             let instability = trackers[i].value();
             let settled = match done[i] {
+                Some(_) if rest_hold.is_some() => rest_run[i] > 0,
                 Some(_) => s.stop_at_rest,
                 None => !s.stop_at_rest && instability.is_some_and(|u| u < s.eps_rest),
             };

@@ -1,0 +1,156 @@
+//! A placement trial: the real mesh, turned so the chosen face points down, set on the
+//! labeler's physics table and left alone.
+
+use crate::stability::Accumulator;
+use glam::{DQuat, DVec3};
+use uop_labeler::physics::{run_trials_observed, RigidModel, SimSettings};
+use uop_labeler::Params;
+
+/// Standard gravity, as the labeler uses it.
+const GRAVITY: f64 = uop_labeler::annotate::GRAVITY;
+/// A placement succeeds when the object turned less than this in all (paper).
+pub const SUCCESS_DEG: f64 = 10.0;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacementSettings {
+    /// Simulated time, seconds (the paper speaks of a minute; the reference code runs 5 s).
+    pub duration_s: f64,
+    /// Table tilt, degrees (the table slopes down along +x of the world).
+    pub tilt_deg: f64,
+    pub dt: f64,
+    pub friction: f64,
+    pub solver_iterations: usize,
+    pub full_support_contacts: bool,
+    /// Window `L` and threshold ε₁ of paper Eq. 1–2.
+    pub window: usize,
+    pub eps_rest: f64,
+    /// A trial ends once it has been at rest for this long (`None`: always run `duration_s`).
+    pub rest_hold_s: Option<f64>,
+    /// Gap under the lowest hull point at the start, as a fraction of the object's size.
+    pub clearance: f64,
+    /// Time between samples of the stability curve, seconds.
+    pub curve_dt: f64,
+}
+
+impl PlacementSettings {
+    /// The labeler's physics (time step, friction, solver, contact hook, rest measure) of the
+    /// parameters the dataset was labelled with.
+    pub fn from_params(p: &Params, duration_s: f64, tilt_deg: f64) -> Self {
+        PlacementSettings {
+            duration_s,
+            tilt_deg,
+            dt: p.dt,
+            friction: p.friction,
+            solver_iterations: p.solver_iterations,
+            full_support_contacts: p.full_support_contacts,
+            window: p.window,
+            eps_rest: p.eps_rest,
+            rest_hold_s: Some(1.0),
+            clearance: 1e-4,
+            curve_dt: 0.1,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0) {
+            return Err(format!(
+                "duration {} s must be positive and at most an hour",
+                self.duration_s
+            ));
+        }
+        if !(self.tilt_deg.is_finite() && (0.0..90.0).contains(&self.tilt_deg)) {
+            return Err(format!("tilt {}° must be within [0, 90)", self.tilt_deg));
+        }
+        if !(self.dt > 0.0 && self.curve_dt >= self.dt) {
+            return Err("the curve interval must be at least one time step".into());
+        }
+        Ok(())
+    }
+
+    pub fn steps(&self) -> usize {
+        (self.duration_s / self.dt).round().max(1.0) as usize
+    }
+
+    fn sample_every(&self) -> usize {
+        (self.curve_dt / self.dt).round().max(1.0) as usize
+    }
+
+    /// Samples of the stability curve, at 0, `curve_dt`, …, `duration_s`.
+    pub fn curve_len(&self) -> usize {
+        self.steps() / self.sample_every() + 1
+    }
+}
+
+/// What happened to one placement.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialOutcome {
+    /// Accumulated rotation, degrees.
+    pub rotation_deg: f64,
+    /// Accumulated translation of the centre of mass, centimetres at the normalised scale.
+    pub translation_cm: f64,
+    pub success: bool,
+    /// Steps simulated (fewer than the duration's when it stopped at rest).
+    pub steps: usize,
+    /// Whether it ended at rest.
+    pub settled: bool,
+    /// Accumulated rotation (degrees) every `curve_dt` over the whole duration.
+    pub curve: Vec<f32>,
+}
+
+/// The orientation that turns the outward normal `n` onto gravity's direction (0, 0, −1).
+pub fn rotation_onto_table(n: DVec3) -> DQuat {
+    DQuat::from_rotation_arc(n.normalize(), -DVec3::Z)
+}
+
+/// Places the object once per normal (object frame, outward) and simulates every placement in
+/// one world.
+pub fn run_placements(
+    model: &RigidModel,
+    normals: &[DVec3],
+    s: &PlacementSettings,
+) -> Vec<TrialOutcome> {
+    if normals.is_empty() {
+        return Vec::new();
+    }
+    let starts: Vec<DQuat> = normals.iter().map(|n| rotation_onto_table(*n)).collect();
+    let th = s.tilt_deg.to_radians();
+    let settings = SimSettings {
+        dt: s.dt,
+        gravity: DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY,
+        friction: s.friction,
+        solver_iterations: s.solver_iterations,
+        window: s.window,
+        stop_at_rest: false,
+        eps_rest: s.eps_rest,
+        max_steps: s.steps(),
+        gap: s.clearance * model.size,
+        abort_beyond: None,
+        full_support_contacts: s.full_support_contacts,
+    };
+    // Stopping once at rest leaves the figures as they would be after the full duration: a body
+    // at rest on a fixed table under constant gravity is a fixed point of the simulation (no
+    // other body, no input, rapier's solver is deterministic), so every later step adds only
+    // solver jitter far below eps_rest (≈ 0.8°/s at the default), and after a held second of
+    // rest there is no motion left to restart. `early_stop_changes_nothing` checks this.
+    let hold = s.rest_hold_s.map(|h| (h / s.dt).round().max(1.0) as usize);
+    let mut acc: Vec<Accumulator> = normals
+        .iter()
+        .map(|_| Accumulator::new(s.sample_every()))
+        .collect();
+    let results = run_trials_observed(model, &starts, &settings, hold, &mut |i, _, q, p| {
+        acc[i].push(q, p)
+    });
+    let samples = s.curve_len();
+    results
+        .iter()
+        .zip(&acc)
+        .map(|(r, a)| TrialOutcome {
+            rotation_deg: a.rotation_deg(),
+            translation_cm: a.translation_cm(),
+            success: a.rotation_deg() < SUCCESS_DEG,
+            steps: r.steps,
+            settled: r.settled,
+            curve: a.curve(samples),
+        })
+        .collect()
+}
