@@ -2,6 +2,7 @@
 
 mod bench;
 mod dataset;
+mod eval;
 mod farm;
 mod farm_local;
 mod label;
@@ -43,6 +44,8 @@ enum Command {
     /// Inspect, verify, print and export MCAP dataset shards.
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
+    /// Evaluate placement methods (CHSA, BBF, RPF, UOP-Net) in simulation: tables and plots.
+    Eval(eval::EvalArgs),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Worker(a) => farm::run_worker(a),
         Command::Farm(f) => farm::run_farm(f),
         Command::Dataset(d) => dataset::run(d),
+        Command::Eval(a) => eval::run(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {

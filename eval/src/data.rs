@@ -88,7 +88,8 @@ pub fn prepare(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<PreparedObj
     let centre = prepared.centre.to_array();
     if !same(prepared.scale, ann.scale)
         || ann.bbox_center.len() != 3
-        || (0..3).any(|k| (centre[k] - ann.bbox_center[k]).abs() > 1e-9 * prepared.size / prepared.scale)
+        || (0..3)
+            .any(|k| (centre[k] - ann.bbox_center[k]).abs() > 1e-9 * prepared.size / prepared.scale)
     {
         return Err(object(format!(
             "normalising the mesh gives scale {} and centre {:?}, the annotation records {} and {:?}",

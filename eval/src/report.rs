@@ -57,8 +57,9 @@ pub fn cell<'a>(trials: impl IntoIterator<Item = &'a TrialRecord>) -> Cell {
     }
     let placed: Vec<&Obj> = by_object.values().filter(|o| o.placed > 0).collect();
     let mean = |f: &dyn Fn(&Obj) -> f64| {
-        (!placed.is_empty())
-            .then(|| placed.iter().map(|o| f(o) / o.placed as f64).sum::<f64>() / placed.len() as f64)
+        (!placed.is_empty()).then(|| {
+            placed.iter().map(|o| f(o) / o.placed as f64).sum::<f64>() / placed.len() as f64
+        })
     };
     Cell {
         objects: by_object.len(),
@@ -76,6 +77,9 @@ pub fn cell<'a>(trials: impl IntoIterator<Item = &'a TrialRecord>) -> Cell {
         }),
     }
 }
+
+/// Which trials a column group holds.
+type Filter<'a> = Box<dyn Fn(&TrialRecord) -> bool + 'a>;
 
 /// A table: column groups, and per method one cell per group.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,7 +107,7 @@ fn build(
     id: &'static str,
     title: String,
     view: String,
-    groups: Vec<(String, Box<dyn Fn(&TrialRecord) -> bool + '_>)>,
+    groups: Vec<(String, Filter<'_>)>,
 ) -> Table {
     let rows = run
         .methods
@@ -135,33 +139,38 @@ pub fn tables(run: &EvalRun) -> Vec<Table> {
         .collect::<std::collections::BTreeSet<_>>()
         .into_iter()
         .collect();
-    let mut g1: Vec<(String, Box<dyn Fn(&TrialRecord) -> bool>)> = sources
+    let mut g1: Vec<(String, Filter<'static>)> = sources
         .into_iter()
         .map(|s| {
             let name = s.clone();
             (
                 name,
-                Box::new(move |t: &TrialRecord| t.view == pv && t.source == s)
-                    as Box<dyn Fn(&TrialRecord) -> bool>,
+                Box::new(move |t: &TrialRecord| t.view == pv && t.source == s) as Filter<'static>,
             )
         })
         .collect();
-    g1.push(("total".into(), Box::new(move |t: &TrialRecord| t.view == pv)));
+    g1.push((
+        "total".into(),
+        Box::new(move |t: &TrialRecord| t.view == pv),
+    ));
     let t1 = build(
         run,
         "table_i",
-        format!("Table I: object stability and success rate per source dataset ({} clouds)", pv.name()),
+        format!(
+            "Table I: object stability and success rate per source dataset ({} clouds)",
+            pv.name()
+        ),
         pv.name().into(),
         g1,
     );
-    let g2: Vec<(String, Box<dyn Fn(&TrialRecord) -> bool>)> = run
+    let g2: Vec<(String, Filter<'static>)> = run
         .views
         .iter()
         .map(|v| {
             let v = *v;
             (
                 v.name().to_string(),
-                Box::new(move |t: &TrialRecord| t.view == v) as Box<dyn Fn(&TrialRecord) -> bool>,
+                Box::new(move |t: &TrialRecord| t.view == v) as Filter<'static>,
             )
         })
         .collect();
@@ -172,14 +181,23 @@ pub fn tables(run: &EvalRun) -> Vec<Table> {
         "both".into(),
         g2,
     );
-    let g3: Vec<(String, Box<dyn Fn(&TrialRecord) -> bool>)> = vec![
-        ("seen".into(), Box::new(move |t: &TrialRecord| t.view == pv && t.seen)),
-        ("unseen".into(), Box::new(move |t: &TrialRecord| t.view == pv && !t.seen)),
+    let g3: Vec<(String, Filter<'static>)> = vec![
+        (
+            "seen".into(),
+            Box::new(move |t: &TrialRecord| t.view == pv && t.seen),
+        ),
+        (
+            "unseen".into(),
+            Box::new(move |t: &TrialRecord| t.view == pv && !t.seen),
+        ),
     ];
     let t3 = build(
         run,
         "table_iii",
-        format!("Table III: seen against unseen categories ({} clouds)", pv.name()),
+        format!(
+            "Table III: seen against unseen categories ({} clouds)",
+            pv.name()
+        ),
         pv.name().into(),
         g3,
     );
@@ -247,11 +265,7 @@ pub fn markdown(run: &EvalRun, tables: &[Table]) -> String {
             })
             .collect();
         if !np.is_empty() {
-            let _ = writeln!(
-                s,
-                "No plane found (last column group): {}.",
-                np.join(", ")
-            );
+            let _ = writeln!(s, "No plane found (last column group): {}.", np.join(", "));
         }
         s.push('\n');
     }
@@ -334,8 +348,10 @@ pub fn write_trials_csv(path: &Path, run: &EvalRun) -> Result<(), EvalError> {
             t.view_index.to_string(),
             t.method.clone(),
             o.is_some().to_string(),
-            o.map(|o| format!("{:.6}", o.rotation_deg)).unwrap_or_default(),
-            o.map(|o| format!("{:.6}", o.translation_cm)).unwrap_or_default(),
+            o.map(|o| format!("{:.6}", o.rotation_deg))
+                .unwrap_or_default(),
+            o.map(|o| format!("{:.6}", o.translation_cm))
+                .unwrap_or_default(),
             t.success().to_string(),
             o.map(|o| o.steps.to_string()).unwrap_or_default(),
             o.map(|o| o.settled.to_string()).unwrap_or_default(),

@@ -139,11 +139,17 @@ fn shard_objects(data: &Path) -> Result<Vec<PathBuf>, EvalError> {
     if !data.is_dir() {
         return Err(EvalError::io(
             data,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such dataset file or directory"),
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "no such dataset file or directory",
+            ),
         ));
     }
     Ok(uop_dataset::shard_paths(data)?)
 }
+
+/// A shard and the ids of the objects to evaluate in it.
+type ShardWork = (PathBuf, BTreeSet<String>);
 
 /// The objects to evaluate, in shard order: annotations only, to count trials and check every
 /// mesh before any physics runs.
@@ -151,7 +157,7 @@ fn plan(
     shards: &[PathBuf],
     cfg: &EvalConfig,
     methods: usize,
-) -> Result<(Vec<(PathBuf, BTreeSet<String>)>, u64), EvalError> {
+) -> Result<(Vec<ShardWork>, u64), EvalError> {
     let mut out = Vec::new();
     let mut total = 0u64;
     let mut taken = 0usize;
@@ -173,9 +179,10 @@ fn plan(
                 .kinds()
                 .iter()
                 .map(|k| match k {
-                    ViewKind::Partial => {
-                        cfg.max_views.map_or(a.num_views, |m| a.num_views.min(m as u32)) as u64
-                    }
+                    ViewKind::Partial => cfg
+                        .max_views
+                        .map_or(a.num_views, |m| a.num_views.min(m as u32))
+                        as u64,
                     ViewKind::Whole => 1,
                 })
                 .sum();
@@ -254,7 +261,10 @@ fn evaluate_object(
                     if n.is_finite() && n.length() > 0.5 {
                         (Some(n.normalize()), None)
                     } else {
-                        (None, Some(format!("answered a non-unit normal {:?}", p.normal)))
+                        (
+                            None,
+                            Some(format!("answered a non-unit normal {:?}", p.normal)),
+                        )
                     }
                 }
                 Ok(None) => (None, Some("no plane found".to_string())),
@@ -349,7 +359,8 @@ pub fn evaluate(
             .then(a.view_index.cmp(&b.view_index))
             .then(order(&a.method).cmp(&order(&b.method)))
     });
-    let curve_dt = PlacementSettings::from_params(&uop_labeler::Params::default(), 1.0, 0.0).curve_dt;
+    let curve_dt =
+        PlacementSettings::from_params(&uop_labeler::Params::default(), 1.0, 0.0).curve_dt;
     Ok(EvalRun {
         methods: names,
         views: cfg.views.kinds(),

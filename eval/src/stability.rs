@@ -96,7 +96,11 @@ mod tests {
             a.push(q, p);
         }
         // Back-and-forth motion adds up: 30° + 10°, 15 cm, though the net turn is 20°.
-        assert!((a.rotation_deg() - 40.0).abs() < 1e-9, "{}", a.rotation_deg());
+        assert!(
+            (a.rotation_deg() - 40.0).abs() < 1e-9,
+            "{}",
+            a.rotation_deg()
+        );
         assert!((a.translation_cm() - 15.0).abs() < 1e-9);
         assert_eq!(a.steps(), 15);
         let c = a.curve(20);
@@ -126,7 +130,9 @@ mod tests {
     fn angle_of_opposite_quaternions_is_zero() {
         let q = DQuat::from_rotation_x(0.7);
         assert!(angle_between(q, -q) < 1e-12);
-        assert!((angle_between(DQuat::IDENTITY, DQuat::from_rotation_y(PI_2)) - PI_2).abs() < 1e-12);
+        assert!(
+            (angle_between(DQuat::IDENTITY, DQuat::from_rotation_y(PI_2)) - PI_2).abs() < 1e-12
+        );
     }
 
     const PI_2: f64 = std::f64::consts::FRAC_PI_2;

@@ -70,7 +70,11 @@ fn bbf_puts_the_largest_face_down() {
     let faces = box_faces(&cloud);
     assert_eq!(faces.len(), 6);
     // Largest faces: 0.2 × 0.12, normal along the box's z axis (its thinnest side).
-    assert!((faces[0].area - 0.2 * 0.12).abs() < 1e-9, "{}", faces[0].area);
+    assert!(
+        (faces[0].area - 0.2 * 0.12).abs() < 1e-9,
+        "{}",
+        faces[0].area
+    );
     assert!((faces[1].area - faces[0].area).abs() < 1e-9);
     assert!((faces[2].area - 0.2 * 0.06).abs() < 1e-9);
     assert!((faces[4].area - 0.12 * 0.06).abs() < 1e-9);
@@ -141,7 +145,11 @@ fn chsa_hands_an_unstable_facet_to_the_face_it_tips_onto() {
     let slope_n = DVec3::new(0.05, 0.196, 0.0).normalize();
     let slope_n = DVec3::new(slope_n.x, 0.0, slope_n.y);
     let slope = facet(slope_n);
-    assert_eq!(h.poses.len(), 5, "all but the top facet hold the centre of mass");
+    assert_eq!(
+        h.poses.len(),
+        5,
+        "all but the top facet hold the centre of mass"
+    );
     assert!(h.poses.iter().all(|p| angle_deg(p.normal, DVec3::Z) > 1.0));
     let on_slope = h
         .poses
@@ -155,7 +163,11 @@ fn chsa_hands_an_unstable_facet_to_the_face_it_tips_onto() {
     assert!((total - 1.0).abs() < 1e-9, "{total}");
     for p in &h.poses {
         let (margin, _) = h.hull.tilt_margin(p.normal, h.center_of_mass);
-        assert!(margin > 0.0, "{:?} does not hold the centre of mass", p.normal);
+        assert!(
+            margin > 0.0,
+            "{:?} does not hold the centre of mass",
+            p.normal
+        );
     }
 }
 

@@ -13,13 +13,24 @@ fn settings(duration: f64, tilt: f64) -> PlacementSettings {
 #[test]
 fn a_box_on_each_true_face_stays_put() {
     let obj = prepare_object("box", &box_mesh(0.2, 0.12, 0.06), &Params::default()).unwrap();
-    let faces = [DVec3::Z, -DVec3::Z, DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y];
+    let faces = [
+        DVec3::Z,
+        -DVec3::Z,
+        DVec3::X,
+        -DVec3::X,
+        DVec3::Y,
+        -DVec3::Y,
+    ];
     // Level table and the paper's 10° tilt (friction 0.5 > tan 10°).
     for tilt in [0.0, 10.0] {
         let out = run_placements(&obj.model, &faces, &settings(5.0, tilt));
         assert_eq!(out.len(), 6);
         for (n, o) in faces.iter().zip(&out) {
-            assert!(o.success, "tilt {tilt}: face {n:?} turned {:.2}°", o.rotation_deg);
+            assert!(
+                o.success,
+                "tilt {tilt}: face {n:?} turned {:.2}°",
+                o.rotation_deg
+            );
             assert!(o.rotation_deg < 1.0, "{n:?}: {:.3}°", o.rotation_deg);
             assert!(o.translation_cm < 0.5, "{n:?}: {:.3} cm", o.translation_cm);
             assert!(o.settled);
@@ -34,10 +45,22 @@ fn a_cylinder_put_on_its_side_fails_but_on_its_cap_succeeds() {
     let obj = prepare_object("cyl", &prism(64, 0.05, 0.2), &Params::default()).unwrap();
     // Put down on +y, the cylinder's axis lies across the slope (which falls along +x).
     let side = DVec3::Y;
-    let out = run_placements(&obj.model, &[side, -DVec3::Z, DVec3::Z], &settings(5.0, 10.0));
-    assert!(!out[0].success, "the side rolled only {:.2}°", out[0].rotation_deg);
+    let out = run_placements(
+        &obj.model,
+        &[side, -DVec3::Z, DVec3::Z],
+        &settings(5.0, 10.0),
+    );
+    assert!(
+        !out[0].success,
+        "the side rolled only {:.2}°",
+        out[0].rotation_deg
+    );
     assert!(out[0].rotation_deg > 90.0, "{:.1}°", out[0].rotation_deg);
-    assert!(out[0].translation_cm > 10.0, "{:.1} cm", out[0].translation_cm);
+    assert!(
+        out[0].translation_cm > 10.0,
+        "{:.1} cm",
+        out[0].translation_cm
+    );
     // Rolling without stopping, it runs the whole duration.
     assert!(!out[0].settled);
     assert_eq!(out[0].steps, 1200);
@@ -45,7 +68,11 @@ fn a_cylinder_put_on_its_side_fails_but_on_its_cap_succeeds() {
     assert!(out[0].curve.windows(2).all(|w| w[1] >= w[0]));
     assert!(*out[0].curve.last().unwrap() as f64 > SUCCESS_DEG);
     for o in &out[1..] {
-        assert!(o.success && o.rotation_deg < 1.0, "cap: {:.2}°", o.rotation_deg);
+        assert!(
+            o.success && o.rotation_deg < 1.0,
+            "cap: {:.2}°",
+            o.rotation_deg
+        );
     }
 }
 

@@ -14,7 +14,14 @@ fn outcome(rot: f64, trans: f64) -> Option<TrialOutcome> {
     })
 }
 
-fn trial(obj: &str, source: &str, seen: bool, view: ViewKind, method: &str, o: Option<TrialOutcome>) -> TrialRecord {
+fn trial(
+    obj: &str,
+    source: &str,
+    seen: bool,
+    view: ViewKind,
+    method: &str,
+    o: Option<TrialOutcome>,
+) -> TrialRecord {
     TrialRecord {
         object_id: obj.into(),
         source: source.into(),
@@ -56,7 +63,11 @@ fn run() -> EvalRun {
 #[test]
 fn cells_average_per_object_then_over_objects() {
     let r = run();
-    let c = cell(r.trials.iter().filter(|t| t.method == "chsa" && t.view == ViewKind::Partial));
+    let c = cell(
+        r.trials
+            .iter()
+            .filter(|t| t.method == "chsa" && t.view == ViewKind::Partial),
+    );
     assert_eq!((c.objects, c.trials, c.no_plane), (2, 4, 1));
     // Object a: (2 + 4) / 2 = 3°, (1 + 3) / 2 = 2 cm, 2 of 2 succeed. Object b: only its placed
     // trial counts for OS (20°, 5 cm); its no-plane trial fails: 0 of 2.
@@ -95,10 +106,24 @@ fn tables_and_plots_hold_every_method_and_split() {
         "stability.png",
         "stability.svg",
     ] {
-        assert!(written.contains(&dir.path().join(name)), "{name} not written");
+        assert!(
+            written.contains(&dir.path().join(name)),
+            "{name} not written"
+        );
     }
     let md = std::fs::read_to_string(dir.path().join("tables.md")).unwrap();
-    for needle in ["Table I", "Table II", "Table III", "synth", "ycb", "total", "partial", "whole", "seen", "unseen"] {
+    for needle in [
+        "Table I",
+        "Table II",
+        "Table III",
+        "synth",
+        "ycb",
+        "total",
+        "partial",
+        "whole",
+        "seen",
+        "unseen",
+    ] {
         assert!(md.contains(needle), "tables.md lacks {needle}");
     }
     for m in &r.methods {
@@ -114,11 +139,17 @@ fn tables_and_plots_hold_every_method_and_split() {
         assert_eq!(rows.len(), groups.len() * r.methods.len(), "{file}");
         for g in &groups {
             for m in &r.methods {
-                assert!(rows.iter().any(|row| &row[2] == *g && &row[3] == m), "{file}: {g}/{m}");
+                assert!(
+                    rows.iter().any(|row| &row[2] == *g && &row[3] == m),
+                    "{file}: {g}/{m}"
+                );
             }
         }
     }
-    let trials = csv::Reader::from_path(dir.path().join("trials.csv")).unwrap().records().count();
+    let trials = csv::Reader::from_path(dir.path().join("trials.csv"))
+        .unwrap()
+        .records()
+        .count();
     assert_eq!(trials, r.trials.len());
     for name in ["success_rate", "stability"] {
         let png = std::fs::read(dir.path().join(format!("{name}.png"))).unwrap();

@@ -1,6 +1,8 @@
 //! BBF: the oriented bounding box of the cloud by PCA, its largest face down.
 
-use super::{centroid, checked, placement, principal_axes, MethodError, Placement, PlacementMethod};
+use super::{
+    centroid, checked, placement, principal_axes, MethodError, Placement, PlacementMethod,
+};
 use glam::DVec3;
 
 /// One face of the oriented box.

@@ -89,7 +89,7 @@ pub fn analyse(points: &[DVec3]) -> Option<HullAnalysis> {
     let tol = diag * 1e-4;
     let next: Vec<Option<usize>> = (0..nf).map(|f| tips_onto(&hull, com, f, tol)).collect();
     let mut mass = vec![0.0; nf];
-    for f in 0..nf {
+    for (f, share) in facet_probability.iter().enumerate() {
         // Follow the tipping chain; a cycle (numerically balanced edges) loses its share.
         let mut cur = f;
         let mut hops = 0;
@@ -101,7 +101,7 @@ pub fn analyse(points: &[DVec3]) -> Option<HullAnalysis> {
             hops += 1;
         }
         if next[cur].is_none() {
-            mass[cur] += facet_probability[f];
+            mass[cur] += share;
         }
     }
     let mut poses: Vec<(usize, StablePose)> = (0..nf)
@@ -116,7 +116,11 @@ pub fn analyse(points: &[DVec3]) -> Option<HullAnalysis> {
             )
         })
         .collect();
-    poses.sort_by(|a, b| b.1.probability.total_cmp(&a.1.probability).then(a.0.cmp(&b.0)));
+    poses.sort_by(|a, b| {
+        b.1.probability
+            .total_cmp(&a.1.probability)
+            .then(a.0.cmp(&b.0))
+    });
     Some(HullAnalysis {
         hull,
         center_of_mass: com,

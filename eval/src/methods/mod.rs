@@ -40,10 +40,7 @@ pub(crate) fn checked(cloud: &[[f32; 3]], min: usize) -> Result<Vec<DVec3>, Meth
     if cloud.is_empty() {
         return Err(MethodError::EmptyCloud);
     }
-    if let Some(index) = cloud
-        .iter()
-        .position(|p| p.iter().any(|c| !c.is_finite()))
-    {
+    if let Some(index) = cloud.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
         return Err(MethodError::NonFinite { index });
     }
     if cloud.len() < min {

@@ -1,7 +1,9 @@
 //! RPF: statistical outlier removal, then repeated RANSAC plane segmentation; the plane with the
 //! most inliers goes down.
 
-use super::{centroid, checked, placement, principal_axes, MethodError, Placement, PlacementMethod};
+use super::{
+    centroid, checked, placement, principal_axes, MethodError, Placement, PlacementMethod,
+};
 use glam::DVec3;
 use ndarray::Array2;
 use petal_neighbors::BallTree;
@@ -119,7 +121,7 @@ impl Rpf {
             });
             rest = out;
         }
-        planes.sort_by(|a, b| b.inliers.cmp(&a.inliers));
+        planes.sort_by_key(|p| std::cmp::Reverse(p.inliers));
         planes
     }
 

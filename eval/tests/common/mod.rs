@@ -53,13 +53,24 @@ pub fn rotate(points: &[DVec3], q: DQuat) -> Vec<DVec3> {
 }
 
 pub fn angle_deg(a: DVec3, b: DVec3) -> f64 {
-    a.normalize().dot(b.normalize()).clamp(-1.0, 1.0).acos().to_degrees()
+    a.normalize()
+        .dot(b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 /// The smallest angle from `n` to any of the six axis directions turned by `q`.
 pub fn off_face_deg(n: DVec3, q: DQuat) -> f64 {
-    [DVec3::X, DVec3::Y, DVec3::Z, -DVec3::X, -DVec3::Y, -DVec3::Z]
-        .iter()
-        .map(|a| angle_deg(n, q * *a))
-        .fold(f64::INFINITY, f64::min)
+    [
+        DVec3::X,
+        DVec3::Y,
+        DVec3::Z,
+        -DVec3::X,
+        -DVec3::Y,
+        -DVec3::Z,
+    ]
+    .iter()
+    .map(|a| angle_deg(n, q * *a))
+    .fold(f64::INFINITY, f64::min)
 }

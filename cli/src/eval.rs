@@ -1,0 +1,236 @@
+//! `uop eval`: place every test object with each method and watch whether it stays put.
+
+use crate::label::thread_pool;
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+use uop_eval::{Bbf, Chsa, EvalConfig, PlacementMethod, Rpf, ViewSet};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
+pub enum Method {
+    /// Convex-hull stability analysis: the most probable resting face of the cloud's hull.
+    Chsa,
+    /// Bounding-box fitting: the largest face of the PCA-oriented box.
+    Bbf,
+    /// RANSAC plane fitting: the plane with the most inliers.
+    Rpf,
+    /// UOP-Net through the trainer's inference (needs --model).
+    Uop,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Views {
+    /// Each partial (single-view) cloud of the dataset: one trial per view.
+    Partial,
+    /// The whole labelled surface cloud: one trial per object.
+    Whole,
+    /// Both.
+    Both,
+}
+
+#[derive(Args)]
+#[command(
+    long_about = "Place every test object with each method and simulate it.\n\n\
+    Each method sees a point cloud only (a partial view or the whole surface) and names the face \
+    to put down; the real mesh, turned so, is set on the labeler's physics table and simulated. \
+    Object stability is the rotation (°) and translation (cm) accumulated step by step; a \
+    placement succeeds when it turned less than 10°. Writes tables.md, table_i.csv (per source \
+    dataset), table_ii.csv (partial vs whole), table_iii.csv (seen vs unseen categories), \
+    trials.csv, success_rate.{png,svg} and stability.{png,svg} into --out.\n\n\
+    Categories: a generated mesh NNNNNN_kind.obj belongs to its shape kind, any other mesh to the \
+    first folder below its source folder (or the source). Unseen: the categories given with \
+    --unseen-categories, and with --split those that no training object has (training objects \
+    are then left out of the evaluation)."
+)]
+pub struct EvalArgs {
+    /// Dataset: a directory of MCAP shards (or one shard).
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Output directory for tables and plots (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Catalog root the annotations' mesh paths are relative to [default: DATA/meshes, where
+    /// `uop farm local` puts generated meshes].
+    #[arg(long, value_name = "DIR")]
+    pub meshes: Option<PathBuf>,
+    /// UOP-Net checkpoint; needed only when `uop` is among the methods.
+    #[arg(long, value_name = "M")]
+    pub model: Option<PathBuf>,
+    /// Methods, comma-separated [default: chsa,bbf,rpf, and uop when --model is given].
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub methods: Vec<Method>,
+    /// Which clouds the methods see.
+    #[arg(long, value_enum, default_value_t = Views::Both)]
+    pub views: Views,
+    /// Simulated seconds per placement (the paper: a minute; the reference code: 5 s).
+    #[arg(long, default_value_t = 60.0)]
+    pub duration: f64,
+    /// Table tilt in degrees (it slopes down along the world's +x).
+    #[arg(long, default_value_t = 0.0)]
+    pub tilt_deg: f64,
+    /// Always simulate the whole duration instead of ending a placement after 1 s at rest.
+    #[arg(long)]
+    pub no_early_stop: bool,
+    /// Seed of the methods' random choices (RPF's RANSAC).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Partial views per object at most.
+    #[arg(long)]
+    pub max_views: Option<usize>,
+    /// Objects at most (in shard order).
+    #[arg(long)]
+    pub limit: Option<usize>,
+    /// A split (split.json or its directory): its training objects are left out and
+    /// categories without a training object count as unseen.
+    #[arg(long, value_name = "FILE")]
+    pub split: Option<PathBuf>,
+    /// Categories that count as unseen, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub unseen_categories: Vec<String>,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+/// UOP-Net as a placement method. The lead wires `uop_trainer::infer::Predictor` in here.
+fn uop_method(model: &Path) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
+    anyhow::bail!(
+        "the uop method needs the trainer; not wired yet (model {})",
+        model.display()
+    )
+}
+
+struct Bar(ProgressBar);
+
+impl uop_eval::run::Progress for Bar {
+    fn start(&self, total: u64) {
+        self.0.set_length(total);
+    }
+    fn advance(&self, trials: u64) {
+        self.0.inc(trials);
+    }
+}
+
+fn default_meshes(data: &Path) -> Result<PathBuf> {
+    let dir = if data.is_file() {
+        data.parent().unwrap_or(Path::new("."))
+    } else {
+        data
+    };
+    let guess = dir.join("meshes");
+    anyhow::ensure!(
+        guess.is_dir(),
+        "no --meshes given and {} does not exist: give the catalog root the dataset was labelled \
+         from with --meshes DIR",
+        guess.display()
+    );
+    Ok(guess)
+}
+
+pub fn run(a: EvalArgs) -> Result<ExitCode> {
+    let methods = if a.methods.is_empty() {
+        let mut m = vec![Method::Chsa, Method::Bbf, Method::Rpf];
+        if a.model.is_some() {
+            m.push(Method::Uop);
+        }
+        m
+    } else {
+        a.methods.clone()
+    };
+    let mut seen_methods = BTreeSet::new();
+    let mut boxed: Vec<Box<dyn PlacementMethod + Send + Sync>> = Vec::new();
+    for m in &methods {
+        anyhow::ensure!(seen_methods.insert(*m), "method {m:?} is listed twice");
+        boxed.push(match m {
+            Method::Chsa => Box::new(Chsa),
+            Method::Bbf => Box::new(Bbf),
+            Method::Rpf => Box::new(Rpf::with_seed(a.seed)),
+            Method::Uop => {
+                let model = a
+                    .model
+                    .as_deref()
+                    .context("the uop method needs --model (a trained checkpoint)")?;
+                uop_method(model)?
+            }
+        });
+    }
+    anyhow::ensure!(
+        a.data.exists(),
+        "{}: no such dataset directory or shard",
+        a.data.display()
+    );
+    let meshes = match &a.meshes {
+        Some(m) => m.clone(),
+        None => default_meshes(&a.data)?,
+    };
+    let mut cfg = EvalConfig::new(&meshes);
+    cfg.views = match a.views {
+        Views::Partial => ViewSet::Partial,
+        Views::Whole => ViewSet::Whole,
+        Views::Both => ViewSet::Both,
+    };
+    cfg.duration_s = a.duration;
+    cfg.tilt_deg = a.tilt_deg;
+    cfg.rest_hold_s = (!a.no_early_stop).then_some(1.0);
+    cfg.max_views = a.max_views;
+    cfg.limit = a.limit;
+    cfg.unseen_categories = a.unseen_categories.iter().cloned().collect();
+    if let Some(split) = &a.split {
+        let split = uop_dataset::Split::load(split)
+            .with_context(|| format!("reading the split {}", split.display()))?;
+        let catalogue = uop_eval::data::catalogue(&a.data)
+            .with_context(|| format!("reading annotations in {}", a.data.display()))?;
+        let trained: BTreeSet<&str> = split
+            .train
+            .iter()
+            .filter_map(|id| catalogue.get(id).map(|c| c.1.as_str()))
+            .collect();
+        for (id, (_, cat)) in &catalogue {
+            if split.train.binary_search(id).is_err() && !trained.contains(cat.as_str()) {
+                cfg.unseen_categories.insert(cat.clone());
+            }
+        }
+        cfg.exclude = split.train.iter().cloned().collect();
+    }
+    anyhow::ensure!(a.duration > 0.0, "--duration must be positive");
+
+    let pool = thread_pool(a.threads)?;
+    let threads = pool.current_num_threads();
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} trials  {per_sec}  eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let progress = Bar(bar);
+    let start = Instant::now();
+    let run = pool
+        .install(|| uop_eval::evaluate(&a.data, &cfg, &boxed, &progress))
+        .with_context(|| format!("evaluating {}", a.data.display()))?;
+    let wall = start.elapsed().as_secs_f64();
+    progress.0.finish_and_clear();
+    let written = uop_eval::report::write_all(&run, &a.out)
+        .with_context(|| format!("writing results to {}", a.out.display()))?;
+
+    let tables = uop_eval::report::tables(&run);
+    println!("{}", uop_eval::report::markdown(&run, &tables));
+    let n = run.trials.len() as f64;
+    let busy = run.busy.as_secs_f64();
+    eprintln!(
+        "{} objects, {} trials in {:.1} s on {} threads: {:.1} trials/s, {:.2} trials per \
+         core-second ({:.2} per busy thread-second), {:.0} physics body-steps per core-second",
+        run.objects,
+        run.trials.len(),
+        wall,
+        threads,
+        n / wall,
+        n / (wall * threads as f64),
+        n / busy.max(1e-9),
+        run.sim_steps as f64 / (wall * threads as f64),
+    );
+    eprintln!("wrote {} files to {}", written.len(), a.out.display());
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,144 @@
+//! A labelled dataset evaluated end to end: meshes, shards, trials, determinism, bad meshes.
+
+use glam::DVec3;
+use std::path::Path;
+use uop_eval::{evaluate, Bbf, Chsa, EvalConfig, EvalError, PlacementMethod, Rpf, ViewSet};
+use uop_labeler::{label_file, Params};
+
+fn small_params() -> Params {
+    let mut p = Params {
+        surface_points: 2000,
+        ..Params::default()
+    };
+    p.views.views = 2;
+    p.views.points = 512;
+    p
+}
+
+/// Three generated meshes labelled into one shard; returns (meshes root, dataset dir).
+fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let meshes = root.join("meshes");
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let paths = uop_labeler::synth::write_dataset(&meshes, 3, 0).unwrap();
+    let params = small_params();
+    let meta = uop_dataset::ShardMeta {
+        shard_index: 0,
+        generator_version: uop_labeler::record::GENERATOR_VERSION.into(),
+        params_json: serde_json::to_string(&params).unwrap(),
+        params_sha256: params.hash_hex(),
+        seed: params.seed,
+    };
+    let mut w = uop_dataset::ShardWriter::create(&data, "shard-00000.mcap", meta).unwrap();
+    for p in &paths {
+        let mut ann = label_file(p, &params).unwrap();
+        let rel = p.file_name().unwrap().to_string_lossy().into_owned();
+        ann.mesh = rel.clone();
+        let r = uop_labeler::record::to_records(&ann, &format!("id-{rel}"), "meshes");
+        w.write(&uop_dataset::ObjectRecord {
+            annotation: r.annotation,
+            surface: r.surface,
+            views: r.views,
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    (meshes, data)
+}
+
+fn methods() -> Vec<Box<dyn PlacementMethod + Send + Sync>> {
+    vec![Box::new(Chsa), Box::new(Bbf), Box::new(Rpf::with_seed(0))]
+}
+
+fn config(meshes: &Path) -> EvalConfig {
+    let mut c = EvalConfig::new(meshes);
+    c.duration_s = 2.0;
+    c.views = ViewSet::Both;
+    c
+}
+
+#[test]
+fn dataset_evaluates_deterministically_and_bad_meshes_fail_clearly() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (meshes, data) = dataset(tmp.path());
+
+    // The clouds are in the frame of the mesh the physics uses: every surface point lies on
+    // the normalised mesh's hull (inside it, and the cloud reaches each hull facet).
+    let rec = uop_dataset::ShardReader::open(data.join("shard-00000.mcap"))
+        .unwrap()
+        .read_objects()
+        .into_result()
+        .unwrap();
+    for r in &rec {
+        let prepared = uop_eval::data::prepare(&meshes, &r.annotation).unwrap();
+        let pts = uop_eval::data::points(&r.surface.points);
+        for f in &prepared.hull.facets {
+            let reach = pts
+                .iter()
+                .map(|p| {
+                    f.normal
+                        .dot(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                })
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(reach <= f.offset + 1e-5, "a point lies outside the hull");
+            if f.area > 1e-3 {
+                assert!(
+                    reach > f.offset - 2e-3,
+                    "no point near a facet of area {}",
+                    f.area
+                );
+            }
+        }
+    }
+
+    let mut cfg = config(&meshes);
+    cfg.unseen_categories.insert("bowl".into());
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let a = one
+        .install(|| evaluate(&data, &cfg, &methods(), &()))
+        .unwrap();
+    let b = two
+        .install(|| evaluate(&data, &cfg, &methods(), &()))
+        .unwrap();
+    assert_eq!(a.trials, b.trials, "results depend on the thread count");
+    assert_eq!(a.objects, 3);
+    // Per object: 2 partial views + the whole cloud, 3 methods each.
+    assert_eq!(a.trials.len(), 3 * 3 * 3);
+    assert!(a.trials.iter().any(|t| !t.seen) && a.trials.iter().any(|t| t.seen));
+    assert!(a.trials.iter().all(|t| t.seen == (t.category != "bowl")));
+    assert!(a.sim_steps > 0);
+    // Whole clouds of these simple shapes: CHSA finds a stable face.
+    let whole_chsa: Vec<_> = a
+        .trials
+        .iter()
+        .filter(|t| t.method == "chsa" && t.view == uop_eval::ViewKind::Whole)
+        .collect();
+    assert_eq!(whole_chsa.len(), 3);
+    assert!(whole_chsa.iter().filter(|t| t.success()).count() >= 2);
+    let out = tmp.path().join("out");
+    uop_eval::report::write_all(&a, &out).unwrap();
+    assert!(out.join("tables.md").exists());
+
+    // A missing catalog root.
+    let err = evaluate(&data, &config(&tmp.path().join("nowhere")), &methods(), &()).unwrap_err();
+    assert!(matches!(err, EvalError::MeshMissing { .. }), "{err}");
+    assert!(err.to_string().contains("--meshes"));
+    // A mesh that changed since it was labelled.
+    let first = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "obj"))
+        .unwrap();
+    let mut text = std::fs::read_to_string(&first).unwrap();
+    text.push_str("\n# edited\n");
+    std::fs::write(&first, text).unwrap();
+    let err = evaluate(&data, &config(&meshes), &methods(), &()).unwrap_err();
+    assert!(matches!(err, EvalError::MeshChanged { .. }), "{err}");
+}
