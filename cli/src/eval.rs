@@ -132,6 +132,10 @@ fn default_meshes(data: &Path) -> Result<PathBuf> {
 }
 
 pub fn run(a: EvalArgs) -> Result<ExitCode> {
+    anyhow::ensure!(
+        a.duration.is_finite() && a.duration > 0.0,
+        "--duration must be a positive number of seconds"
+    );
     let methods = if a.methods.is_empty() {
         let mut m = vec![Method::Chsa, Method::Bbf, Method::Rpf];
         if a.model.is_some() {
@@ -196,7 +200,6 @@ pub fn run(a: EvalArgs) -> Result<ExitCode> {
         }
         cfg.exclude = split.train.iter().cloned().collect();
     }
-    anyhow::ensure!(a.duration > 0.0, "--duration must be positive");
 
     let pool = thread_pool(a.threads)?;
     let threads = pool.current_num_threads();

@@ -1,0 +1,167 @@
+//! `uop eval` as a user runs it.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn uop(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_uop"))
+        .args(args)
+        .output()
+        .expect("run uop")
+}
+
+fn ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Two generated meshes labelled into `dir/shard-00000.mcap`, meshes in `dir/meshes` (the
+/// layout of `uop farm local`).
+fn dataset(dir: &Path) {
+    let meshes = dir.join("meshes");
+    ok(&uop(&[
+        "synth",
+        "--out",
+        meshes.to_str().unwrap(),
+        "--count",
+        "2",
+    ]));
+    let params = dir.join("params.toml");
+    std::fs::write(
+        &params,
+        "surface_points = 1500\n[views]\nviews = 2\npoints = 512\n",
+    )
+    .unwrap();
+    let shard = dir.join("shard-00000.mcap");
+    ok(&uop(&[
+        "label",
+        meshes.to_str().unwrap(),
+        "--out",
+        shard.to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+    ]));
+}
+
+#[test]
+fn eval_writes_tables_and_plots_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let data = dir.path().to_str().unwrap();
+    let run = |out: &str, threads: &str| {
+        let out = dir.path().join(out);
+        let o = uop(&[
+            "eval",
+            "--data",
+            data,
+            "--out",
+            out.to_str().unwrap(),
+            "--duration",
+            "2",
+            "--threads",
+            threads,
+            "--unseen-categories",
+            "table",
+        ]);
+        ok(&o);
+        (o, out)
+    };
+    let (o1, out1) = run("out1", "1");
+    let (_, out2) = run("out2", "2");
+    let md = String::from_utf8_lossy(&o1.stdout).into_owned();
+    for m in [
+        "| chsa |",
+        "| bbf |",
+        "| rpf |",
+        "Table I",
+        "Table II",
+        "Table III",
+    ] {
+        assert!(md.contains(m), "stdout lacks {m}:\n{md}");
+    }
+    assert!(String::from_utf8_lossy(&o1.stderr).contains("trials per core-second"));
+    for f in [
+        "tables.md",
+        "table_i.csv",
+        "table_ii.csv",
+        "table_iii.csv",
+        "trials.csv",
+        "success_rate.png",
+        "success_rate.svg",
+        "stability.png",
+        "stability.svg",
+    ] {
+        assert!(out1.join(f).is_file(), "{f} missing");
+    }
+    // 2 objects × (2 views + whole) × 3 methods, and the same with one thread or two.
+    let t1 = std::fs::read_to_string(out1.join("trials.csv")).unwrap();
+    assert_eq!(t1.lines().count(), 1 + 2 * 3 * 3);
+    assert_eq!(
+        t1,
+        std::fs::read_to_string(out2.join("trials.csv")).unwrap()
+    );
+    assert!(t1.contains(",table,false,"), "the table counts as unseen");
+}
+
+#[test]
+fn eval_explains_bad_arguments() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let data = dir.path().to_str().unwrap();
+    let out = dir.path().join("out");
+    let out = out.to_str().unwrap();
+    let err = |args: &[&str]| {
+        let o = uop(args);
+        assert!(!o.status.success());
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    assert!(
+        err(&["eval", "--data", data, "--out", out, "--methods", "uop"]).contains("needs --model")
+    );
+    assert!(
+        err(&["eval", "--data", data, "--out", out, "--model", "m.ckpt"]).contains("not wired yet")
+    );
+    assert!(err(&[
+        "eval",
+        "--data",
+        data,
+        "--out",
+        out,
+        "--methods",
+        "chsa,chsa"
+    ])
+    .contains("twice"));
+    assert!(
+        err(&["eval", "--data", data, "--out", out, "--methods", "foo"]).contains("invalid value")
+    );
+    assert!(err(&["eval", "--data", data, "--out", out, "--duration", "0"]).contains("duration"));
+    let nowhere = dir.path().join("nowhere");
+    assert!(err(&[
+        "eval",
+        "--data",
+        data,
+        "--out",
+        out,
+        "--meshes",
+        nowhere.to_str().unwrap()
+    ])
+    .contains("is missing"));
+    let e = err(&["eval", "--data", nowhere.to_str().unwrap(), "--out", out]);
+    assert!(e.contains("no such dataset"), "{e}");
+    let help = uop(&["eval", "--help"]);
+    ok(&help);
+    let h = String::from_utf8_lossy(&help.stdout);
+    for w in [
+        "--methods",
+        "--views",
+        "--duration",
+        "--tilt-deg",
+        "--meshes",
+        "unseen",
+    ] {
+        assert!(h.contains(w), "help lacks {w}");
+    }
+}
