@@ -15,6 +15,37 @@ use uop_labeler::{label_mesh, StageTimes};
 pub enum BenchCommand {
     /// Label meshes and print objects per core-hour and the time in each stage.
     Label(BenchLabelArgs),
+    /// Time UOP-Net training steps (default batch 32 × 2048 points) and print seconds per step.
+    Train(BenchTrainArgs),
+    /// Time UOP-Net inference (network + mean-shift + RANSAC) per cloud on CPU, in ms.
+    Infer(BenchInferArgs),
+}
+
+#[derive(Args)]
+pub struct BenchTrainArgs {
+    #[arg(long, default_value = "cpu")]
+    pub device: uop_trainer::run::DeviceKind,
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    #[arg(long, default_value_t = 2048)]
+    pub points: usize,
+    #[arg(long, default_value_t = 40)]
+    pub k: usize,
+    /// Timed steps after one warm-up step.
+    #[arg(long, default_value_t = 3)]
+    pub steps: usize,
+}
+
+#[derive(Args)]
+pub struct BenchInferArgs {
+    /// Points in the input cloud.
+    #[arg(long, default_value_t = 2048)]
+    pub points: usize,
+    #[arg(long, default_value_t = 40)]
+    pub k: usize,
+    /// Timed calls after one warm-up call.
+    #[arg(long, default_value_t = 5)]
+    pub calls: usize,
 }
 
 #[derive(Args)]
@@ -35,7 +66,44 @@ pub struct BenchLabelArgs {
 pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
         BenchCommand::Label(a) => bench_label(a),
+        BenchCommand::Train(a) => bench_train(a),
+        BenchCommand::Infer(a) => bench_infer(a),
     }
+}
+
+fn summary(times: &[f64]) -> (f64, f64, f64) {
+    let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
+    let min = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = times.iter().copied().fold(0.0, f64::max);
+    (mean, min, max)
+}
+
+fn bench_train(a: BenchTrainArgs) -> Result<ExitCode> {
+    let mut cfg = uop_trainer::train::TrainConfig::default();
+    cfg.data.batch_size = a.batch_size;
+    cfg.data.points = a.points;
+    cfg.model.k = a.k;
+    cfg.validate()?;
+    let times = uop_trainer::run::bench_train(&cfg, a.steps + 1, a.device)?;
+    let (mean, min, max) = summary(&times[1..]);
+    println!(
+        "train step, {:?}, batch {} x {} points, k {}: first (warm-up) {:.3} s; {} steps mean {:.3} s (min {:.3}, max {:.3}); {:.1} clouds/s",
+        a.device, a.batch_size, a.points, a.k, times[0], a.steps, mean, min, max,
+        a.batch_size as f64 / mean
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench_infer(a: BenchInferArgs) -> Result<ExitCode> {
+    let mut cfg = uop_trainer::train::TrainConfig::default();
+    cfg.model.k = a.k;
+    let times = uop_trainer::run::bench_inference(&cfg, a.points, a.calls + 1);
+    let (mean, min, max) = summary(&times[1..]);
+    println!(
+        "inference per cloud (CPU, {} points, k {}, {} rayon threads): mean {:.1} ms (min {:.1}, max {:.1}) over {} calls",
+        a.points, a.k, rayon::current_num_threads(), mean, min, max, a.calls
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {

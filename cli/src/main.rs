@@ -7,6 +7,7 @@ mod farm_local;
 mod label;
 mod params_args;
 mod synth;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -43,6 +44,10 @@ enum Command {
     /// Inspect, verify, print and export MCAP dataset shards.
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
+    /// Train UOP-Net on a dataset directory of MCAP shards.
+    Train(train::TrainArgs),
+    /// Placement planes and rotation for a point cloud from a trained UOP-Net.
+    Predict(train::PredictArgs),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -64,6 +69,8 @@ fn main() -> ExitCode {
         Command::Worker(a) => farm::run_worker(a),
         Command::Farm(f) => farm::run_farm(f),
         Command::Dataset(d) => dataset::run(d),
+        Command::Train(a) => train::run_train(a),
+        Command::Predict(a) => train::run_predict(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {

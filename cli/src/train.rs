@@ -1,0 +1,278 @@
+//! `uop train` and `uop predict`: UOP-Net training on a dataset directory, and placement planes
+//! for a point cloud from a trained checkpoint.
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use serde_json::json;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use uop_trainer::infer::{Prediction, Predictor};
+use uop_trainer::run::{train_dir, DeviceKind};
+use uop_trainer::train::{RunOptions, TrainConfig};
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Dataset directory of MCAP shards (uses its split.json, else the default 8:2 split).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Output directory: best.safetensors, last.safetensors, metrics.csv, resume state.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// cpu, or cuda (needs a build with `--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    pub device: DeviceKind,
+    #[arg(long, default_value_t = 200)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    /// Points per cloud.
+    #[arg(long, default_value_t = 2048)]
+    pub points: usize,
+    /// Neighbours per point in the EdgeConv layers.
+    #[arg(long, default_value_t = 40)]
+    pub k: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Early stopping: epochs without a better validation loss.
+    #[arg(long, default_value_t = 50)]
+    pub patience: usize,
+    /// Views synthesised per object and epoch from the labelled surface, besides stored ones.
+    #[arg(long, default_value_t = 2)]
+    pub synth_views: usize,
+    /// Train without rotation, shear, jitter, noise and dropout.
+    #[arg(long)]
+    pub no_augment: bool,
+    /// Continue from the resume state in --out.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
+    let mut cfg = TrainConfig {
+        epochs: a.epochs,
+        lr: a.lr,
+        patience: a.patience,
+        seed: a.seed,
+        ..TrainConfig::default()
+    };
+    cfg.data.batch_size = a.batch_size;
+    cfg.data.points = a.points;
+    cfg.data.synth_views = a.synth_views;
+    cfg.infer.points = a.points;
+    cfg.model.k = a.k;
+    if a.no_augment {
+        cfg.data.augment = uop_trainer::data::AugmentConfig::none();
+    }
+    let summary = train_dir(
+        &a.data,
+        &a.out,
+        &cfg,
+        a.device,
+        &RunOptions {
+            resume: a.resume,
+            progress: true,
+        },
+    )
+    .with_context(|| format!("training on {}", a.data.display()))?;
+    if let Some(last) = summary.history.last() {
+        println!(
+            "epoch {}: train loss {:.4}, val loss {:.4}, stable accuracy {:.3}, IoU {:.3}, normal error {:.1}°",
+            last.epoch,
+            last.train_loss,
+            last.val_loss,
+            last.val_accuracy,
+            last.val_stable_iou,
+            last.val_normal_error_deg
+        );
+    }
+    println!(
+        "best val loss {:.4} at epoch {}{}; model {}",
+        summary.best_val_loss,
+        summary.best_epoch,
+        if summary.stopped_early {
+            " (stopped early)"
+        } else {
+            ""
+        },
+        summary.best.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Args)]
+pub struct PredictArgs {
+    /// A checkpoint written by `uop train` (best.safetensors).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// .ply, .pcd (ascii or binary) or .mcap (every partial view of the shard, or --object/--view).
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// With an .mcap: only this object.
+    #[arg(long)]
+    pub object: Option<String>,
+    /// With an .mcap: only this view index.
+    #[arg(long)]
+    pub view: Option<u32>,
+    /// One JSON object per cloud, one per line.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A cloud to predict on, with where it came from and, from a shard, the true stable normals.
+struct Input {
+    label: String,
+    object: Option<String>,
+    view: Option<u32>,
+    points: Vec<[f32; 3]>,
+    truth: Vec<[f64; 3]>,
+}
+
+fn shard_inputs(a: &PredictArgs) -> Result<Vec<Input>> {
+    let reader = uop_dataset::ShardReader::open(&a.cloud)?;
+    let rec = reader.read_objects();
+    if let Some(e) = &rec.error {
+        eprintln!("warning: {e}");
+    }
+    let mut out = Vec::new();
+    for r in &rec.items {
+        if a.object.as_ref().is_some_and(|o| o != r.object_id()) {
+            continue;
+        }
+        let truth: Vec<[f64; 3]> = r
+            .annotation
+            .planes
+            .iter()
+            .filter(|p| p.stable && p.normal.len() == 3)
+            .map(|p| [p.normal[0], p.normal[1], p.normal[2]])
+            .collect();
+        for v in &r.views {
+            if a.view.is_some_and(|w| w != v.view_index) {
+                continue;
+            }
+            out.push(Input {
+                label: format!("{} view {}", r.object_id(), v.view_index),
+                object: Some(r.object_id().to_string()),
+                view: Some(v.view_index),
+                points: v
+                    .points
+                    .chunks_exact(3)
+                    .map(|c| [c[0], c[1], c[2]])
+                    .collect(),
+                truth: truth.clone(),
+            });
+        }
+    }
+    if out.is_empty() {
+        bail!("{}: no partial view matches", a.cloud.display());
+    }
+    Ok(out)
+}
+
+fn matrix(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let m = glam::DMat3::from_quat(glam::DQuat::from_xyzw(q[0], q[1], q[2], q[3]));
+    [
+        m.row(0).to_array(),
+        m.row(1).to_array(),
+        m.row(2).to_array(),
+    ]
+}
+
+fn truth_error_deg(p: &Prediction, truth: &[[f64; 3]]) -> Option<f64> {
+    let best = p.planes.first()?;
+    let n = glam::DVec3::from_array(best.normal);
+    truth
+        .iter()
+        .map(|t| n.angle_between(glam::DVec3::from_array(*t)).to_degrees())
+        .reduce(f64::min)
+}
+
+pub fn run_predict(a: PredictArgs) -> Result<ExitCode> {
+    let predictor = Predictor::load(&a.model)
+        .with_context(|| format!("loading the model {}", a.model.display()))?;
+    let is_mcap = a
+        .cloud
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if !is_mcap && (a.object.is_some() || a.view.is_some()) {
+        bail!("--object and --view select views of an .mcap shard");
+    }
+    let inputs = if is_mcap {
+        shard_inputs(&a)?
+    } else {
+        vec![Input {
+            label: a.cloud.display().to_string(),
+            object: None,
+            view: None,
+            points: uop_trainer::cloud_io::read_cloud(&a.cloud)?,
+            truth: Vec::new(),
+        }]
+    };
+    let mut failed = 0;
+    for input in &inputs {
+        let p = match predictor.predict(&input.points) {
+            Ok(p) => p,
+            Err(e) => {
+                failed += 1;
+                eprintln!("{}: {e}", input.label);
+                continue;
+            }
+        };
+        let err = truth_error_deg(&p, &input.truth);
+        if a.json {
+            let v = json!({
+                "cloud": a.cloud.display().to_string(),
+                "object_id": input.object,
+                "view": input.view,
+                "points": input.points.len(),
+                "planes": p.planes,
+                "rotation": p.rotation.map(|q| json!({"quaternion_xyzw": q, "matrix": matrix(q)})),
+                "normal_error_deg": err,
+            });
+            println!("{v}");
+            continue;
+        }
+        println!("{} ({} points)", input.label, input.points.len());
+        if p.planes.is_empty() {
+            println!("  no plane found");
+            continue;
+        }
+        println!(
+            "  {:>4} {:>10} {:>7} {:>7}  {:<28} point",
+            "rank", "score", "inliers", "members", "outward normal"
+        );
+        for (i, pl) in p.planes.iter().enumerate() {
+            println!(
+                "  {:>4} {:>10.2} {:>7} {:>7}  ({:+.3}, {:+.3}, {:+.3})       ({:+.4}, {:+.4}, {:+.4})",
+                i + 1,
+                pl.score,
+                pl.inliers,
+                pl.members,
+                pl.normal[0],
+                pl.normal[1],
+                pl.normal[2],
+                pl.point[0],
+                pl.point[1],
+                pl.point[2]
+            );
+        }
+        if let Some(q) = p.rotation {
+            println!(
+                "  rotation (best plane down) quaternion x y z w: {:+.5} {:+.5} {:+.5} {:+.5}",
+                q[0], q[1], q[2], q[3]
+            );
+            for row in matrix(q) {
+                println!("    [{:+.5} {:+.5} {:+.5}]", row[0], row[1], row[2]);
+            }
+        }
+        if let Some(e) = err {
+            println!("  angle to the nearest labelled stable plane: {e:.1}°");
+        }
+    }
+    Ok(if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    })
+}

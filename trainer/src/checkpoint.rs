@@ -1,0 +1,93 @@
+//! Checkpoints: the model's tensors in safetensors, with the architecture, the input
+//! normalisation and the inference parameters as JSON in the file's metadata, so one file is
+//! enough to predict, on any device. Training state for `--resume` lives beside it.
+
+use std::path::{Path, PathBuf};
+
+use burn::prelude::*;
+use burn_store::{ModuleSnapshot, SafetensorsStore};
+use serde::{Deserialize, Serialize};
+
+use crate::infer::InferParams;
+use crate::model::{ModelConfig, UopNet};
+use crate::TrainerError;
+
+pub const CHECKPOINT_FORMAT: &str = "uop-net/1";
+/// Metadata key holding [`CheckpointMeta`] as JSON.
+const META_KEY: &str = "uop_net";
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    pub format: String,
+    pub model: ModelConfig,
+    /// Points per cloud the network saw in training.
+    pub points: usize,
+    pub infer: InferParams,
+    /// Epochs completed when this was written.
+    pub epoch: usize,
+    pub val_loss: Option<f64>,
+}
+
+/// Writes `model` to `path` (atomically: a temporary file renamed into place).
+pub fn save_model<B: Backend>(
+    model: &UopNet<B>,
+    meta: &CheckpointMeta,
+    path: &Path,
+) -> Result<(), TrainerError> {
+    let json = serde_json::to_string(meta).map_err(|e| TrainerError::checkpoint(path, e))?;
+    let tmp = tmp_path(path);
+    let mut store = SafetensorsStore::from_file(&tmp).metadata(META_KEY, json);
+    model
+        .save_into(&mut store)
+        .map_err(|e| TrainerError::checkpoint(path, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| TrainerError::io(path, e))
+}
+
+pub(crate) fn tmp_path(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp");
+    path.with_file_name(name)
+}
+
+/// The metadata of a checkpoint, without loading its tensors.
+pub fn read_meta(path: &Path) -> Result<CheckpointMeta, TrainerError> {
+    let bytes = std::fs::read(path).map_err(|e| TrainerError::io(path, e))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| TrainerError::checkpoint(path, format!("not a safetensors file: {e}")))?;
+    let json = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(META_KEY))
+        .ok_or_else(|| {
+            TrainerError::checkpoint(path, "no UOP-Net metadata (not a uop checkpoint)")
+        })?;
+    let meta: CheckpointMeta =
+        serde_json::from_str(json).map_err(|e| TrainerError::checkpoint(path, e))?;
+    if meta.format != CHECKPOINT_FORMAT {
+        return Err(TrainerError::checkpoint(
+            path,
+            format!("format {:?}, expected {CHECKPOINT_FORMAT:?}", meta.format),
+        ));
+    }
+    Ok(meta)
+}
+
+/// Loads a checkpoint onto `device`; every tensor of the architecture must be present.
+pub fn load_model<B: Backend>(
+    path: &Path,
+    device: &B::Device,
+) -> Result<(UopNet<B>, CheckpointMeta), TrainerError> {
+    let meta = read_meta(path)?;
+    let mut model = meta.model.init::<B>(device);
+    let mut store = SafetensorsStore::from_file(path);
+    let result = model
+        .load_from(&mut store)
+        .map_err(|e| TrainerError::checkpoint(path, e))?;
+    if !result.is_success() || !result.missing.is_empty() {
+        return Err(TrainerError::checkpoint(
+            path,
+            format!("tensors do not match the architecture: {result}"),
+        ));
+    }
+    Ok((model, meta))
+}

@@ -1,0 +1,199 @@
+//! Batches for an epoch, built on a background thread (samples in parallel with rayon) and
+//! handed over through a bounded channel, so loading overlaps the training step.
+
+use std::sync::mpsc::{sync_channel, Receiver};
+use std::sync::Arc;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::augment::{augment, AugmentConfig};
+use super::cloud::{Cloud, ObjectData};
+use super::normalise::normalise;
+use super::synth_view::{random_direction, visible_points};
+use crate::infer::resample;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataConfig {
+    /// Points per cloud.
+    pub points: usize,
+    pub batch_size: usize,
+    /// Use the partial views stored in the shards.
+    pub stored_views: bool,
+    /// Views synthesised per object and epoch from the labelled surface (fresh ones each epoch).
+    pub synth_views: usize,
+    pub augment: AugmentConfig,
+    /// Batches prepared ahead of the training step.
+    pub prefetch: usize,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        DataConfig {
+            points: 2048,
+            batch_size: 32,
+            stored_views: true,
+            synth_views: 2,
+            augment: AugmentConfig::default(),
+            prefetch: 4,
+        }
+    }
+}
+
+/// A batch, host side: `b` clouds of `n` normalised points.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    pub b: usize,
+    pub n: usize,
+    /// `b · n · 3` coordinates.
+    pub points: Vec<f32>,
+    pub stable: Vec<Vec<bool>>,
+    pub instance: Vec<Vec<i32>>,
+    /// Per cloud: the object's plane normals (index = instance label), in the cloud's
+    /// (normalised, augmented) frame.
+    pub plane_normals: Vec<Vec<[f64; 3]>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ViewRef {
+    Stored(usize),
+    Synth(usize),
+}
+
+/// One source of a sample: an object and a view of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Item {
+    object: usize,
+    view: ViewRef,
+}
+
+/// SplitMix64 finaliser: independent seeds from (seed, epoch, item).
+fn mix(a: u64, b: u64, c: u64) -> u64 {
+    let mut z = a
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(b.wrapping_mul(0xBF58_476D_1CE4_E5B9))
+        .wrapping_add(c.wrapping_mul(0x94D0_49BB_1331_11EB));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Fewest points a view may have before the sample falls back to the whole surface.
+const MIN_VIEW_POINTS: usize = 32;
+
+/// Which samples an epoch holds, in training order (shuffled when `shuffle`).
+fn items(
+    objects: &[ObjectData],
+    cfg: &DataConfig,
+    seed: u64,
+    epoch: u64,
+    shuffle: bool,
+) -> Vec<Item> {
+    let mut out = Vec::new();
+    for (o, obj) in objects.iter().enumerate() {
+        if cfg.stored_views {
+            out.extend((0..obj.views.len()).map(|v| Item {
+                object: o,
+                view: ViewRef::Stored(v),
+            }));
+        }
+        let synth = if cfg.stored_views && !obj.views.is_empty() {
+            cfg.synth_views
+        } else {
+            cfg.synth_views.max(1)
+        };
+        out.extend((0..synth).map(|v| Item {
+            object: o,
+            view: ViewRef::Synth(v),
+        }));
+    }
+    if shuffle {
+        out.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(seed, epoch, u64::MAX)));
+    }
+    out
+}
+
+/// Samples in an epoch (for progress bars).
+pub fn epoch_len(objects: &[ObjectData], cfg: &DataConfig) -> usize {
+    items(objects, cfg, 0, 0, false).len()
+}
+
+fn sample(
+    obj: &ObjectData,
+    item: Item,
+    cfg: &DataConfig,
+    augment_cfg: &AugmentConfig,
+    seed: u64,
+) -> (Cloud, Vec<[f64; 3]>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut cloud = match item.view {
+        ViewRef::Stored(v) => obj.views[v].clone(),
+        ViewRef::Synth(_) => visible_points(obj, random_direction(&mut rng)),
+    };
+    if cloud.len() < MIN_VIEW_POINTS {
+        cloud = obj.surface.clone();
+    }
+    let idx = resample(cloud.len(), cfg.points, mix(seed, 1, 0));
+    let mut cloud = cloud.pick(&idx);
+    normalise(&mut cloud.points);
+    // Normals transform with the points' linear part; recover it from the augmentation by
+    // augmenting unit vectors alongside the cloud is overkill for a metric, so normals are
+    // reported only for unaugmented (validation) clouds.
+    augment(&mut cloud, augment_cfg, &mut rng);
+    (cloud, obj.plane_normals.clone())
+}
+
+/// The batches of one epoch, in order, computed on a background thread. `train` shuffles and
+/// augments; otherwise the views are fixed (the same synthesised views every epoch).
+pub fn epoch_batches(
+    objects: Arc<Vec<ObjectData>>,
+    cfg: DataConfig,
+    seed: u64,
+    epoch: u64,
+    train: bool,
+) -> Receiver<Batch> {
+    let (tx, rx) = sync_channel(cfg.prefetch.max(1));
+    std::thread::spawn(move || {
+        let view_epoch = if train { epoch } else { 0 };
+        let list = items(&objects, &cfg, seed, view_epoch, train);
+        let aug = if train {
+            cfg.augment.clone()
+        } else {
+            AugmentConfig::none()
+        };
+        for (bi, chunk) in list.chunks(cfg.batch_size.max(1)).enumerate() {
+            let base = bi * cfg.batch_size.max(1);
+            let samples: Vec<(Cloud, Vec<[f64; 3]>)> = chunk
+                .par_iter()
+                .enumerate()
+                .map(|(j, it)| {
+                    sample(
+                        &objects[it.object],
+                        *it,
+                        &cfg,
+                        &aug,
+                        mix(seed, view_epoch, (base + j) as u64),
+                    )
+                })
+                .collect();
+            let batch = Batch {
+                b: samples.len(),
+                n: cfg.points,
+                points: samples
+                    .iter()
+                    .flat_map(|(c, _)| c.points.iter().flatten().copied())
+                    .collect(),
+                stable: samples.iter().map(|(c, _)| c.stable.clone()).collect(),
+                instance: samples.iter().map(|(c, _)| c.instance.clone()).collect(),
+                plane_normals: samples.into_iter().map(|(_, n)| n).collect(),
+            };
+            if tx.send(batch).is_err() {
+                return;
+            }
+        }
+    });
+    rx
+}

@@ -1,0 +1,48 @@
+//! The network's input frame: centred on the cloud's centroid and scaled so the farthest point
+//! is at distance 1. Training and inference share this one function.
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Normalisation {
+    pub centroid: [f32; 3],
+    /// Multiplies centred coordinates.
+    pub scale: f32,
+}
+
+impl Normalisation {
+    pub fn of(points: &[[f32; 3]]) -> Self {
+        let n = points.len().max(1) as f64;
+        let mut c = [0f64; 3];
+        for p in points {
+            for a in 0..3 {
+                c[a] += f64::from(p[a]);
+            }
+        }
+        let c = c.map(|x| x / n);
+        let r = points
+            .iter()
+            .map(|p| {
+                (0..3)
+                    .map(|a| (f64::from(p[a]) - c[a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .fold(0.0, f64::max);
+        Normalisation {
+            centroid: c.map(|x| x as f32),
+            scale: if r > 0.0 { (1.0 / r) as f32 } else { 1.0 },
+        }
+    }
+
+    pub fn apply(&self, p: [f32; 3]) -> [f32; 3] {
+        [0, 1, 2].map(|a| (p[a] - self.centroid[a]) * self.scale)
+    }
+}
+
+/// Normalises `points` in place.
+pub fn normalise(points: &mut [[f32; 3]]) -> Normalisation {
+    let n = Normalisation::of(points);
+    for p in points.iter_mut() {
+        *p = n.apply(*p);
+    }
+    n
+}

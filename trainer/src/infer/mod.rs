@@ -1,0 +1,274 @@
+//! Inference: network → stable points → mean-shift on their embeddings → a RANSAC plane per
+//! cluster → scored planes → the rotation that puts the best one on the table.
+
+pub mod meanshift;
+pub mod plane;
+
+use std::path::Path;
+
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+use glam::{DQuat, DVec3};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::data::normalise::Normalisation;
+use crate::model::UopNet;
+use crate::{CpuBackend, TrainerError};
+
+/// Parameters of the post-processing; stored in the checkpoint and overridable.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InferParams {
+    /// Points the network sees (the cloud is resampled to this many).
+    pub points: usize,
+    /// A point is stable when its stable probability exceeds this.
+    pub stable_threshold: f64,
+    /// Quantile of the bandwidth estimate (scikit-learn's `estimate_bandwidth`).
+    pub bandwidth_quantile: f64,
+    /// Clusters with fewer members are dropped.
+    pub min_cluster_points: usize,
+    pub ransac_iterations: usize,
+    /// RANSAC inlier distance as a fraction of the cloud's radius (farthest point from the
+    /// centroid); 0.02 of a 0.1 m radius is 2 mm.
+    pub ransac_threshold: f64,
+    pub seed: u64,
+}
+
+impl Default for InferParams {
+    fn default() -> Self {
+        InferParams {
+            points: 2048,
+            stable_threshold: 0.5,
+            bandwidth_quantile: 0.3,
+            min_cluster_points: 10,
+            ransac_iterations: 200,
+            ransac_threshold: 0.02,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InferError {
+    #[error("the point cloud is empty")]
+    EmptyCloud,
+    #[error("the point cloud has {got} points; at least {min} are needed")]
+    TooFewPoints { got: usize, min: usize },
+    #[error("point {index} has a NaN or infinite coordinate")]
+    NonFinite { index: usize },
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PredictedPlane {
+    /// Unit, outward from the object, input frame: the object rests on this plane when this
+    /// normal points down.
+    pub normal: [f64; 3],
+    /// A point on the plane, input frame.
+    pub point: [f64; 3],
+    /// Semantic confidence × cluster membership × inlier count.
+    pub score: f64,
+    pub inliers: usize,
+    pub members: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Prediction {
+    /// Best first; empty means no plane was found.
+    pub planes: Vec<PredictedPlane>,
+    /// Quaternion `[x, y, z, w]` turning the best plane's outward normal onto gravity (0, 0, −1).
+    pub rotation: Option<[f64; 4]>,
+}
+
+impl Prediction {
+    pub fn from_planes(planes: Vec<PredictedPlane>) -> Self {
+        let rotation = planes.first().map(|p| {
+            let q = rotation_onto_gravity(DVec3::from_array(p.normal));
+            [q.x, q.y, q.z, q.w]
+        });
+        Prediction { planes, rotation }
+    }
+}
+
+/// The shortest rotation taking `normal` onto (0, 0, −1).
+pub fn rotation_onto_gravity(normal: DVec3) -> DQuat {
+    DQuat::from_rotation_arc(normal.normalize(), DVec3::NEG_Z)
+}
+
+/// What the network (or a test) says about each point of a cloud.
+pub struct PointEvidence<'a> {
+    /// Input frame.
+    pub points: &'a [DVec3],
+    /// Probability that each point is stable.
+    pub stable_prob: &'a [f64],
+    /// `points.len()` embeddings of `dim` values, row after row.
+    pub embeddings: &'a [f32],
+    pub dim: usize,
+}
+
+/// Mean-shift on the stable points' embeddings, a RANSAC plane per cluster, scored and sorted.
+pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<PredictedPlane> {
+    let n = e.points.len();
+    if n == 0 {
+        return vec![];
+    }
+    let centroid = e.points.iter().copied().sum::<DVec3>() / n as f64;
+    let radius = e
+        .points
+        .iter()
+        .map(|p| p.distance(centroid))
+        .fold(0.0, f64::max);
+    let stable: Vec<usize> = (0..n)
+        .filter(|&i| e.stable_prob[i] > params.stable_threshold)
+        .collect();
+    if stable.len() < params.min_cluster_points.max(3) || radius <= 0.0 {
+        return vec![];
+    }
+    let emb: Vec<&[f32]> = stable
+        .iter()
+        .map(|&i| &e.embeddings[i * e.dim..(i + 1) * e.dim])
+        .collect();
+    let bw = meanshift::estimate_bandwidth(&emb, params.bandwidth_quantile);
+    // Identical embeddings give a zero estimate: they are one cluster.
+    let bw = if bw > 0.0 { bw } else { 1e-6 };
+    let clusters = meanshift::mean_shift(&emb, bw);
+    let mut planes = Vec::new();
+    for c in 0..clusters.modes.len() {
+        let members: Vec<usize> = stable
+            .iter()
+            .zip(&clusters.labels)
+            .filter(|(_, l)| **l == c)
+            .map(|(i, _)| *i)
+            .collect();
+        if members.len() < params.min_cluster_points.max(3) {
+            continue;
+        }
+        let pts: Vec<DVec3> = members.iter().map(|&i| e.points[i]).collect();
+        let Some(fit) = plane::ransac_plane(
+            &pts,
+            params.ransac_threshold * radius,
+            params.ransac_iterations,
+            params.seed.wrapping_add(c as u64),
+        ) else {
+            continue;
+        };
+        // Outward: the object lies on the side of its centroid.
+        let normal = if fit.normal.dot(centroid - fit.point) > 0.0 {
+            -fit.normal
+        } else {
+            fit.normal
+        };
+        let confidence =
+            members.iter().map(|&i| e.stable_prob[i]).sum::<f64>() / members.len() as f64;
+        let membership = members.len() as f64 / stable.len() as f64;
+        planes.push(PredictedPlane {
+            normal: normal.to_array(),
+            point: fit.point.to_array(),
+            score: confidence * membership * fit.inliers as f64,
+            inliers: fit.inliers,
+            members: members.len(),
+        });
+    }
+    planes.sort_by(|a, b| b.score.total_cmp(&a.score));
+    planes
+}
+
+/// A trained UOP-Net on the CPU backend with its post-processing parameters.
+pub struct Predictor {
+    model: UopNet<CpuBackend>,
+    pub params: InferParams,
+    device: burn::backend::flex::FlexDevice,
+}
+
+impl Predictor {
+    /// Loads a checkpoint written by training, on CPU, whatever device trained it.
+    pub fn load(model: &Path) -> Result<Predictor, TrainerError> {
+        let device = Default::default();
+        let (net, meta) = crate::checkpoint::load_model::<CpuBackend>(model, &device)?;
+        Ok(Predictor {
+            model: net,
+            params: meta.infer,
+            device,
+        })
+    }
+
+    pub fn from_model(model: UopNet<CpuBackend>, params: InferParams) -> Self {
+        Predictor {
+            model,
+            params,
+            device: Default::default(),
+        }
+    }
+
+    /// Fewest points accepted: the network's neighbourhoods need `k` of them.
+    pub fn min_points(&self) -> usize {
+        self.model.k.max(3)
+    }
+
+    /// Points in any frame; the result is in the same frame.
+    pub fn predict(&self, points: &[[f32; 3]]) -> Result<Prediction, InferError> {
+        if points.is_empty() {
+            return Err(InferError::EmptyCloud);
+        }
+        if let Some(index) = points.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
+            return Err(InferError::NonFinite { index });
+        }
+        let min = self.min_points();
+        if points.len() < min {
+            return Err(InferError::TooFewPoints {
+                got: points.len(),
+                min,
+            });
+        }
+        let chosen = resample(points.len(), self.params.points, self.params.seed);
+        let sample: Vec<[f32; 3]> = chosen.iter().map(|&i| points[i]).collect();
+        let norm = Normalisation::of(&sample);
+        let flat: Vec<f32> = sample.iter().flat_map(|p| norm.apply(*p)).collect();
+        let n = sample.len();
+        let input =
+            Tensor::<CpuBackend, 3>::from_data(TensorData::new(flat, [1, n, 3]), &self.device);
+        let out = self.model.forward(input);
+        let prob: Vec<f32> = softmax(out.semantic_logits, 2)
+            .slice([0..1, 0..n, 1..2])
+            .into_data()
+            .to_vec()
+            .unwrap_or_default();
+        let dim = out.embeddings.dims()[2];
+        let embeddings: Vec<f32> = out.embeddings.into_data().to_vec().unwrap_or_default();
+        let pts: Vec<DVec3> = sample
+            .iter()
+            .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+            .collect();
+        let prob: Vec<f64> = prob.into_iter().map(f64::from).collect();
+        let planes = extract_planes(
+            &PointEvidence {
+                points: &pts,
+                stable_prob: &prob,
+                embeddings: &embeddings,
+                dim,
+            },
+            &self.params,
+        );
+        Ok(Prediction::from_planes(planes))
+    }
+}
+
+/// `want` indices into `0..have`: a seeded subset without repeats when there are enough
+/// points, otherwise every point once and seeded repeats to fill up.
+pub fn resample(have: usize, want: usize, seed: u64) -> Vec<usize> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut all: Vec<usize> = (0..have).collect();
+    all.shuffle(&mut rng);
+    if have >= want {
+        all.truncate(want);
+        all
+    } else {
+        use rand::Rng;
+        let mut out = all;
+        while out.len() < want {
+            out.push(rng.gen_range(0..have));
+        }
+        out
+    }
+}

@@ -1,0 +1,160 @@
+//! Entry points for the command line: train from a dataset directory on a chosen device, and
+//! the speed measurements.
+
+use std::path::Path;
+use std::str::FromStr;
+use std::time::Instant;
+
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::AdamConfig;
+use burn::tensor::backend::AutodiffBackend;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::data::source::{load_dir, split_objects};
+use crate::data::Batch;
+use crate::train::{
+    batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
+};
+use crate::TrainerError;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeviceKind {
+    Cpu,
+    Cuda,
+}
+
+impl FromStr for DeviceKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "cpu" => Ok(DeviceKind::Cpu),
+            "cuda" => Ok(DeviceKind::Cuda),
+            _ => Err(format!("unknown device {s:?} (cpu or cuda)")),
+        }
+    }
+}
+
+/// Trains on the shards in `data` (its split.json, or the default 8:2 split), writing into `out`.
+pub fn train_dir(
+    data: &Path,
+    out: &Path,
+    cfg: &TrainConfig,
+    device: DeviceKind,
+    opts: &RunOptions,
+) -> Result<TrainSummary, TrainerError> {
+    cfg.validate()?;
+    let objects = load_dir(data)?;
+    let (train_set, val_set) = split_objects(data, objects)?;
+    tracing::info!(
+        train = train_set.len(),
+        validation = val_set.len(),
+        "objects loaded"
+    );
+    match device {
+        DeviceKind::Cpu => {
+            train::<crate::CpuTrainBackend>(train_set, val_set, cfg, out, opts, &Default::default())
+        }
+        #[cfg(feature = "cuda")]
+        DeviceKind::Cuda => train::<crate::CudaTrainBackend>(
+            train_set,
+            val_set,
+            cfg,
+            out,
+            opts,
+            &Default::default(),
+        ),
+        #[cfg(not(feature = "cuda"))]
+        DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
+    }
+}
+
+/// A batch of random clouds with random labels: speed does not depend on the values.
+pub fn random_batch(b: usize, n: usize, seed: u64) -> Batch {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let instance: Vec<Vec<i32>> = (0..b)
+        .map(|_| (0..n).map(|_| rng.gen_range(-1..4)).collect())
+        .collect();
+    Batch {
+        b,
+        n,
+        points: (0..b * n * 3).map(|_| rng.gen_range(-1.0..1.0)).collect(),
+        stable: instance
+            .iter()
+            .map(|c| c.iter().map(|l| *l >= 0).collect())
+            .collect(),
+        instance,
+        plane_normals: vec![Vec::new(); b],
+    }
+}
+
+fn bench_steps<B: AutodiffBackend>(
+    cfg: &TrainConfig,
+    steps: usize,
+    device: &B::Device,
+) -> Vec<f64> {
+    let mut model = init_model::<B>(&cfg.model, cfg.seed, device);
+    let mut optim = AdamConfig::new()
+        .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)))
+        .init::<B, crate::model::UopNet<B>>();
+    let batch = random_batch(cfg.data.batch_size, cfg.data.points, cfg.seed);
+    let mut times = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let t = Instant::now();
+        let bt = batch_tensors::<B>(&batch, device);
+        // Reading the loss back synchronises, so the time covers the whole step.
+        let (next, _) = train_step(model, &mut optim, &bt, &cfg.loss, cfg.lr);
+        model = next;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times
+}
+
+/// Seconds per training step (batch × points of `cfg`) for `steps` steps; the first includes
+/// warm-up (allocations, kernel compilation on CUDA).
+pub fn bench_train(
+    cfg: &TrainConfig,
+    steps: usize,
+    device: DeviceKind,
+) -> Result<Vec<f64>, TrainerError> {
+    match device {
+        DeviceKind::Cpu => Ok(bench_steps::<crate::CpuTrainBackend>(
+            cfg,
+            steps,
+            &Default::default(),
+        )),
+        #[cfg(feature = "cuda")]
+        DeviceKind::Cuda => Ok(bench_steps::<crate::CudaTrainBackend>(
+            cfg,
+            steps,
+            &Default::default(),
+        )),
+        #[cfg(not(feature = "cuda"))]
+        DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
+    }
+}
+
+/// Milliseconds per `Predictor::predict` call on CPU for a random cloud of `points` points
+/// (an untrained network of `cfg`: the cost does not depend on the weights, except through how
+/// many points the post-processing sees as stable).
+pub fn bench_inference(cfg: &TrainConfig, points: usize, calls: usize) -> Vec<f64> {
+    let model = init_model::<crate::CpuBackend>(&cfg.model, cfg.seed, &Default::default());
+    let predictor = crate::infer::Predictor::from_model(
+        model,
+        crate::infer::InferParams {
+            points: cfg.data.points,
+            ..cfg.infer.clone()
+        },
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let cloud: Vec<[f32; 3]> = (0..points)
+        .map(|_| [0; 3].map(|_: i32| rng.gen_range(-0.1f32..0.1)))
+        .collect();
+    (0..calls)
+        .map(|_| {
+            let t = Instant::now();
+            let _ = predictor.predict(&cloud);
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
+}

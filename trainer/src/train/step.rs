@@ -1,0 +1,182 @@
+//! One optimisation step, and the evaluation pass.
+
+use std::sync::Arc;
+
+use burn::optim::{GradientsParams, Optimizer};
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+use burn::tensor::backend::AutodiffBackend;
+use glam::DVec3;
+
+use super::metrics::SemanticCounts;
+use crate::data::{epoch_batches, Batch, DataConfig, ObjectData};
+use crate::infer::{extract_planes, InferParams, PointEvidence};
+use crate::loss::{one_hot_stable, total_loss, InstanceTargets, LossConfig};
+use crate::model::UopNet;
+
+/// A batch on the device.
+pub struct BatchTensors<B: Backend> {
+    pub points: Tensor<B, 3>,
+    pub semantic: Tensor<B, 3>,
+    pub instances: InstanceTargets<B>,
+}
+
+pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTensors<B> {
+    BatchTensors {
+        points: Tensor::from_data(
+            TensorData::new(batch.points.clone(), [batch.b, batch.n, 3]),
+            device,
+        ),
+        semantic: one_hot_stable(&batch.stable, device),
+        instances: InstanceTargets::new(&batch.instance, device),
+    }
+}
+
+fn scalar<B: Backend>(t: Tensor<B, 1>) -> f64 {
+    t.into_scalar().elem::<f64>()
+}
+
+/// Forward, backward and an Adam step at learning rate `lr`; returns the updated model and
+/// (total, semantic, instance) losses.
+pub fn train_step<B: AutodiffBackend, O: Optimizer<UopNet<B>, B>>(
+    model: UopNet<B>,
+    optim: &mut O,
+    batch: &BatchTensors<B>,
+    loss_cfg: &LossConfig,
+    lr: f64,
+) -> (UopNet<B>, (f64, f64, f64)) {
+    let out = model.forward(batch.points.clone());
+    let losses = total_loss(
+        out.semantic_logits,
+        out.embeddings,
+        batch.semantic.clone(),
+        &batch.instances,
+        loss_cfg,
+    );
+    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+    let values = (
+        scalar(losses.total.detach()),
+        scalar(losses.semantic.detach()),
+        scalar(losses.instance.detach()),
+    );
+    (optim.step(lr, model, grads), values)
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Evaluation {
+    pub loss: f64,
+    pub semantic: f64,
+    pub instance: f64,
+    pub counts: SemanticCounts,
+    pub normal_error_deg: f64,
+    pub no_plane: usize,
+}
+
+/// Losses and metrics of `model` (inference mode) on the fixed views of `objects`; the full
+/// inference runs on the first `normal_clouds` clouds for the plane-normal error.
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate<B: Backend>(
+    model: &UopNet<B>,
+    objects: Arc<Vec<ObjectData>>,
+    data: &DataConfig,
+    loss_cfg: &LossConfig,
+    infer: &InferParams,
+    normal_clouds: usize,
+    seed: u64,
+    device: &B::Device,
+) -> Evaluation {
+    let mut e = Evaluation::default();
+    let (mut seen, mut checked, mut err_sum, mut err_n) = (0usize, 0usize, 0.0, 0usize);
+    for batch in epoch_batches(objects, data.clone(), seed, 0, false) {
+        let bt = batch_tensors::<B>(&batch, device);
+        let out = model.forward(bt.points.clone());
+        let losses = total_loss(
+            out.semantic_logits.clone(),
+            out.embeddings.clone(),
+            bt.semantic,
+            &bt.instances,
+            loss_cfg,
+        );
+        let b = batch.b as f64;
+        e.loss += scalar(losses.total) * b;
+        e.semantic += scalar(losses.semantic) * b;
+        e.instance += scalar(losses.instance) * b;
+        seen += batch.b;
+        let prob: Vec<f32> = softmax(out.semantic_logits, 2)
+            .slice([0..batch.b, 0..batch.n, 1..2])
+            .into_data()
+            .to_vec()
+            .unwrap_or_default();
+        for (bi, truth) in batch.stable.iter().enumerate() {
+            for (i, &t) in truth.iter().enumerate() {
+                e.counts.add(
+                    f64::from(prob[bi * batch.n + i]) > infer.stable_threshold,
+                    t,
+                );
+            }
+        }
+        if checked >= normal_clouds {
+            continue;
+        }
+        let dim = out.embeddings.dims()[2];
+        let emb: Vec<f32> = out.embeddings.into_data().to_vec().unwrap_or_default();
+        for bi in 0..batch.b {
+            if checked >= normal_clouds {
+                break;
+            }
+            checked += 1;
+            let n = batch.n;
+            let pts: Vec<DVec3> = (0..n)
+                .map(|i| {
+                    let p = &batch.points[(bi * n + i) * 3..(bi * n + i) * 3 + 3];
+                    DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+                })
+                .collect();
+            let pr: Vec<f64> = prob[bi * n..(bi + 1) * n]
+                .iter()
+                .map(|p| f64::from(*p))
+                .collect();
+            let planes = extract_planes(
+                &PointEvidence {
+                    points: &pts,
+                    stable_prob: &pr,
+                    embeddings: &emb[bi * n * dim..(bi + 1) * n * dim],
+                    dim,
+                },
+                infer,
+            );
+            // True stable planes seen in this cloud (validation clouds are not rotated, so the
+            // object-frame normals hold).
+            let mut truth: Vec<DVec3> = batch.instance[bi]
+                .iter()
+                .filter(|&&l| l >= 0)
+                .filter_map(|&l| batch.plane_normals[bi].get(l as usize))
+                .map(|n| DVec3::from_array(*n))
+                .collect();
+            truth.dedup();
+            match (planes.first(), truth.is_empty()) {
+                (Some(p), false) => {
+                    let n = DVec3::from_array(p.normal);
+                    let best = truth
+                        .iter()
+                        .map(|t| n.angle_between(*t).to_degrees())
+                        .fold(f64::INFINITY, f64::min);
+                    err_sum += best;
+                    err_n += 1;
+                }
+                (None, _) => e.no_plane += 1,
+                _ => {}
+            }
+        }
+    }
+    let seen = seen.max(1) as f64;
+    e.loss /= seen;
+    e.semantic /= seen;
+    e.instance /= seen;
+    e.normal_error_deg = if err_n > 0 {
+        err_sum / err_n as f64
+    } else {
+        f64::NAN
+    };
+    e
+}

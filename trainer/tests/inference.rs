@@ -1,0 +1,162 @@
+//! Post-processing without a trained network: given per-point stable probabilities and
+//! embeddings, mean-shift + RANSAC + scoring must return the known planes.
+
+use glam::{DQuat, DVec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use uop_trainer::infer::{
+    extract_planes, InferError, InferParams, PointEvidence, Prediction, Predictor,
+};
+use uop_trainer::model::ModelConfig;
+use uop_trainer::train::init_model;
+
+struct Synthetic {
+    points: Vec<DVec3>,
+    prob: Vec<f64>,
+    emb: Vec<f32>,
+    bottom: DVec3,
+    side: DVec3,
+    pose: DQuat,
+}
+
+/// A box's partial view (0.2 × 0.1 × 0.06 m): its bottom (600 points, stable, embeddings
+/// around e₀) and one side (200 points, stable, around 3·e₁) are placement planes; its top
+/// (400 points) is unstable with scattered embeddings. Posed by a rotation and a translation,
+/// with 1 mm noise.
+fn synthetic() -> Synthetic {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let pose = DQuat::from_euler(glam::EulerRot::XYZ, 0.4, -0.7, 1.1);
+    let shift = DVec3::new(0.3, -0.2, 0.5);
+    let mut s = Synthetic {
+        points: vec![],
+        prob: vec![],
+        emb: vec![],
+        bottom: pose * DVec3::NEG_Z,
+        side: pose * DVec3::X,
+        pose,
+    };
+    let mut push = |rng: &mut ChaCha8Rng, p: DVec3, prob: f64, centre: [f32; 4], spread: f32| {
+        let noise = DVec3::new(
+            rng.gen_range(-1e-3..1e-3),
+            rng.gen_range(-1e-3..1e-3),
+            rng.gen_range(-1e-3..1e-3),
+        );
+        s.points.push(pose * (p + noise) + shift);
+        s.prob.push(prob);
+        s.emb
+            .extend(centre.map(|c| c + rng.gen_range(-spread..spread)));
+    };
+    for _ in 0..600 {
+        let p = DVec3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.05..0.05), -0.03);
+        let prob = rng.gen_range(0.7..1.0);
+        push(&mut rng, p, prob, [0.0, 0.0, 0.0, 0.0], 0.1);
+    }
+    for _ in 0..200 {
+        let p = DVec3::new(0.1, rng.gen_range(-0.05..0.05), rng.gen_range(-0.03..0.03));
+        let prob = rng.gen_range(0.6..0.9);
+        push(&mut rng, p, prob, [0.0, 3.0, 0.0, 0.0], 0.1);
+    }
+    for _ in 0..400 {
+        let p = DVec3::new(rng.gen_range(-0.1..0.1), rng.gen_range(-0.05..0.05), 0.03);
+        let prob = rng.gen_range(0.0..0.3);
+        push(&mut rng, p, prob, [5.0, 5.0, 5.0, 5.0], 3.0);
+    }
+    s
+}
+
+#[test]
+fn known_planes_come_back_within_three_degrees() {
+    let s = synthetic();
+    let params = InferParams::default();
+    let planes = extract_planes(
+        &PointEvidence {
+            points: &s.points,
+            stable_prob: &s.prob,
+            embeddings: &s.emb,
+            dim: 4,
+        },
+        &params,
+    );
+    assert_eq!(planes.len(), 2, "{planes:?}");
+    let best = DVec3::from_array(planes[0].normal);
+    let second = DVec3::from_array(planes[1].normal);
+    assert!(
+        best.angle_between(s.bottom).to_degrees() < 3.0,
+        "best {best} vs {}",
+        s.bottom
+    );
+    assert!(
+        second.angle_between(s.side).to_degrees() < 3.0,
+        "second {second} vs {}",
+        s.side
+    );
+    assert_eq!(planes[0].members, 600);
+    assert_eq!(planes[1].members, 200);
+    assert!(planes[0].inliers >= 590 && planes[0].inliers <= 600);
+    // Score = mean confidence × membership × inliers; the confidences are ~0.85 and ~0.75.
+    let want0 = 0.85 * 600.0 / 800.0 * planes[0].inliers as f64;
+    assert!(
+        (planes[0].score / want0 - 1.0).abs() < 0.05,
+        "{}",
+        planes[0].score
+    );
+    assert!(planes[0].score > planes[1].score);
+    // The plane's point lies on the true bottom face.
+    let p = DVec3::from_array(planes[0].point);
+    let on_bottom = s.pose.inverse() * (p - DVec3::new(0.3, -0.2, 0.5));
+    assert!((on_bottom.z + 0.03).abs() < 2e-3, "{on_bottom}");
+
+    // The rotation puts the best normal onto gravity, i.e. the box on its bottom.
+    let pred = Prediction::from_planes(planes);
+    let q = pred.rotation.expect("a rotation");
+    let q = DQuat::from_xyzw(q[0], q[1], q[2], q[3]);
+    assert!((q * best).angle_between(DVec3::NEG_Z) < 1e-9);
+    assert!((q * s.bottom).angle_between(DVec3::NEG_Z).to_degrees() < 3.0);
+}
+
+#[test]
+fn nothing_stable_means_no_plane_and_no_rotation() {
+    let s = synthetic();
+    let none = vec![0.1; s.points.len()];
+    let planes = extract_planes(
+        &PointEvidence {
+            points: &s.points,
+            stable_prob: &none,
+            embeddings: &s.emb,
+            dim: 4,
+        },
+        &InferParams::default(),
+    );
+    assert!(planes.is_empty());
+    assert_eq!(Prediction::from_planes(planes).rotation, None);
+}
+
+#[test]
+fn bad_clouds_give_clear_errors() {
+    let cfg = ModelConfig {
+        k: 8,
+        ..ModelConfig::default()
+    };
+    let p = Predictor::from_model(
+        init_model(&cfg, 0, &Default::default()),
+        InferParams {
+            points: 64,
+            ..InferParams::default()
+        },
+    );
+    assert_eq!(p.predict(&[]), Err(InferError::EmptyCloud));
+    assert_eq!(
+        p.predict(&[[0.0; 3]; 5]),
+        Err(InferError::TooFewPoints { got: 5, min: 8 })
+    );
+    let mut cloud = vec![[0.01f32, 0.02, 0.03]; 40];
+    cloud[17][1] = f32::NAN;
+    assert_eq!(p.predict(&cloud), Err(InferError::NonFinite { index: 17 }));
+    // A valid cloud is an answer whatever the untrained network says (maybe "no plane").
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let ok: Vec<[f32; 3]> = (0..100)
+        .map(|_| [0; 3].map(|_: u8| rng.gen_range(-0.1..0.1)))
+        .collect();
+    let pred = p.predict(&ok).expect("an answer");
+    assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
+}

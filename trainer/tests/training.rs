@@ -1,0 +1,136 @@
+//! Training on a shard labelled by the real pipeline: overfitting, checkpoints, resume,
+//! determinism.
+
+mod common;
+
+use uop_labeler::synth::ShapeKind;
+use uop_trainer::data::AugmentConfig;
+use uop_trainer::infer::Predictor;
+use uop_trainer::run::{train_dir, DeviceKind};
+use uop_trainer::train::{RunOptions, TrainConfig};
+
+fn small_config(epochs: usize) -> TrainConfig {
+    let mut c = TrainConfig {
+        epochs,
+        warmup_epochs: 0,
+        lr: 2e-3,
+        min_lr: 2e-3,
+        patience: 1000,
+        normal_check_clouds: 2,
+        ..TrainConfig::default()
+    };
+    c.model.k = 10;
+    c.data.points = 256;
+    c.data.batch_size = 8;
+    c.data.synth_views = 0;
+    c.data.augment = AugmentConfig::none();
+    c.infer.points = 256;
+    c
+}
+
+#[test]
+fn overfits_a_handful_of_objects_and_resumes() {
+    let data = tempfile::tempdir().unwrap();
+    let kinds = [
+        ShapeKind::Box,
+        ShapeKind::Cylinder,
+        ShapeKind::Prism,
+        ShapeKind::LBlock,
+    ];
+    let records = common::write_shard(data.path(), &kinds, 2, 256);
+    common::all_train_split(data.path(), &records);
+    let out = tempfile::tempdir().unwrap();
+    let cfg = small_config(40);
+    let s = train_dir(
+        data.path(),
+        out.path(),
+        &cfg,
+        DeviceKind::Cpu,
+        &RunOptions::default(),
+    )
+    .expect("training");
+    assert_eq!(s.history.len(), 40);
+    let first = s.history.first().unwrap();
+    let last = s.history.last().unwrap();
+    assert!(
+        first.train_loss >= 10.0 * last.train_loss,
+        "train loss {} → {}",
+        first.train_loss,
+        last.train_loss
+    );
+    // Validation falls back to the training clouds here (no validation object), in inference
+    // mode: the stable-point accuracy on those clouds.
+    assert!(last.val_accuracy > 0.95, "accuracy {}", last.val_accuracy);
+    let csv = std::fs::read_to_string(out.path().join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 41);
+
+    // The best checkpoint predicts on a stored view.
+    let predictor = Predictor::load(&s.best).expect("load best");
+    let view: Vec<[f32; 3]> = records[0].views[0]
+        .points
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let pred = predictor.predict(&view).expect("prediction");
+    assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
+
+    // Resume for two more epochs: it continues at epoch 41.
+    let more = train_dir(
+        data.path(),
+        out.path(),
+        &TrainConfig { epochs: 42, ..cfg },
+        DeviceKind::Cpu,
+        &RunOptions {
+            resume: true,
+            progress: false,
+        },
+    )
+    .expect("resume");
+    assert_eq!(more.history.first().unwrap().epoch, 41);
+    assert_eq!(more.history.len(), 2);
+    assert!(more.history[1].train_loss < 2.0 * last.train_loss);
+}
+
+#[test]
+fn two_trainings_with_one_seed_are_identical() {
+    let data = tempfile::tempdir().unwrap();
+    let records = common::write_shard(data.path(), &[ShapeKind::Box, ShapeKind::Cylinder], 1, 128);
+    common::all_train_split(data.path(), &records);
+    let mut cfg = small_config(2);
+    cfg.data.points = 128;
+    cfg.data.synth_views = 1;
+    cfg.data.augment = AugmentConfig::default();
+    cfg.infer.points = 128;
+    let run = || {
+        let out = tempfile::tempdir().unwrap();
+        let s = train_dir(
+            data.path(),
+            out.path(),
+            &cfg,
+            DeviceKind::Cpu,
+            &RunOptions::default(),
+        )
+        .expect("training");
+        let bytes = std::fs::read(&s.last).unwrap();
+        (
+            s.history.iter().map(|m| m.train_loss).collect::<Vec<_>>(),
+            bytes,
+        )
+    };
+    let (a, wa) = run();
+    let (b, wb) = run();
+    assert_eq!(a, b);
+    assert!(wa == wb, "weights differ");
+    let mut other = cfg.clone();
+    other.seed = 1;
+    let out = tempfile::tempdir().unwrap();
+    let c = train_dir(
+        data.path(),
+        out.path(),
+        &other,
+        DeviceKind::Cpu,
+        &RunOptions::default(),
+    )
+    .unwrap();
+    assert_ne!(c.history[0].train_loss, a[0]);
+}
