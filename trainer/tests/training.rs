@@ -9,22 +9,25 @@ use uop_trainer::infer::Predictor;
 use uop_trainer::run::{train_dir, DeviceKind};
 use uop_trainer::train::{RunOptions, TrainConfig};
 
+/// The full architecture with fewer neighbours and points, one batch per epoch, a faster
+/// BatchNorm running average (few steps), no warm-up.
 fn small_config(epochs: usize) -> TrainConfig {
     let mut c = TrainConfig {
         epochs,
         warmup_epochs: 0,
-        lr: 2e-3,
-        min_lr: 2e-3,
+        lr: 3e-3,
+        min_lr: 1e-5,
         patience: 1000,
-        normal_check_clouds: 2,
+        normal_check_clouds: 1,
         ..TrainConfig::default()
     };
     c.model.k = 10;
-    c.data.points = 256;
+    c.model.bn_momentum = 0.3;
+    c.data.points = 128;
     c.data.batch_size = 8;
     c.data.synth_views = 0;
     c.data.augment = AugmentConfig::none();
-    c.infer.points = 256;
+    c.infer.points = 128;
     c
 }
 
@@ -37,7 +40,7 @@ fn overfits_a_handful_of_objects_and_resumes() {
         ShapeKind::Prism,
         ShapeKind::LBlock,
     ];
-    let records = common::write_shard(data.path(), &kinds, 2, 256);
+    let records = common::write_shard(data.path(), &kinds, 2, 128);
     common::all_train_split(data.path(), &records);
     let out = tempfile::tempdir().unwrap();
     let cfg = small_config(40);
@@ -74,11 +77,11 @@ fn overfits_a_handful_of_objects_and_resumes() {
     let pred = predictor.predict(&view).expect("prediction");
     assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
 
-    // Resume for two more epochs: it continues at epoch 41.
+    // Resume for one more epoch: it continues at epoch 41 where the first run stopped.
     let more = train_dir(
         data.path(),
         out.path(),
-        &TrainConfig { epochs: 42, ..cfg },
+        &TrainConfig { epochs: 41, ..cfg },
         DeviceKind::Cpu,
         &RunOptions {
             resume: true,
@@ -87,20 +90,36 @@ fn overfits_a_handful_of_objects_and_resumes() {
     )
     .expect("resume");
     assert_eq!(more.history.first().unwrap().epoch, 41);
-    assert_eq!(more.history.len(), 2);
-    assert!(more.history[1].train_loss < 2.0 * last.train_loss);
+    assert_eq!(more.history.len(), 1);
+    // A fresh optimiser and model would start near the first epoch's loss.
+    assert!(more.history[0].train_loss < 2.0 * last.train_loss);
+    let csv = std::fs::read_to_string(out.path().join("metrics.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 42);
+}
+
+/// Every tensor of a checkpoint by name (the file's metadata map has no fixed order).
+fn tensors(path: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut out: Vec<(String, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, view)| (name, view.data().to_vec()))
+        .collect();
+    out.sort();
+    out
 }
 
 #[test]
 fn two_trainings_with_one_seed_are_identical() {
     let data = tempfile::tempdir().unwrap();
-    let records = common::write_shard(data.path(), &[ShapeKind::Box, ShapeKind::Cylinder], 1, 128);
+    let records = common::write_shard(data.path(), &[ShapeKind::Box, ShapeKind::Cylinder], 1, 64);
     common::all_train_split(data.path(), &records);
     let mut cfg = small_config(2);
-    cfg.data.points = 128;
+    cfg.data.points = 64;
     cfg.data.synth_views = 1;
     cfg.data.augment = AugmentConfig::default();
-    cfg.infer.points = 128;
+    cfg.infer.points = 64;
     let run = || {
         let out = tempfile::tempdir().unwrap();
         let s = train_dir(

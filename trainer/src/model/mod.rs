@@ -25,6 +25,15 @@ pub struct ModelConfig {
     pub shared_dims: usize,
     /// Dimensions of the instance embedding (reference: 32).
     pub embedding_dims: usize,
+    /// Weight of the newest batch in BatchNorm's running statistics (PyTorch's default 0.1).
+    /// Short trainings want more: the statistics start at mean 0, variance 1, and a channel
+    /// whose true variance is tiny stays mis-scaled in inference until `(1 − m)^steps` is small.
+    #[serde(default = "default_bn_momentum")]
+    pub bn_momentum: f64,
+}
+
+fn default_bn_momentum() -> f64 {
+    0.1
 }
 
 impl Default for ModelConfig {
@@ -33,25 +42,27 @@ impl Default for ModelConfig {
             k: 40,
             shared_dims: 1024,
             embedding_dims: 32,
+            bn_momentum: default_bn_momentum(),
         }
     }
 }
 
 impl ModelConfig {
     pub fn init<B: Backend>(&self, device: &B::Device) -> UopNet<B> {
+        let m = self.bn_momentum;
         UopNet {
-            transform: TransformNet::new(device),
-            edge1a: ConvBn::new(6, 64, device),
-            edge1b: ConvBn::new(64, 64, device),
-            edge2a: ConvBn::new(128, 64, device),
-            edge2b: ConvBn::new(64, 64, device),
-            edge3: ConvBn::new(128, 64, device),
-            shared: ConvBn::new(192, self.shared_dims, device),
-            seg1: ConvBn::new(self.shared_dims + 192, 512, device),
-            seg2: ConvBn::new(512, 256, device),
-            semantic_hidden: ConvBn::new(256, 128, device),
+            transform: TransformNet::new(m, device),
+            edge1a: ConvBn::new(m, 6, 64, device),
+            edge1b: ConvBn::new(m, 64, 64, device),
+            edge2a: ConvBn::new(m, 128, 64, device),
+            edge2b: ConvBn::new(m, 64, 64, device),
+            edge3: ConvBn::new(m, 128, 64, device),
+            shared: ConvBn::new(m, 192, self.shared_dims, device),
+            seg1: ConvBn::new(m, self.shared_dims + 192, 512, device),
+            seg2: ConvBn::new(m, 512, 256, device),
+            semantic_hidden: ConvBn::new(m, 256, 128, device),
             semantic_out: LinearConfig::new(128, 2).init(device),
-            instance_hidden: ConvBn::new(256, 128, device),
+            instance_hidden: ConvBn::new(m, 256, 128, device),
             instance_out: LinearConfig::new(128, self.embedding_dims).init(device),
             k: self.k,
         }
@@ -66,10 +77,10 @@ pub struct ConvBn<B: Backend> {
 }
 
 impl<B: Backend> ConvBn<B> {
-    pub fn new(d_in: usize, d_out: usize, device: &B::Device) -> Self {
+    pub fn new(momentum: f64, d_in: usize, d_out: usize, device: &B::Device) -> Self {
         ConvBn {
             linear: LinearConfig::new(d_in, d_out).with_bias(false).init(device),
-            norm: BatchNormLast::new(d_out, device),
+            norm: BatchNormLast::new(d_out, momentum, device),
         }
     }
 
@@ -91,7 +102,7 @@ pub struct TransformNet<B: Backend> {
 }
 
 impl<B: Backend> TransformNet<B> {
-    fn new(device: &B::Device) -> Self {
+    fn new(m: f64, device: &B::Device) -> Self {
         let mut out = LinearConfig::new(256, 9).init(device);
         out.weight = out.weight.map(|w| w.zeros_like());
         out.bias = out.bias.map(|b| {
@@ -103,11 +114,11 @@ impl<B: Backend> TransformNet<B> {
             })
         });
         TransformNet {
-            conv1: ConvBn::new(6, 64, device),
-            conv2: ConvBn::new(64, 128, device),
-            conv3: ConvBn::new(128, 1024, device),
-            fc1: ConvBn::new(1024, 512, device),
-            fc2: ConvBn::new(512, 256, device),
+            conv1: ConvBn::new(m, 6, 64, device),
+            conv2: ConvBn::new(m, 64, 128, device),
+            conv3: ConvBn::new(m, 128, 1024, device),
+            fc1: ConvBn::new(m, 1024, 512, device),
+            fc2: ConvBn::new(m, 512, 256, device),
             out,
         }
     }

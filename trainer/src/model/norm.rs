@@ -18,13 +18,13 @@ pub struct BatchNormLast<B: Backend> {
 }
 
 impl<B: Backend> BatchNormLast<B> {
-    pub fn new(channels: usize, device: &B::Device) -> Self {
+    pub fn new(channels: usize, momentum: f64, device: &B::Device) -> Self {
         BatchNormLast {
             gamma: Initializer::Ones.init([channels], device),
             beta: Initializer::Zeros.init([channels], device),
             running_mean: RunningState::new(Tensor::zeros([channels], device)),
             running_var: RunningState::new(Tensor::ones([channels], device)),
-            momentum: 0.1,
+            momentum,
             epsilon: 1e-5,
         }
     }

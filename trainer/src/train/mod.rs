@@ -154,11 +154,23 @@ pub struct RunOptions {
 /// keeps concurrent initialisations (tests in one process) from interleaving.
 static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Touches every parameter: burn initialises parameters lazily, on first use, and the draws
+/// must happen here, in a fixed order, while the generator is ours.
+struct Materialise;
+
+impl<B: Backend> burn::module::ModuleVisitor<B> for Materialise {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<B, D>>) {
+        let _ = param.val();
+    }
+}
+
 /// A freshly initialised network, the same for the same seed.
 pub fn init_model<B: Backend>(cfg: &ModelConfig, seed: u64, device: &B::Device) -> UopNet<B> {
     let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     B::seed(device, seed);
-    cfg.init(device)
+    let model = cfg.init(device);
+    model.visit(&mut Materialise);
+    model
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainerError> {
