@@ -130,10 +130,9 @@ fn two_trainings_with_one_seed_are_identical() {
             &RunOptions::default(),
         )
         .expect("training");
-        let bytes = std::fs::read(&s.last).unwrap();
         (
             s.history.iter().map(|m| m.train_loss).collect::<Vec<_>>(),
-            bytes,
+            tensors(&s.last),
         )
     };
     let (a, wa) = run();
