@@ -189,7 +189,7 @@ pub fn read_pcd(name: &str, bytes: &[u8]) -> Result<Vec<[f32; 3]>, CloudFileErro
             let stride: usize = sizes.iter().zip(&counts).map(|(s, c)| s * c).sum();
             let offset = |f: usize| -> usize { (0..f).map(|g| sizes[g] * counts[g]).sum() };
             for &f in &[ix, iy, iz] {
-                if types[f].to_ascii_uppercase() != "F" || !(sizes[f] == 4 || sizes[f] == 8) {
+                if !types[f].eq_ignore_ascii_case("F") || !(sizes[f] == 4 || sizes[f] == 8) {
                     return Err(err("x, y, z must be of TYPE F, SIZE 4 or 8".into()));
                 }
             }

@@ -88,7 +88,7 @@ pub fn mean_shift(points: &[&[f32]], bw: f64) -> Clusters {
         }
     }
     // Strongest modes first; a mode within one bandwidth of a stronger one is the same cluster.
-    found.sort_by(|a, b| b.1.cmp(&a.1));
+    found.sort_by_key(|f| std::cmp::Reverse(f.1));
     let mut modes: Vec<Vec<f32>> = Vec::new();
     for (m, _) in found {
         if modes.iter().all(|k| dist2(k, &m) > bw2) {

@@ -32,16 +32,14 @@ pub fn smallest_eigenvector(m: DMat3) -> DVec3 {
             let c = 1.0 / (t * t + 1.0).sqrt();
             let s = t * c;
             // A ← Jᵀ A J, V ← V J with the Givens rotation J in the (p, q) plane.
-            for r in 0..3 {
-                let (arp, arq) = (a[r][p], a[r][q]);
-                a[r][p] = c * arp - s * arq;
-                a[r][q] = s * arp + c * arq;
+            for row in a.iter_mut() {
+                let (arp, arq) = (row[p], row[q]);
+                row[p] = c * arp - s * arq;
+                row[q] = s * arp + c * arq;
             }
-            for r in 0..3 {
-                let (apr, aqr) = (a[p][r], a[q][r]);
-                a[p][r] = c * apr - s * aqr;
-                a[q][r] = s * apr + c * aqr;
-            }
+            let (rp, rq) = (a[p], a[q]);
+            a[p] = [0, 1, 2].map(|r| c * rp[r] - s * rq[r]);
+            a[q] = [0, 1, 2].map(|r| s * rp[r] + c * rq[r]);
             for row in v.iter_mut() {
                 let (vp, vq) = (row[p], row[q]);
                 row[p] = c * vp - s * vq;
