@@ -348,12 +348,23 @@ pub fn train<B: AutodiffBackend>(
         } else {
             state.epochs_without_improvement += 1;
         }
+        // burn sets the extension ".mpk"; write under a temporary name and rename, so a crash leaves the
+        // previous resume state whole.
+        let tmp_model = paths.dir.join("resume-model-tmp");
         model
             .clone()
-            .save_file(paths.resume_model(), &recorder)
-            .map_err(|e| TrainerError::checkpoint(paths.resume_model(), e))?;
-        burn::record::Recorder::<B>::record(&recorder, optim.to_record(), paths.resume_optim())
-            .map_err(|e| TrainerError::checkpoint(paths.resume_optim(), e))?;
+            .save_file(&tmp_model, &recorder)
+            .map_err(|e| TrainerError::checkpoint(&tmp_model, e))?;
+        let tmp_optim = paths.dir.join("resume-optimizer-tmp");
+        burn::record::Recorder::<B>::record(&recorder, optim.to_record(), tmp_optim.clone())
+            .map_err(|e| TrainerError::checkpoint(&tmp_optim, e))?;
+        for (tmp, dst) in [
+            (tmp_model, paths.resume_model()),
+            (tmp_optim, paths.resume_optim()),
+        ] {
+            let (from, to) = (tmp.with_extension("mpk"), dst.with_extension("mpk"));
+            std::fs::rename(&from, &to).map_err(|e| TrainerError::io(&to, e))?;
+        }
         write_json(&paths.state(), &state)?;
         history.push(m);
         if state.epochs_without_improvement >= cfg.patience {
