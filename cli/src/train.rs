@@ -3,6 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use indicatif::ProgressBar;
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -188,6 +189,64 @@ fn truth_error_deg(p: &Prediction, truth: &[[f64; 3]]) -> Option<f64> {
         .reduce(f64::min)
 }
 
+fn json_line(a: &PredictArgs, input: &Input, p: &Prediction) -> String {
+    let v = json!({
+        "cloud": a.cloud.display().to_string(),
+        "object_id": input.object,
+        "view": input.view,
+        "points": input.points.len(),
+        "planes": p.planes,
+        "rotation": p.rotation.map(|q| json!({"quaternion_xyzw": q, "matrix": matrix(q)})),
+        "normal_error_deg": truth_error_deg(p, &input.truth),
+    });
+    format!("{v}\n")
+}
+
+fn table(input: &Input, p: &Prediction) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let _ = writeln!(out, "{} ({} points)", input.label, input.points.len());
+    if p.planes.is_empty() {
+        let _ = writeln!(out, "  no plane found");
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "  {:>4} {:>10} {:>7} {:>7}  {:<28} point",
+        "rank", "score", "inliers", "members", "outward normal"
+    );
+    for (i, pl) in p.planes.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "  {:>4} {:>10.2} {:>7} {:>7}  ({:+.3}, {:+.3}, {:+.3})       ({:+.4}, {:+.4}, {:+.4})",
+            i + 1,
+            pl.score,
+            pl.inliers,
+            pl.members,
+            pl.normal[0],
+            pl.normal[1],
+            pl.normal[2],
+            pl.point[0],
+            pl.point[1],
+            pl.point[2]
+        );
+    }
+    if let Some(q) = p.rotation {
+        let _ = writeln!(
+            out,
+            "  rotation (best plane down) quaternion x y z w: {:+.5} {:+.5} {:+.5} {:+.5}",
+            q[0], q[1], q[2], q[3]
+        );
+        for row in matrix(q) {
+            let _ = writeln!(out, "    [{:+.5} {:+.5} {:+.5}]", row[0], row[1], row[2]);
+        }
+    }
+    if let Some(e) = truth_error_deg(p, &input.truth) {
+        let _ = writeln!(out, "  angle to the nearest labelled stable plane: {e:.1}°");
+    }
+    out
+}
+
 pub fn run_predict(a: PredictArgs) -> Result<ExitCode> {
     let predictor = Predictor::load(&a.model)
         .with_context(|| format!("loading the model {}", a.model.display()))?;
@@ -209,67 +268,32 @@ pub fn run_predict(a: PredictArgs) -> Result<ExitCode> {
             truth: Vec::new(),
         }]
     };
+    // One view takes about a second on the CPU: a shard gets a progress bar (on stderr).
+    let bar = if inputs.len() > 1 {
+        ProgressBar::new(inputs.len() as u64)
+    } else {
+        ProgressBar::hidden()
+    };
     let mut failed = 0;
     for input in &inputs {
-        let p = match predictor.predict(&input.points) {
+        let result = predictor.predict(&input.points);
+        bar.inc(1);
+        let p = match result {
             Ok(p) => p,
             Err(e) => {
                 failed += 1;
-                eprintln!("{}: {e}", input.label);
+                bar.suspend(|| eprintln!("{}: {e}", input.label));
                 continue;
             }
         };
-        let err = truth_error_deg(&p, &input.truth);
-        if a.json {
-            let v = json!({
-                "cloud": a.cloud.display().to_string(),
-                "object_id": input.object,
-                "view": input.view,
-                "points": input.points.len(),
-                "planes": p.planes,
-                "rotation": p.rotation.map(|q| json!({"quaternion_xyzw": q, "matrix": matrix(q)})),
-                "normal_error_deg": err,
-            });
-            println!("{v}");
-            continue;
-        }
-        println!("{} ({} points)", input.label, input.points.len());
-        if p.planes.is_empty() {
-            println!("  no plane found");
-            continue;
-        }
-        println!(
-            "  {:>4} {:>10} {:>7} {:>7}  {:<28} point",
-            "rank", "score", "inliers", "members", "outward normal"
-        );
-        for (i, pl) in p.planes.iter().enumerate() {
-            println!(
-                "  {:>4} {:>10.2} {:>7} {:>7}  ({:+.3}, {:+.3}, {:+.3})       ({:+.4}, {:+.4}, {:+.4})",
-                i + 1,
-                pl.score,
-                pl.inliers,
-                pl.members,
-                pl.normal[0],
-                pl.normal[1],
-                pl.normal[2],
-                pl.point[0],
-                pl.point[1],
-                pl.point[2]
-            );
-        }
-        if let Some(q) = p.rotation {
-            println!(
-                "  rotation (best plane down) quaternion x y z w: {:+.5} {:+.5} {:+.5} {:+.5}",
-                q[0], q[1], q[2], q[3]
-            );
-            for row in matrix(q) {
-                println!("    [{:+.5} {:+.5} {:+.5}]", row[0], row[1], row[2]);
-            }
-        }
-        if let Some(e) = err {
-            println!("  angle to the nearest labelled stable plane: {e:.1}°");
-        }
+        let text = if a.json {
+            json_line(&a, input, &p)
+        } else {
+            table(input, &p)
+        };
+        bar.suspend(|| print!("{text}"));
     }
+    bar.finish_and_clear();
     Ok(if failed == 0 {
         ExitCode::SUCCESS
     } else {
