@@ -8,7 +8,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
-use uop_eval::{Bbf, Chsa, EvalConfig, PlacementMethod, Rpf, ViewSet};
+use uop_eval::{Bbf, Chsa, EvalConfig, MethodError, Placement, PlacementMethod, Rpf, ViewSet};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum)]
 pub enum Method {
@@ -98,10 +98,30 @@ pub struct EvalArgs {
 
 /// UOP-Net as a placement method. The lead wires `uop_trainer::infer::Predictor` in here.
 fn uop_method(model: &Path) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
-    anyhow::bail!(
-        "the uop method needs the trainer; not wired yet (model {})",
-        model.display()
-    )
+    let predictor = uop_trainer::infer::Predictor::load(model)
+        .with_context(|| format!("cannot load the UOP-Net model {}", model.display()))?;
+    Ok(Box::new(UopNet(predictor)))
+}
+
+/// UOP-Net as a placement method: the best-scored plane of the trainer's inference.
+struct UopNet(uop_trainer::infer::Predictor);
+
+impl PlacementMethod for UopNet {
+    fn name(&self) -> &str {
+        "uop"
+    }
+
+    fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError> {
+        use uop_trainer::infer::InferError;
+        let prediction = self.0.predict(cloud).map_err(|e| match e {
+            InferError::EmptyCloud => MethodError::EmptyCloud,
+            InferError::TooFewPoints { got, min } => MethodError::TooFewPoints { got, min },
+            InferError::NonFinite { index } => MethodError::NonFinite { index },
+        })?;
+        Ok(prediction.planes.first().map(|best| Placement {
+            normal: best.normal,
+        }))
+    }
 }
 
 struct Bar(ProgressBar);

@@ -9,6 +9,7 @@ mod label;
 mod params_args;
 mod synth;
 mod tls_args;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -47,6 +48,10 @@ enum Command {
     Dataset(dataset::DatasetCommand),
     /// Evaluate placement methods (CHSA, BBF, RPF, UOP-Net) in simulation: tables and plots.
     Eval(eval::EvalArgs),
+    /// Train UOP-Net on a dataset directory of MCAP shards.
+    Train(train::TrainArgs),
+    /// Placement planes and rotation for a point cloud from a trained UOP-Net.
+    Predict(train::PredictArgs),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -69,6 +74,8 @@ fn main() -> ExitCode {
         Command::Farm(f) => farm::run_farm(f),
         Command::Dataset(d) => dataset::run(d),
         Command::Eval(a) => eval::run(a),
+        Command::Train(a) => train::run_train(a),
+        Command::Predict(a) => train::run_predict(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {

@@ -122,7 +122,8 @@ fn eval_explains_bad_arguments() {
         err(&["eval", "--data", data, "--out", out, "--methods", "uop"]).contains("needs --model")
     );
     assert!(
-        err(&["eval", "--data", data, "--out", out, "--model", "m.ckpt"]).contains("not wired yet")
+        err(&["eval", "--data", data, "--out", out, "--model", "m.ckpt"])
+            .contains("cannot load the UOP-Net model m.ckpt")
     );
     assert!(err(&[
         "eval",
@@ -164,4 +165,65 @@ fn eval_explains_bad_arguments() {
     ] {
         assert!(h.contains(w), "help lacks {w}");
     }
+}
+
+/// The whole researcher's path: train a (tiny) UOP-Net on the shard, then evaluate it beside
+/// the baselines; every method gets a row, and the trials are the same with one or two threads.
+#[test]
+fn eval_runs_a_trained_uop_net_beside_the_baselines() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let data = dir.path().to_str().unwrap();
+    let model_dir = dir.path().join("model");
+    ok(&uop(&[
+        "train",
+        "--data",
+        data,
+        "--out",
+        model_dir.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--batch-size",
+        "4",
+        "--points",
+        "128",
+        "--k",
+        "8",
+    ]));
+    let model = model_dir.join("best.safetensors");
+    assert!(model.is_file(), "training wrote no best.safetensors");
+    let run = |out: &str, threads: &str| {
+        let out = dir.path().join(out);
+        let o = uop(&[
+            "eval",
+            "--data",
+            data,
+            "--out",
+            out.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--duration",
+            "1",
+            "--views",
+            "partial",
+            "--threads",
+            threads,
+        ]);
+        ok(&o);
+        (o, out)
+    };
+    let (o1, out1) = run("out1", "1");
+    let (_, out2) = run("out2", "2");
+    let md = String::from_utf8_lossy(&o1.stdout).into_owned();
+    for m in ["| chsa |", "| bbf |", "| rpf |", "| uop |"] {
+        assert!(md.contains(m), "stdout lacks {m}:\n{md}");
+    }
+    // 2 objects × 2 views × 4 methods.
+    let t1 = std::fs::read_to_string(out1.join("trials.csv")).unwrap();
+    assert_eq!(t1.lines().count(), 1 + 2 * 2 * 4);
+    assert_eq!(
+        t1,
+        std::fs::read_to_string(out2.join("trials.csv")).unwrap()
+    );
+    assert_eq!(t1.lines().filter(|l| l.contains(",uop,")).count(), 4);
 }
