@@ -152,7 +152,8 @@ impl ConvexHull {
     }
 }
 
-fn bbox_diag(v: &[DVec3]) -> f64 {
+/// Diagonal of the axis-aligned bounding box of `v`: the length scale for tolerances.
+pub fn bbox_diag(v: &[DVec3]) -> f64 {
     let lo = v.iter().fold(DVec3::splat(f64::INFINITY), |a, b| a.min(*b));
     let hi = v
         .iter()

@@ -11,7 +11,7 @@
 
 use super::{checked, placement, MethodError, Placement, PlacementMethod};
 use glam::{DVec2, DVec3};
-use uop_labeler::hull::{plane_basis, signed_distance_to_polygon, ConvexHull};
+use uop_labeler::hull::{bbox_diag, plane_basis, signed_distance_to_polygon, ConvexHull};
 
 /// A resting pose of the hull.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -171,14 +171,6 @@ fn tips_onto(hull: &ConvexHull, com: DVec3, f: usize, tol: f64) -> Option<usize>
     let neighbours = (0..hull.facets.len()).filter(|&g| g != f && through_pivot(g));
     pick(&mut neighbours.into_iter())
         .or_else(|| pick(&mut (0..hull.facets.len()).filter(|&g| g != f)))
-}
-
-fn bbox_diag(v: &[DVec3]) -> f64 {
-    let lo = v.iter().fold(DVec3::splat(f64::INFINITY), |a, b| a.min(*b));
-    let hi = v
-        .iter()
-        .fold(DVec3::splat(f64::NEG_INFINITY), |a, b| a.max(*b));
-    (hi - lo).length()
 }
 
 /// Convex-hull stability analysis: the most probable resting pose.
