@@ -51,10 +51,9 @@ pub fn params_of(ann: &ObjectAnnotation) -> Result<Params, EvalError> {
     })
 }
 
-/// Loads the mesh that was labelled, checks it is the same file (SHA-256) and normalises it as
-/// the labeler did, checking that the result lands in the frame of the clouds (same scale and
-/// bounding-box centre as recorded).
-pub fn prepare(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<PreparedObject, EvalError> {
+/// The bytes of the annotation's mesh under `meshes_root`, refused when the file is missing or
+/// its SHA-256 is not the one the annotation recorded.
+pub fn read_checked_mesh(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<Vec<u8>, EvalError> {
     let path = mesh_path(meshes_root, ann);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
@@ -75,6 +74,14 @@ pub fn prepare(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<PreparedObj
             found,
         });
     }
+    Ok(bytes)
+}
+
+/// Loads the mesh that was labelled, checks it is the same file (SHA-256) and normalises it as
+/// the labeler did, checking that the result lands in the frame of the clouds (same scale and
+/// bounding-box centre as recorded).
+pub fn prepare(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<PreparedObject, EvalError> {
+    let bytes = read_checked_mesh(meshes_root, ann)?;
     let object = |reason: String| EvalError::Object {
         object_id: ann.object_id.clone(),
         reason,

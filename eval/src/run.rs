@@ -1,6 +1,6 @@
 //! An evaluation run: every object, every cloud, every method, one placement trial each.
 
-use crate::data::{category_of, points, prepare, read_shard};
+use crate::data::{category_of, points, prepare, read_checked_mesh, read_shard};
 use crate::methods::PlacementMethod;
 use crate::trial::{run_placements, PlacementSettings, TrialOutcome};
 use crate::EvalError;
@@ -171,8 +171,7 @@ fn plan(
                 continue;
             }
             // Fails now, clearly, on a missing or changed mesh.
-            let mesh = crate::data::mesh_path(&cfg.meshes_root, &a);
-            check_mesh(&mesh, &a)?;
+            read_checked_mesh(&cfg.meshes_root, &a)?;
             taken += 1;
             let clouds: u64 = cfg
                 .views
@@ -194,27 +193,6 @@ fn plan(
         }
     }
     Ok((out, total))
-}
-
-fn check_mesh(path: &Path, a: &uop_dataset::ObjectAnnotation) -> Result<(), EvalError> {
-    use sha2::{Digest, Sha256};
-    let bytes = std::fs::read(path).map_err(|e| match e.kind() {
-        std::io::ErrorKind::NotFound => EvalError::MeshMissing {
-            object_id: a.object_id.clone(),
-            path: path.to_path_buf(),
-        },
-        _ => EvalError::io(path, e),
-    })?;
-    let found = hex::encode(Sha256::digest(&bytes));
-    if !a.mesh_sha256.is_empty() && found != a.mesh_sha256 {
-        return Err(EvalError::MeshChanged {
-            object_id: a.object_id.clone(),
-            path: path.to_path_buf(),
-            expected: a.mesh_sha256.clone(),
-            found,
-        });
-    }
-    Ok(())
 }
 
 struct ObjectResult {

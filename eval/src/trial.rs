@@ -3,11 +3,10 @@
 
 use crate::stability::Accumulator;
 use glam::{DQuat, DVec3};
+use uop_labeler::annotate::tilted_gravity;
 use uop_labeler::physics::{run_trials_observed, RigidModel, SimSettings};
 use uop_labeler::Params;
 
-/// Standard gravity, as the labeler uses it.
-const GRAVITY: f64 = uop_labeler::annotate::GRAVITY;
 /// A placement succeeds when the object turned less than this in all (paper).
 pub const SUCCESS_DEG: f64 = 10.0;
 
@@ -113,10 +112,9 @@ pub fn run_placements(
         return Vec::new();
     }
     let starts: Vec<DQuat> = normals.iter().map(|n| rotation_onto_table(*n)).collect();
-    let th = s.tilt_deg.to_radians();
     let settings = SimSettings {
         dt: s.dt,
-        gravity: DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY,
+        gravity: tilted_gravity(s.tilt_deg),
         friction: s.friction,
         solver_iterations: s.solver_iterations,
         window: s.window,

@@ -17,6 +17,13 @@ use thiserror::Error;
 
 /// Standard gravity, m/s².
 pub const GRAVITY: f64 = 9.81;
+
+/// Gravity in the table's frame when the table is tilted by `tilt_deg` downhill along +x: the
+/// same physics as a tilted table under vertical gravity.
+pub fn tilted_gravity(tilt_deg: f64) -> DVec3 {
+    let th = tilt_deg.to_radians();
+    DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY
+}
 /// Voxel columns across the largest side for union-of-parts mass properties.
 const VOXELS: usize = 128;
 
@@ -495,10 +502,9 @@ fn tilt_verify(
             azimuths.push(az.to_degrees());
         }
     }
-    let th = params.tilt_deg.to_radians();
     let settings = SimSettings {
         dt: params.dt,
-        gravity: DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY,
+        gravity: tilted_gravity(params.tilt_deg),
         friction: params.friction,
         solver_iterations: params.solver_iterations,
         window: params.window,

@@ -63,7 +63,7 @@ fn to_rot(q: &Rotation) -> DQuat {
 
 /// Simulates one trial per start orientation, all in one world, each body alone with the table.
 pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<TrialResult> {
-    run_observed(model, starts, s, None, &mut |_, _, _, _| {})
+    run_trials_observed(model, starts, s, None, &mut |_, _, _, _| {})
 }
 
 /// Like [`run_trials`], and calls `observe(trial, step, rotation, offset)` with every trial's
@@ -72,16 +72,6 @@ pub fn run_trials(model: &RigidModel, starts: &[DQuat], s: &SimSettings) -> Vec<
 /// `U < s.eps_rest` has held for `n` consecutive steps (whatever `s.stop_at_rest` says), and
 /// its result counts as settled.
 pub fn run_trials_observed(
-    model: &RigidModel,
-    starts: &[DQuat],
-    s: &SimSettings,
-    rest_hold: Option<usize>,
-    observe: &mut dyn FnMut(usize, usize, DQuat, DVec3),
-) -> Vec<TrialResult> {
-    run_observed(model, starts, s, rest_hold, observe)
-}
-
-fn run_observed(
     model: &RigidModel,
     starts: &[DQuat],
     s: &SimSettings,
