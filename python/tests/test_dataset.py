@@ -81,8 +81,8 @@ def test_bad_manifest(tmp_path):
         ud.Dataset(tmp_path)
 
 
-@pytest.mark.parametrize("ratio,seed", [(0.8, 0), (0.8, 1), (0.5, 7), (0.3, 12345678901234), (1.0, 2),
-                                        (0.0, 3)])
+@pytest.mark.parametrize(
+    "ratio,seed", [(0.8, 0), (0.8, 1), (0.5, 7), (0.3, 12345678901234), (1.0, 2), (0.0, 3)])
 def test_split_equals_the_rust_split(uop, farm_dir, tmp_path, ratio, seed):
     uop("dataset", "split", farm_dir, "--ratio", ratio, "--seed", seed, "--out", tmp_path)
     rust = json.loads((tmp_path / "split.json").read_text())

@@ -40,7 +40,8 @@ def test_objects_equal_the_rust_export(label_shard, exports):
             ply, comments = read_ply(d / f"{obj.object_id}_view{v.view_index:03}.ply")
             check_cloud(ply, v, with_normals=False)
             cam = next(c for c in comments if c.startswith("camera position"))
-            pos, quat = re.match(r"camera position \[(.*)\] orientation xyzw \[(.*)\]", cam).groups()
+            pos, quat = re.match(r"camera position \[(.*)\] orientation xyzw \[(.*)\]",
+                                 cam).groups()
             assert np.array_equal(np.array([float(x) for x in pos.split(",")]),
                                   v.camera_pose.position)
             assert np.array_equal(np.array([float(x) for x in quat.split(",")]),

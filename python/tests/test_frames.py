@@ -3,8 +3,6 @@ centre of mass equals what the Rust writer put in the shard (the tail of the pla
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory

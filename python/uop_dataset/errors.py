@@ -4,7 +4,7 @@ so a message on its own tells which shard to look at."""
 from __future__ import annotations
 
 import os
-from typing import Optional, Sequence
+from typing import Sequence
 
 
 class UopDatasetError(Exception):
@@ -96,7 +96,3 @@ class ChecksumError(ManifestError):
         super().__init__(path, f"{len(self.problems)} shard(s) disagree with the manifest: "
                          + "; ".join(self.problems))
 
-
-def first_error(errors: Sequence[Optional[Exception]]) -> Optional[Exception]:
-    """The first non-``None`` entry."""
-    return next((e for e in errors if e is not None), None)
