@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Iterator, List, Optional, Sequence
 
+from ._files import read_json
 from .errors import ChecksumError, ManifestError, ObjectNotFoundError
 from .records import Annotation, ObjectRecord
 from .shard import Shard
@@ -50,15 +50,7 @@ class Manifest:
     @classmethod
     def load(cls, path: "os.PathLike[str] | str") -> "Manifest":
         """Reads ``path``, or ``path/manifest.json`` for a directory."""
-        p = Path(path)
-        if p.is_dir():
-            p = p / MANIFEST_FILE
-        try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
-        except OSError as e:
-            raise ManifestError(p, e.strerror or str(e)) from e
-        except ValueError as e:
-            raise ManifestError(p, f"not JSON: {e}") from e
+        p, doc = read_json(path, MANIFEST_FILE)
         if not isinstance(doc, dict) or doc.get("format") != MANIFEST_FORMAT:
             got = doc.get("format") if isinstance(doc, dict) else None
             raise ManifestError(p, f"unknown manifest format {got!r}")

@@ -46,10 +46,20 @@ def _labels(msg, n: int, what: str):
     return instance, stable, mask
 
 
-def _in_support(plane_mask: np.ndarray, k: int) -> np.ndarray:
-    if not 0 <= k < 64:
-        raise ValueError(f"plane {k}: plane masks hold planes 0..63")
-    return (plane_mask >> np.uint64(k)) & np.uint64(1) == np.uint64(1)
+class _Labelled:
+    """What labelled clouds (surface, views) share: ``points`` and ``plane_mask``."""
+
+    points: np.ndarray
+    plane_mask: np.ndarray
+
+    def in_support(self, k: int) -> np.ndarray:
+        """Per point, bool: whether it lies in plane ``k``'s support region (stable or not)."""
+        if not 0 <= k < 64:
+            raise ValueError(f"plane {k}: plane masks hold planes 0..63")
+        return (self.plane_mask >> np.uint64(k)) & np.uint64(1) == np.uint64(1)
+
+    def __len__(self) -> int:
+        return len(self.points)
 
 
 @dataclass
@@ -214,7 +224,7 @@ class Annotation:
 
 
 @dataclass
-class SurfaceCloud:
+class SurfaceCloud(_Labelled):
     """Area-weighted samples of the whole surface with their labels, object frame."""
 
     object_id: str
@@ -228,13 +238,6 @@ class SurfaceCloud:
     stable: np.ndarray
     #: (N,) uint64: bit k set when the point is in plane k's support region, stable or not.
     plane_mask: np.ndarray
-
-    def in_support(self, k: int) -> np.ndarray:
-        """(N,) bool: the points in plane ``k``'s support region."""
-        return _in_support(self.plane_mask, k)
-
-    def __len__(self) -> int:
-        return len(self.points)
 
     @classmethod
     def from_proto(cls, m) -> "SurfaceCloud":
@@ -307,7 +310,7 @@ class CameraPose:
 
 
 @dataclass
-class PartialView:
+class PartialView(_Labelled):
     """What one depth camera saw of the object, labelled like the surface cloud."""
 
     object_id: str
@@ -327,13 +330,6 @@ class PartialView:
     #: Pixels whose ray hit the object; 0 means the view saw nothing and holds no points.
     hits: int
     noise_std_m: float
-
-    def in_support(self, k: int) -> np.ndarray:
-        """(M,) bool: the points in plane ``k``'s support region."""
-        return _in_support(self.plane_mask, k)
-
-    def __len__(self) -> int:
-        return len(self.points)
 
     @classmethod
     def from_proto(cls, m) -> "PartialView":

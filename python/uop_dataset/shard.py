@@ -73,6 +73,20 @@ def _parse(cls, body: bytes):
     return cls.read(ReadDataStream(io.BytesIO(body)))
 
 
+def _definition(op: int, body: bytes, schemas: Dict[int, Schema],
+                channels: Dict[int, Channel]) -> bool:
+    """Stores a top-level Schema or Channel record; False for any other record."""
+    if op == _OP_SCHEMA:
+        r = _parse(Schema, body)
+        schemas[r.id] = r
+    elif op == _OP_CHANNEL:
+        r = _parse(Channel, body)
+        channels[r.id] = r
+    else:
+        return False
+    return True
+
+
 # Decoders are built once per distinct schema (name and bytes), not once per shard: building the
 # message classes from a FileDescriptorSet costs far more than decoding a record.
 _DECODERS: Dict[Tuple[str, bytes], Callable[[bytes], object]] = {}
@@ -232,12 +246,8 @@ class _Pass:
                 try:
                     if op == _OP_CHUNK:
                         yield self._chunk_messages(pos, _parse(Chunk, body))
-                    elif op == _OP_SCHEMA:
-                        s = _parse(Schema, body)
-                        self.schemas[s.id] = s
-                    elif op == _OP_CHANNEL:
-                        c = _parse(Channel, body)
-                        self.channels[c.id] = c
+                    elif _definition(op, body, self.schemas, self.channels):
+                        pass
                     elif op == _OP_METADATA:
                         m = _parse(Metadata, body)
                         if m.name == SHARD_METADATA_NAME:
@@ -388,12 +398,8 @@ class Shard:
                 idx.chunks.append(_parse(ChunkIndex, body))
             elif op == _OP_METADATA_INDEX:
                 idx.metadata.append(_parse(MetadataIndex, body))
-            elif op == _OP_SCHEMA:
-                s = _parse(Schema, body)
-                idx.schemas[s.id] = s
-            elif op == _OP_CHANNEL:
-                c = _parse(Channel, body)
-                idx.channels[c.id] = c
+            elif _definition(op, body, idx.schemas, idx.channels):
+                pass
             elif op == _OP_STATISTICS:
                 idx.statistics = _parse(Statistics, body)
             pos += _RECORD_HEADER.size + length

@@ -5,12 +5,11 @@ seed, so growing a dataset moves nobody."""
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Iterable, List, Sequence, Tuple
 
+from ._files import read_json
 from .errors import ManifestError
 
 #: Name of the file ``uop dataset split`` writes.
@@ -62,11 +61,8 @@ class Split:
     @classmethod
     def load(cls, path: "os.PathLike[str] | str") -> "Split":
         """Reads a ``split.json`` (or ``DIR/split.json``)."""
-        p = Path(path)
-        if p.is_dir():
-            p = p / SPLIT_FILE
+        p, doc = read_json(path, SPLIT_FILE)
         try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
             c = doc["config"]
             return cls(
                 train=list(doc["train"]),
@@ -76,8 +72,6 @@ class Split:
                 seed=int(c["seed"]),
                 holdout_sources=list(c["holdout_sources"]),
             )
-        except OSError as e:
-            raise ManifestError(p, e.strerror or str(e)) from e
         except (ValueError, KeyError, TypeError) as e:
             raise ManifestError(p, f"not a split file: {e!r}") from e
 
