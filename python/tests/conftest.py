@@ -1,7 +1,8 @@
 """Fixtures: shards written by the real `uop` binary (the Rust side is the reference).
 
 The binary is found as CI builds it: ``$UOP_BIN``, else ``$CARGO_TARGET_DIR/debug/uop`` (CI sets
-``CARGO_TARGET_DIR=~/.cache/uop-farm/target`` and builds ``cargo build -p uop --locked`` first),
+``CARGO_TARGET_DIR=~/.cache/uop-farm/target`` unless it is set, and its workspace test build
+leaves ``uop`` there),
 else ``<repo>/target/debug/uop``. Without one the tests that need it skip, saying so, unless
 ``UOP_REQUIRE_BINARY=1`` (CI), which makes its absence a failure.
 """
