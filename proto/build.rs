@@ -46,7 +46,12 @@ fn main() -> Result<(), Box<dyn Error>> {
     let mut config = prost_build::Config::new();
     config
         .enable_type_names()
-        .type_attribute(".uop.dataset.v1", "#[derive(serde::Serialize)]");
+        .type_attribute(".uop.dataset.v1", "#[derive(serde::Serialize)]")
+        // The coordinator keeps object failures in its job state as they arrive on the wire.
+        .type_attribute(
+            ".uop.farm.v1.ObjectFailure",
+            "#[derive(serde::Serialize, serde::Deserialize)]",
+        );
     // The farm service gets tonic client and server stubs; messages as above.
     tonic_prost_build::configure()
         .build_client(true)

@@ -1,7 +1,7 @@
 //! `uop dataset`: inspect, verify, print, export, index and split UOP-Sim shards.
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Subcommand, ValueEnum};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -11,12 +11,6 @@ use uop_dataset::{
     ply, read_annotations_dir, shard_paths, split, verify, Manifest, MassSource, ObjectAnnotation,
     ObjectRecord, PartialView, ShardReader, SplitConfig, SurfaceCloud, MANIFEST_FILE,
 };
-
-#[derive(Args)]
-pub struct DatasetArgs {
-    #[command(subcommand)]
-    pub command: DatasetCommand,
-}
 
 #[derive(Subcommand)]
 pub enum DatasetCommand {
@@ -188,9 +182,7 @@ fn counts(m: &BTreeMap<String, u64>) -> String {
 
 fn info(path: &Path, as_json: bool) -> Result<ExitCode> {
     let shards = shards_of(path)?;
-    let results = uop_dataset::par_shards(&shards, |r| {
-        (r.read_annotations(), r.file_len(), r.is_indexed())
-    });
+    let results = uop_dataset::par_shards(&shards, |r| (r.read_annotations(), r.file_len()));
     let mut total = Tally::default();
     let mut per_shard = Vec::new();
     for (p, r) in results {
@@ -200,7 +192,7 @@ fn info(path: &Path, as_json: bool) -> Result<ExitCode> {
             ..Tally::default()
         };
         match r {
-            Ok((rec, bytes, _indexed)) => {
+            Ok((rec, bytes)) => {
                 t.bytes = bytes;
                 rec.items.iter().for_each(|a| t.add(a));
                 if let Some(e) = rec.error {

@@ -8,7 +8,9 @@ use rayon::prelude::*;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
 use uop_labeler::{label_file, Annotation};
+use uop_worker::shard::{label_shard, shard_meta, Input, Mesh};
 
 #[derive(Args)]
 pub struct LabelArgs {
@@ -51,7 +53,7 @@ fn scan(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
         let path = entry?.path();
         if path.is_dir() {
             scan(&path, out)?;
-        } else if uop_coordinator::catalog::is_mesh(&path) {
+        } else if uop_proto::is_mesh(&path) {
             out.push(path);
         }
     }
@@ -206,6 +208,7 @@ fn catalog_name(mesh: &Path, inputs: &[PathBuf]) -> (String, String) {
     (name, "cli".into())
 }
 
+/// `--out FILE.mcap`: the meshes as one dataset shard, through the farm worker's labelling path.
 fn write_mcap(
     meshes: &[PathBuf],
     inputs: &[PathBuf],
@@ -223,51 +226,36 @@ fn write_mcap(
         .and_then(|f| f.to_str())
         .context("the output needs a file name")?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let meta = uop_dataset::ShardMeta {
-        shard_index: 0,
-        generator_version: uop_labeler::record::GENERATOR_VERSION.to_string(),
-        params_json: serde_json::to_string(params)?,
-        params_sha256: params.hash_hex(),
-        seed: params.seed,
-    };
-    let mut writer = uop_dataset::ShardWriter::create(dir, file, meta)?;
-    let bar = ProgressBar::new(meshes.len() as u64);
-    let mut failed = 0;
-    for chunk in meshes.chunks(16) {
-        let recs: Vec<Result<uop_dataset::ObjectRecord, String>> = pool.install(|| {
-            chunk
-                .par_iter()
-                .map(|m| {
-                    let (rel, source) = catalog_name(m, inputs);
-                    let r = label_file(m, params)
-                        .map(|mut ann| {
-                            ann.mesh = rel.clone();
-                            let id = uop_coordinator::catalog::object_id(&rel);
-                            let r = uop_labeler::record::to_records(&ann, &id, &source);
-                            uop_dataset::ObjectRecord {
-                                annotation: r.annotation,
-                                surface: r.surface,
-                                views: r.views,
-                            }
-                        })
-                        .map_err(|e| e.to_string());
-                    bar.inc(1);
-                    r
-                })
-                .collect()
-        });
-        for r in recs {
-            match r {
-                Ok(rec) => writer.write(&rec)?,
-                Err(e) => {
-                    failed += 1;
-                    bar.suspend(|| eprintln!("failed: {e}"));
-                }
+    let objects: Vec<Input> = meshes
+        .iter()
+        .map(|m| {
+            let (rel_path, source) = catalog_name(m, inputs);
+            Input {
+                object_id: uop_coordinator::catalog::object_id(&rel_path),
+                rel_path,
+                source,
+                mesh: Mesh::File(m.clone()),
             }
+        })
+        .collect();
+    let meta = shard_meta(
+        0,
+        &serde_json::to_string(params)?,
+        &params.hash_hex(),
+        params.seed,
+    );
+    let writer = uop_dataset::ShardWriter::create(dir, file, meta)?;
+    let bar = ProgressBar::new(meshes.len() as u64);
+    let never = AtomicBool::new(false);
+    let labelled = label_shard(&objects, params, writer, &pool, &never, |failure| {
+        if let Some(f) = failure {
+            bar.suspend(|| eprintln!("failed: {}", f.reason));
         }
-    }
-    let info = writer.finish()?;
+        bar.inc(1);
+    })?
+    .context("labelling was cancelled")?;
     bar.finish_and_clear();
+    let info = &labelled.info;
     eprintln!(
         "wrote {} objects ({} views) to {} ({} bytes, sha256 {})",
         info.objects,
@@ -276,6 +264,7 @@ fn write_mcap(
         info.bytes,
         info.sha256
     );
+    let failed = labelled.failures.len();
     Ok(if failed == 0 {
         ExitCode::SUCCESS
     } else {

@@ -4,7 +4,6 @@ mod bench;
 mod dataset;
 mod eval;
 mod farm;
-mod farm_local;
 mod label;
 mod params_args;
 mod synth;

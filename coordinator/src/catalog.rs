@@ -5,7 +5,9 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 
-pub const MESH_EXTENSIONS: [&str; 6] = ["obj", "ply", "stl", "off", "gltf", "glb"];
+/// The mesh file extensions the catalog takes, and the test of a path for them (shared with the
+/// labeler, which reads exactly these formats).
+pub use uop_proto::catalog::{is_mesh, MESH_EXTENSIONS};
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CatalogEntry {
@@ -36,13 +38,6 @@ fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
         path: path.display().to_string(),
         source,
     }
-}
-
-/// Whether `path` has a mesh file extension (case-insensitive).
-pub fn is_mesh(path: &Path) -> bool {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| MESH_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()))
 }
 
 impl Catalog {

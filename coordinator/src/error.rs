@@ -22,7 +22,7 @@ pub enum CoordinatorError {
     StaleLease {
         shard: u32,
         attempt: u32,
-        reason: String,
+        reason: StaleReason,
     },
     #[error("invalid job: {0}")]
     InvalidJob(String),
@@ -35,4 +35,19 @@ impl CoordinatorError {
             reason: e.to_string(),
         }
     }
+}
+
+/// Why a lease named in a call is no longer current; the worker should drop the shard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum StaleReason {
+    /// Another attempt committed the shard first.
+    #[error("the shard is already done")]
+    Done,
+    /// The shard failed too often and is out of the run.
+    #[error("the shard is quarantined")]
+    Quarantined,
+    /// The lease ran out, or was released, and the shard went back to the queue (possibly to
+    /// another worker).
+    #[error("the lease expired or was handed to another worker")]
+    Superseded,
 }

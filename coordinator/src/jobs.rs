@@ -4,7 +4,7 @@
 //! machine is testable and a restarted coordinator keeps the deadlines it promised.
 
 use crate::catalog::{Catalog, CatalogEntry};
-use crate::error::CoordinatorError;
+use crate::error::{CoordinatorError, StaleReason};
 use crate::plan::ShardPlan;
 use crate::store::{Batch, Store};
 use serde::{Deserialize, Serialize};
@@ -46,22 +46,56 @@ struct ActiveLease {
     deadline_ms: u64,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ObjectFailure {
-    pub object_id: String,
-    pub rel_path: String,
-    pub reason: String,
-}
+/// An object a worker could not label (unreadable or unusable mesh), with the reason: the
+/// message the worker sends, kept as it arrived.
+pub use uop_proto::farm::v1::ObjectFailure;
 
 /// What a worker reports when a shard is written and committed.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Completion {
+    /// Where the shard was published (a path or an object-store URL).
     pub location: String,
+    /// SHA-256 (hex) of the shard file's bytes.
     pub sha256: String,
+    /// Size of the shard file.
     pub bytes: u64,
+    /// Objects the shard holds (the shard's objects less its failures).
     pub objects: u32,
+    /// Partial views the shard holds.
     pub views: u32,
+    /// The shard's objects that could not be labelled.
     pub failures: Vec<ObjectFailure>,
+}
+
+/// The completion a shard was committed with: which attempt of which worker, and when.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+// Stored as the tuple earlier versions wrote, so a coordinator resumes their state files.
+#[serde(from = "StoredCommit", into = "StoredCommit")]
+struct Commit {
+    attempt: u32,
+    worker: String,
+    completion: Completion,
+    at_ms: u64,
+}
+
+/// [`Commit`]'s layout in the job state: `[attempt, worker, completion, at_ms]`.
+type StoredCommit = (u32, String, Completion, u64);
+
+impl From<StoredCommit> for Commit {
+    fn from((attempt, worker, completion, at_ms): StoredCommit) -> Self {
+        Commit {
+            attempt,
+            worker,
+            completion,
+            at_ms,
+        }
+    }
+}
+
+impl From<Commit> for StoredCommit {
+    fn from(c: Commit) -> Self {
+        (c.attempt, c.worker, c.completion, c.at_ms)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -73,7 +107,7 @@ struct ShardRecord {
     /// Attempts that failed or expired: these, not releases, lead to quarantine.
     failed: u32,
     active: Vec<ActiveLease>,
-    completion: Option<(u32, String, Completion, u64)>,
+    completion: Option<Commit>,
     errors: Vec<String>,
 }
 
@@ -123,7 +157,10 @@ pub struct Status {
     pub objects_total: u64,
     pub objects_done: u64,
     pub objects_failed: u64,
+    /// Objects committed per second since this coordinator opened the job (shards a resumed job
+    /// brought along are not counted).
     pub objects_per_sec: f64,
+    /// Seconds to finish at that rate; `None` until this coordinator has seen a commit.
     pub eta_secs: Option<f64>,
     pub finished: bool,
     pub workers: Vec<WorkerInfo>,
@@ -137,7 +174,8 @@ pub struct Coordinator {
     plan: ShardPlan,
     shards: Vec<ShardRecord>,
     workers: BTreeMap<String, WorkerInfo>,
-    created_ms: u64,
+    /// When this coordinator opened the job: the start of the window its rate is measured over.
+    opened_ms: u64,
 }
 
 impl Coordinator {
@@ -158,7 +196,7 @@ impl Coordinator {
         let digest = catalog.digest();
         let plan = ShardPlan::new(&catalog, spec.shard_size);
         let existing: Option<JobRecord> = store.get_meta("job")?;
-        let (shards, workers, created_ms) = match existing {
+        let (shards, workers) = match existing {
             Some(job) => {
                 let mismatch = |what: &str| CoordinatorError::JobMismatch {
                     path: store.path().to_string(),
@@ -183,8 +221,13 @@ impl Coordinator {
                     }
                 }
                 let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
-                tracing::info!(shards = plan.shards, "resumed job from {}", store.path());
-                (shards, workers, job.created_ms)
+                tracing::info!(
+                    shards = plan.shards,
+                    created_unix_ms = job.created_ms,
+                    "resumed job from {}",
+                    store.path()
+                );
+                (shards, workers)
             }
             None => {
                 let shards = vec![empty_shard(); plan.shards];
@@ -201,7 +244,7 @@ impl Coordinator {
                     b.shard(k as u32, s);
                 }
                 store.commit(b)?;
-                (shards, BTreeMap::new(), now_ms)
+                (shards, BTreeMap::new())
             }
         };
         Ok(Coordinator {
@@ -211,7 +254,7 @@ impl Coordinator {
             plan,
             shards,
             workers,
-            created_ms,
+            opened_ms: now_ms,
         })
     }
 
@@ -364,13 +407,13 @@ impl Coordinator {
         s.active
             .iter_mut()
             .find(|l| l.attempt == attempt && l.worker == worker)
-            .ok_or_else(|| CoordinatorError::StaleLease {
+            .ok_or(CoordinatorError::StaleLease {
                 shard,
                 attempt,
                 reason: match state {
-                    ShardState::Done => "the shard is already done".into(),
-                    ShardState::Quarantined => "the shard is quarantined".into(),
-                    _ => "the lease expired or was handed to another worker".into(),
+                    ShardState::Done => StaleReason::Done,
+                    ShardState::Quarantined => StaleReason::Quarantined,
+                    ShardState::Pending | ShardState::Leased => StaleReason::Superseded,
                 },
             })
     }
@@ -415,7 +458,12 @@ impl Coordinator {
         let s = &mut self.shards[shard as usize];
         s.state = ShardState::Done;
         s.active.clear();
-        s.completion = Some((attempt, worker.to_string(), completion, now_ms));
+        s.completion = Some(Commit {
+            attempt,
+            worker: worker.to_string(),
+            completion,
+            at_ms: now_ms,
+        });
         if let Some(w) = self.workers.get_mut(worker) {
             w.shards_done += 1;
         }
@@ -486,7 +534,11 @@ impl Coordinator {
         self.shards
             .iter()
             .enumerate()
-            .filter_map(|(k, s)| s.completion.as_ref().map(|c| (k as u32, c.2.clone())))
+            .filter_map(|(k, s)| {
+                s.completion
+                    .as_ref()
+                    .map(|c| (k as u32, c.completion.clone()))
+            })
             .collect()
     }
 
@@ -494,20 +546,22 @@ impl Coordinator {
         let count = |st: ShardState| self.shards.iter().filter(|s| s.state == st).count() as u32;
         let mut objects_done = 0u64;
         let mut objects_failed = 0u64;
-        let mut first_done = u64::MAX;
-        let mut done_since = 0u64;
+        // Only what this coordinator saw committed: shards a resumed job brought along were
+        // labelled in an earlier window and would inflate the rate (and shrink the ETA).
+        let mut done_since_open = 0u64;
         for (k, s) in self.shards.iter().enumerate() {
-            if let Some((_, _, c, at)) = &s.completion {
+            if let Some(c) = &s.completion {
                 let n = self.plan.objects(&self.catalog, k as u32).len() as u64;
                 objects_done += n;
-                objects_failed += c.failures.len() as u64;
-                first_done = first_done.min(*at);
-                done_since += n;
+                objects_failed += c.completion.failures.len() as u64;
+                if c.at_ms >= self.opened_ms {
+                    done_since_open += n;
+                }
             }
         }
-        let elapsed = (now_ms.saturating_sub(self.created_ms)) as f64 / 1000.0;
-        let rate = if elapsed > 0.0 && first_done != u64::MAX {
-            done_since as f64 / elapsed
+        let elapsed = (now_ms.saturating_sub(self.opened_ms)) as f64 / 1000.0;
+        let rate = if elapsed > 0.0 {
+            done_since_open as f64 / elapsed
         } else {
             0.0
         };
@@ -632,12 +686,25 @@ mod tests {
         // b wakes up: its stale attempt is refused, a's is accepted; then b's again refused.
         assert!(matches!(
             c.complete(&b, l1.shard, l1.attempt, done(), 1700),
-            Err(CoordinatorError::StaleLease { .. })
+            Err(CoordinatorError::StaleLease {
+                reason: StaleReason::Superseded,
+                ..
+            })
         ));
         c.complete(&a, l3.shard, l3.attempt, done(), 1700).unwrap();
         let e = c
             .complete(&b, l1.shard, l1.attempt, done(), 1800)
             .unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CoordinatorError::StaleLease {
+                    reason: StaleReason::Done,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         assert!(e.to_string().contains("already done"), "{e}");
         c.complete(&a, l0.shard, l0.attempt, done(), 1800).unwrap();
         c.complete(&a, l2.shard, l2.attempt, done(), 1800).unwrap();
@@ -658,11 +725,22 @@ mod tests {
             (a, l0, l1)
         };
         let mut c = Coordinator::open(&path, spec(), catalog(10), 30).unwrap();
-        assert_eq!(c.status(30).done, 1);
+        let s = c.status(30);
+        assert_eq!((s.done, s.objects_done), (1, 4));
+        // The shard committed before the restart is not this coordinator's throughput.
+        assert_eq!((s.objects_per_sec, s.eta_secs), (0.0, None));
         // The live lease survives: the next lease is a new shard, and the old one renews.
         let l2 = lease(&mut c, &a, 40);
         assert!(l2.shard != l0.shard && l2.shard != l1.shard);
         c.renew(&a, l1.shard, l1.attempt, 50).unwrap();
+        // The last shard (2 objects) committed 1 s after the restart: 2 objects/s, and the
+        // 4 objects of the still leased shard take 2 s more.
+        assert_eq!(c.plan().objects(c.catalog(), l2.shard).len(), 2);
+        c.complete(&a, l2.shard, l2.attempt, done(), 1030).unwrap();
+        let s = c.status(1030);
+        assert_eq!(s.objects_done, 6);
+        assert!((s.objects_per_sec - 2.0).abs() < 1e-9, "{s:?}");
+        assert!((s.eta_secs.unwrap() - 2.0).abs() < 1e-9, "{s:?}");
         // Another job's store is refused.
         drop(c);
         let other = JobSpec { seed: 7, ..spec() };

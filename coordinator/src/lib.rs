@@ -8,7 +8,7 @@ pub mod plan;
 pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
-pub use error::CoordinatorError;
+pub use error::{CoordinatorError, StaleReason};
 pub use jobs::{Completion, Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
 pub use plan::ShardPlan;
 pub mod metrics;

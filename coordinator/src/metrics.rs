@@ -61,7 +61,7 @@ impl Metrics {
         let rate = Gauge::<f64, AtomicU64>::default();
         registry.register(
             "objects_per_second",
-            "Objects committed per second since the job began",
+            "Objects committed per second since this coordinator started",
             rate.clone(),
         );
         let eta = Gauge::<f64, AtomicU64>::default();

@@ -22,9 +22,4 @@ impl ShardPlan {
         let end = (start + self.shard_size).min(catalog.entries.len());
         &catalog.entries[start..end]
     }
-
-    /// File name of shard `k` in the output.
-    pub fn shard_name(shard: u32) -> String {
-        format!("shard-{shard:05}.mcap")
-    }
 }

@@ -33,7 +33,7 @@ pub struct ServeConfig {
     pub listen: SocketAddr,
     pub metrics_listen: Option<SocketAddr>,
     pub token: Option<String>,
-    /// Maximum size of one gRPC message, bytes.
+    /// Maximum size of one gRPC message, bytes (workers use [`uop_proto::rpc::MAX_MESSAGE_BYTES`]).
     pub max_message_bytes: usize,
     /// TLS on the gRPC listener (server certificate, optionally required client certificates).
     pub tls: Option<ServerTlsConfig>,
@@ -66,7 +66,7 @@ pub async fn serve(
     if let Some(tls) = cfg.tls {
         builder = builder
             .tls_config(tls)
-            .map_err(|e| ServeError::Tls(error_chain(&e)))?;
+            .map_err(|e| ServeError::Tls(uop_proto::rpc::error_chain(&e)))?;
     }
     let (grpc, grpc_addr) = bind(cfg.listen).await?;
     let metrics_listener = match cfg.metrics_listen {
@@ -179,19 +179,4 @@ async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError>
     let l = TcpListener::bind(addr).await.map_err(err)?;
     let bound = l.local_addr().map_err(err)?;
     Ok((l, bound))
-}
-
-/// An error and its sources on one line: rustls' reason sits several levels down.
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let m = c.to_string();
-        if !s.contains(&m) {
-            s.push_str(": ");
-            s.push_str(&m);
-        }
-        cur = c.source();
-    }
-    s
 }

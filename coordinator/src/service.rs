@@ -2,7 +2,7 @@
 
 use crate::catalog::CatalogEntry;
 use crate::error::CoordinatorError;
-use crate::jobs::{Completion, Coordinator, LeaseOutcome, ObjectFailure};
+use crate::jobs::{Completion, Coordinator, LeaseOutcome};
 use crate::metrics::Metrics;
 use std::collections::HashMap;
 use std::pin::Pin;
@@ -190,15 +190,7 @@ impl Farm for FarmService {
             bytes: r.bytes,
             objects: r.objects,
             views: r.views,
-            failures: r
-                .failures
-                .into_iter()
-                .map(|f| ObjectFailure {
-                    object_id: f.object_id,
-                    rel_path: f.rel_path,
-                    reason: f.reason,
-                })
-                .collect(),
+            failures: r.failures,
         };
         let failed = completion.failures.len();
         self.with(|c| c.complete(&r.worker_id, r.shard, r.attempt, completion, now_ms()))?;
@@ -306,12 +298,7 @@ impl Farm for FarmService {
             output,
             failures: completions
                 .iter()
-                .flat_map(|(_, c)| c.failures.iter())
-                .map(|f| pb::ObjectFailure {
-                    object_id: f.object_id.clone(),
-                    rel_path: f.rel_path.clone(),
-                    reason: f.reason.clone(),
-                })
+                .flat_map(|(_, c)| c.failures.iter().cloned())
                 .collect(),
         }))
     }

@@ -1,20 +1,8 @@
-use crate::{ObjectAnnotation, PartialView, SurfaceCloud, SHARD_FORMAT};
+use crate::SHARD_FORMAT;
 use serde::Serialize;
 use std::collections::BTreeMap;
-
-/// One object as stored in a shard: its annotation, surface cloud and views.
-#[derive(Debug, Clone, PartialEq, Default, Serialize)]
-pub struct ObjectRecord {
-    pub annotation: ObjectAnnotation,
-    pub surface: SurfaceCloud,
-    pub views: Vec<PartialView>,
-}
-
-impl ObjectRecord {
-    pub fn object_id(&self) -> &str {
-        &self.annotation.object_id
-    }
-}
+/// One object as stored in a shard; defined in `uop-proto`, which the labeler shares.
+pub use uop_proto::ObjectRecord;
 
 /// Tolerance on unit lengths of normals and quaternions.
 const UNIT_TOLERANCE: f64 = 1e-6;

@@ -34,12 +34,11 @@ fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
         let mut ann = label_file(p, &params).unwrap();
         let rel = p.file_name().unwrap().to_string_lossy().into_owned();
         ann.mesh = rel.clone();
-        let r = uop_labeler::record::to_records(&ann, &format!("id-{rel}"), "meshes");
-        w.write(&uop_dataset::ObjectRecord {
-            annotation: r.annotation,
-            surface: r.surface,
-            views: r.views,
-        })
+        w.write(&uop_labeler::record::to_records(
+            &ann,
+            &format!("id-{rel}"),
+            "meshes",
+        ))
         .unwrap();
     }
     w.finish().unwrap();

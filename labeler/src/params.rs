@@ -270,14 +270,6 @@ impl Params {
         Ok(())
     }
 
-    /// Number of drops actually requested.
-    pub fn drop_count(&self) -> usize {
-        match self.orientation_sampling {
-            OrientationSampling::EulerGrid => 512,
-            OrientationSampling::Sphere => self.drops,
-        }
-    }
-
     /// SHA-256 of the canonical JSON encoding: identifies the parameter set in annotations.
     pub fn hash_hex(&self) -> String {
         let bytes = serde_json::to_vec(self).unwrap_or_default();

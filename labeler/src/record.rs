@@ -3,24 +3,18 @@
 use crate::annotate::Annotation;
 use crate::mass::MassSource;
 use uop_proto::dataset::v1 as pb;
+pub use uop_proto::ObjectRecord;
 
 /// The version written into every record.
 pub const GENERATOR_VERSION: &str = concat!("uop-labeler ", env!("CARGO_PKG_VERSION"));
-
-/// The three record kinds of one object.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Records {
-    pub annotation: pb::ObjectAnnotation,
-    pub surface: pb::SurfaceCloud,
-    pub views: Vec<pb::PartialView>,
-}
 
 fn flat3(v: &[[f32; 3]]) -> Vec<f32> {
     v.iter().flat_map(|p| p.iter().copied()).collect()
 }
 
-/// Converts an annotation; `object_id` and `source` come from the catalog.
-pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> Records {
+/// The object's dataset record (annotation, surface cloud, views) from its annotation;
+/// `object_id` and `source` come from the catalog.
+pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> ObjectRecord {
     let annotation = pb::ObjectAnnotation {
         object_id: object_id.to_string(),
         source: source.to_string(),
@@ -128,7 +122,7 @@ pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> Records {
             }
         })
         .collect();
-    Records {
+    ObjectRecord {
         annotation,
         surface,
         views,

@@ -539,7 +539,7 @@ fn load_mesh_file_reads_files_and_reports_missing_ones() {
 // ---------------------------------------------------------------------------------------------
 // Bad inputs
 
-const EXTENSIONS: [&str; 6] = ["obj", "ply", "stl", "off", "gltf", "glb"];
+use uop_proto::MESH_EXTENSIONS as EXTENSIONS;
 
 #[test]
 fn empty_files() {

@@ -3,6 +3,10 @@
 //! `FileDescriptorSet` that MCAP files embed so any reader decodes them without this code.
 //!
 //! The `.proto` files live in `proto/proto/`; see `annotation.proto` for the frames and units.
+//!
+//! Besides the generated code it holds the little that crates which must not depend on each
+//! other share: the [`ObjectRecord`] the labeler produces and the dataset writes, the mesh
+//! extensions the catalog and the labeler agree on, and the settings of the farm's gRPC link.
 
 /// Generated types of the `uop.dataset.v1` package.
 pub mod dataset {
@@ -23,8 +27,14 @@ pub mod foxglove {
     include!(concat!(env!("OUT_DIR"), "/foxglove.rs"));
 }
 
+pub mod catalog;
+pub mod record;
+pub mod rpc;
+
+pub use catalog::{is_mesh, MESH_EXTENSIONS};
 pub use prost;
 pub use prost_types;
+pub use record::ObjectRecord;
 
 use prost::Message;
 use prost_types::{FileDescriptorProto, FileDescriptorSet};

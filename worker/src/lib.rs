@@ -1,5 +1,13 @@
 //! uop-worker: the lease loop, heartbeats, labelling a shard and committing it.
+//!
+//! [`run`] is the worker's life (register, lease, label, commit); [`shard`] the one path from
+//! meshes to a shard file, which `uop label --out FILE.mcap` takes too; [`transport`] the link
+//! to the coordinator; [`output`] where shards are published.
 
+pub mod error;
 pub mod output;
 pub mod run;
 pub mod shard;
+pub mod transport;
+
+pub use error::WorkerError;

@@ -1,51 +1,28 @@
 //! The worker's life: connect (with backoff), register, lease, label, commit, repeat.
 
+use crate::error::WorkerError;
 use crate::output::Output;
-use crate::shard::{label_objects, write_shard, Input};
+use crate::shard::{label_shard, shard_meta, Input, Mesh};
+use crate::transport::{client, with_retry, Client, Link};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-use thiserror::Error;
 use tokio::sync::watch;
-use tonic::codegen::InterceptedService;
-use tonic::transport::{Channel, ClientTlsConfig, Endpoint};
-use tonic::{Code, Request, Status};
+use tonic::transport::ClientTlsConfig;
+use tonic::Code;
 use uop_proto::farm::v1 as pb;
-use uop_proto::farm::v1::farm_client::FarmClient;
 
-#[derive(Debug, Error)]
-pub enum WorkerError {
-    #[error("coordinator {url} unreachable for {secs} s: {last}{hint}")]
-    Unreachable {
-        url: String,
-        secs: u64,
-        last: String,
-        hint: &'static str,
-    },
-    #[error("invalid coordinator URL {0}")]
-    Url(String),
-    #[error("TLS with coordinator {url}: {reason}")]
-    Tls { url: String, reason: String },
-    #[error("coordinator refused: {0}")]
-    Refused(String),
-    #[error("job parameters: {0}")]
-    Params(String),
-    #[error(transparent)]
-    Output(#[from] crate::output::OutputError),
-    #[error("scratch directory {path}: {source}")]
-    Scratch {
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
-}
-
+/// How a worker reaches its coordinator and works.
 #[derive(Debug, Clone)]
 pub struct WorkerConfig {
+    /// The coordinator URL (`http://` or `https://`).
     pub coordinator: String,
+    /// The shared token, if the coordinator requires one.
     pub token: Option<String>,
+    /// Name shown in the coordinator's status.
     pub name: String,
+    /// Labelling threads.
     pub threads: usize,
     /// Where shards are assembled before they are published.
     pub scratch: PathBuf,
@@ -57,195 +34,6 @@ pub struct WorkerConfig {
     pub tls: Option<ClientTlsConfig>,
 }
 
-#[derive(Clone)]
-struct Auth(Option<tonic::metadata::MetadataValue<tonic::metadata::Ascii>>);
-
-impl tonic::service::Interceptor for Auth {
-    fn call(&mut self, mut req: Request<()>) -> Result<Request<()>, Status> {
-        if let Some(v) = &self.0 {
-            req.metadata_mut().insert("authorization", v.clone());
-        }
-        Ok(req)
-    }
-}
-
-type Client = FarmClient<InterceptedService<Channel, Auth>>;
-
-fn retryable(s: &Status) -> bool {
-    matches!(
-        s.code(),
-        Code::Unavailable | Code::DeadlineExceeded | Code::Unknown | Code::Cancelled
-    )
-}
-
-/// Calls `f` until it succeeds, backing off exponentially while the coordinator is unreachable.
-async fn with_retry<T, F, Fut>(cfg: &WorkerConfig, what: &str, mut f: F) -> Result<T, WorkerError>
-where
-    F: FnMut() -> Fut,
-    Fut: std::future::Future<Output = Result<T, Status>>,
-{
-    let start = std::time::Instant::now();
-    let mut delay = Duration::from_millis(200);
-    loop {
-        match f().await {
-            Ok(v) => return Ok(v),
-            // A certificate the other side rejects stays rejected: retrying would only hide it.
-            Err(s) if retryable(&s) => {
-                if let Some(reason) = tls_cause(&s) {
-                    return Err(WorkerError::Tls {
-                        url: cfg.coordinator.clone(),
-                        reason,
-                    });
-                }
-                if start.elapsed() > cfg.retry_for {
-                    return Err(WorkerError::Unreachable {
-                        url: cfg.coordinator.clone(),
-                        secs: cfg.retry_for.as_secs(),
-                        last: status_chain(&s),
-                        hint: hint(cfg, &s),
-                    });
-                }
-                tracing::warn!(
-                    "{what}: coordinator unreachable ({}), retrying in {delay:?}",
-                    status_chain(&s)
-                );
-                tokio::time::sleep(delay).await;
-                delay = (delay * 2).min(Duration::from_secs(10));
-            }
-            Err(s) => {
-                return Err(WorkerError::Refused(format!(
-                    "{what}: {}{}",
-                    status_chain(&s),
-                    hint(cfg, &s)
-                )))
-            }
-        }
-    }
-}
-
-/// What a TLS mismatch looks like from here, where the error alone does not say it.
-fn hint(cfg: &WorkerConfig, s: &Status) -> &'static str {
-    let t = status_chain(s);
-    let closed =
-        t.contains("connection closed") || t.contains("reset") || t.contains("broken pipe");
-    if cfg.tls.is_none() && (closed || t.contains("h2 protocol")) {
-        " (a plain-text client talking to a TLS port reads like this: if the coordinator \
-         serves TLS, use an https:// URL and --tls-ca)"
-    } else if cfg.tls.is_some() && closed {
-        // TLS 1.3 checks a client certificate after the client's handshake is done, so a
-        // refusal often arrives as a closed connection rather than as an alert.
-        " (over TLS: a coordinator that requires client certificates closes the connection \
-         of a worker without a trusted one; check --tls-cert and --tls-key)"
-    } else {
-        ""
-    }
-}
-
-/// The rustls error behind a failed call, if TLS is what failed.
-pub fn tls_cause(s: &Status) -> Option<String> {
-    let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
-    while let Some(e) = cur {
-        if let Some(r) = e.downcast_ref::<rustls::Error>() {
-            return Some(r.to_string());
-        }
-        // io::Error::source skips the error it wraps, and tokio-rustls wraps rustls' there.
-        if let Some(io) = e.downcast_ref::<std::io::Error>() {
-            if let Some(r) = io.get_ref().and_then(|i| i.downcast_ref::<rustls::Error>()) {
-                return Some(r.to_string());
-            }
-        }
-        cur = e.source();
-    }
-    // h2 keeps an alert that arrives after the handshake only as text.
-    let text = status_chain(s);
-    if !text.contains("received fatal alert") {
-        return None;
-    }
-    let why = if text.contains("CertificateRequired") {
-        " (the coordinator requires a client certificate: give --tls-cert and --tls-key)"
-    } else if [
-        "UnknownCA",
-        "BadCertificate",
-        "CertificateUnknown",
-        "DecryptError",
-    ]
-    .iter()
-    .any(|a| text.contains(a))
-    {
-        " (the coordinator does not trust this client certificate)"
-    } else {
-        ""
-    };
-    Some(format!("{text}{why}"))
-}
-
-/// A status's message and the causes under it ("transport error" alone says little).
-pub fn status_chain(s: &Status) -> String {
-    let mut out = s.message().to_string();
-    let mut cur: Option<&(dyn std::error::Error + 'static)> = std::error::Error::source(s);
-    while let Some(e) = cur {
-        let m = e.to_string();
-        if !out.contains(&m) {
-            out.push_str(": ");
-            out.push_str(&m);
-        }
-        cur = e.source();
-    }
-    out
-}
-
-/// The channel to the coordinator; TLS when the URL is `https://`.
-pub fn endpoint(url: &str, tls: Option<&ClientTlsConfig>) -> Result<Endpoint, WorkerError> {
-    let mut endpoint = Endpoint::from_shared(url.to_string())
-        .map_err(|_| WorkerError::Url(url.to_string()))?
-        .connect_timeout(Duration::from_secs(5))
-        .tcp_nodelay(true)
-        .tcp_keepalive(Some(Duration::from_secs(30)));
-    let https = endpoint.uri().scheme_str() == Some("https");
-    match (https, tls) {
-        (true, Some(tls)) => {
-            endpoint = endpoint
-                .tls_config(tls.clone())
-                .map_err(|e| WorkerError::Tls {
-                    url: url.to_string(),
-                    reason: e.to_string(),
-                })?;
-        }
-        (true, None) => {
-            return Err(WorkerError::Tls {
-                url: url.to_string(),
-                reason: "an https:// URL needs TLS settings".into(),
-            })
-        }
-        (false, Some(_)) => {
-            return Err(WorkerError::Tls {
-                url: url.to_string(),
-                reason: "TLS options were given for a plain-text http:// URL; use https://".into(),
-            })
-        }
-        (false, None) => {}
-    }
-    Ok(endpoint)
-}
-
-fn client(cfg: &WorkerConfig) -> Result<Client, WorkerError> {
-    let endpoint = endpoint(&cfg.coordinator, cfg.tls.as_ref())?;
-    let auth = match &cfg.token {
-        Some(t) => Some(
-            format!("Bearer {t}")
-                .parse()
-                .map_err(|_| WorkerError::Refused("token is not valid ASCII".into()))?,
-        ),
-        None => None,
-    };
-    // Lazy: the first call connects, and failed connections are retried by `with_retry`.
-    Ok(
-        FarmClient::with_interceptor(endpoint.connect_lazy(), Auth(auth))
-            .max_decoding_message_size(256 << 20)
-            .max_encoding_message_size(256 << 20),
-    )
-}
-
 /// What ended a worker's run.
 #[derive(Debug, PartialEq, Eq)]
 pub enum Exit {
@@ -255,12 +43,26 @@ pub enum Exit {
     Stopped,
 }
 
+impl WorkerConfig {
+    fn link(&self) -> Link {
+        Link {
+            url: self.coordinator.clone(),
+            token: self.token.clone(),
+            tls: self.tls.clone(),
+            retry_for: self.retry_for,
+        }
+    }
+}
+
+/// Registers with the coordinator and works on leased shards until the run is finished or
+/// `shutdown` turns true (the current lease is then released).
 pub async fn run(
     cfg: WorkerConfig,
     mut shutdown: watch::Receiver<bool>,
 ) -> Result<Exit, WorkerError> {
-    let mut c = client(&cfg)?;
-    let reg = with_retry(&cfg, "register", || {
+    let link = cfg.link();
+    let mut c = client(&link)?;
+    let reg = with_retry(&link, "register", || {
         let mut c = c.clone();
         let req = pb::RegisterRequest {
             name: cfg.name.clone(),
@@ -275,20 +77,19 @@ pub async fn run(
         .ok_or_else(|| WorkerError::Refused("register returned no job".into()))?;
     let worker_id = reg.worker_id;
     let params: uop_labeler::Params =
-        serde_json::from_str(&job.params_json).map_err(|e| WorkerError::Params(e.to_string()))?;
-    params
-        .validate()
-        .map_err(|e| WorkerError::Params(e.to_string()))?;
+        serde_json::from_str(&job.params_json).map_err(WorkerError::ParamsJson)?;
+    params.validate()?;
     let output = Output::parse(&job.output)?;
     std::fs::create_dir_all(&cfg.scratch).map_err(|source| WorkerError::Scratch {
         path: cfg.scratch.display().to_string(),
         source,
     })?;
+    let threads = cfg.threads.max(1);
     let pool = Arc::new(
         rayon::ThreadPoolBuilder::new()
-            .num_threads(cfg.threads.max(1))
+            .num_threads(threads)
             .build()
-            .map_err(|e| WorkerError::Params(e.to_string()))?,
+            .map_err(|source| WorkerError::Pool { threads, source })?,
     );
     tracing::info!(worker = %worker_id, output = %output.describe(), "registered");
 
@@ -296,7 +97,7 @@ pub async fn run(
         if *shutdown.borrow() {
             return Ok(Exit::Stopped);
         }
-        let lease = with_retry(&cfg, "lease", || {
+        let lease = with_retry(&link, "lease", || {
             let mut c = c.clone();
             let req = pb::LeaseRequest {
                 worker_id: worker_id.clone(),
@@ -371,7 +172,7 @@ pub async fn run(
         };
 
         let result = work_on(
-            &cfg, &mut c, &worker_id, &job, &params, &pool, &output, &lease, &cancel,
+            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, &output, &lease, &cancel,
         )
         .await;
         hb.abort();
@@ -379,7 +180,7 @@ pub async fn run(
         let stopping = *shutdown.borrow();
         match result {
             Ok(Some(req)) => {
-                let r = with_retry(&cfg, "complete", || {
+                let r = with_retry(&link, "complete", || {
                     let mut c = c.clone();
                     let req = req.clone();
                     async move { c.complete(req).await }
@@ -427,6 +228,7 @@ pub async fn run(
 #[allow(clippy::too_many_arguments)]
 async fn work_on(
     cfg: &WorkerConfig,
+    link: &Link,
     c: &mut Client,
     worker_id: &str,
     job: &pb::Job,
@@ -441,78 +243,84 @@ async fn work_on(
         if cancel.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        let bytes = match &cfg.mesh_root {
-            Some(root) => tokio::fs::read(root.join(&o.rel_path))
-                .await
-                .map_err(|e| format!("{}: {e}", o.rel_path)),
-            None => fetch(cfg, c, worker_id, &o.object_id).await?,
+        let mesh = match &cfg.mesh_root {
+            // Read here rather than as `Mesh::File`, so failures name the catalog path, not
+            // where this machine keeps the file.
+            Some(root) => match tokio::fs::read(root.join(&o.rel_path)).await {
+                Ok(bytes) => Mesh::Bytes(bytes),
+                Err(e) => Mesh::Unavailable(format!("{}: {e}", o.rel_path)),
+            },
+            None => fetch(link, c, worker_id, &o.object_id).await?.into(),
         };
         inputs.push(Input {
             object_id: o.object_id.clone(),
             rel_path: o.rel_path.clone(),
             source: o.source.clone(),
-            bytes,
+            mesh,
         });
     }
+    let shard = lease.shard;
+    let name = uop_dataset::shard_file_name(shard as u64);
+    let meta = shard_meta(shard as u64, &job.params_json, &job.params_sha256, job.seed);
+    let (scratch, file_name) = (cfg.scratch.clone(), name.clone());
     let params = params.clone();
     let pool = pool.clone();
     let cancel2 = cancel.clone();
-    let scratch = cfg.scratch.clone();
-    let (shard, job2) = (lease.shard, job.clone());
     let written = tokio::task::spawn_blocking(move || {
-        let (records, failures) = label_objects(&inputs, &params, &pool, &cancel2)?;
-        Some(
-            write_shard(
-                &scratch,
-                shard,
-                &job2.params_json,
-                &job2.params_sha256,
-                job2.seed,
-                &records,
-            )
-            .map(|info| (info, failures)),
-        )
+        let writer = uop_dataset::ShardWriter::create(&scratch, &file_name, meta)?;
+        label_shard(&inputs, &params, writer, &pool, &cancel2, |_| {})
     })
-    .await
-    .map_err(|e| WorkerError::Params(format!("labelling task: {e}")))?;
+    .await?
+    .map_err(|source| WorkerError::Shard { shard, source })?;
     let Some(written) = written else {
         return Ok(None);
     };
-    let (info, failures) = written.map_err(|e| WorkerError::Params(e.to_string()))?;
+    let info = written.info;
     if cancel.load(Ordering::Relaxed) {
         let _ = std::fs::remove_file(&info.path);
         return Ok(None);
     }
-    let name = uop_dataset::shard_file_name(lease.shard as u64);
     let location = output.publish(&info.path, &name).await?;
     Ok(Some(pb::CompleteRequest {
         worker_id: worker_id.to_string(),
-        shard: lease.shard,
+        shard,
         attempt: lease.attempt,
         location,
         sha256: info.sha256,
         bytes: info.bytes,
         objects: info.objects as u32,
         views: info.views as u32,
-        failures: failures
-            .into_iter()
-            .map(|f| pb::ObjectFailure {
-                object_id: f.object_id,
-                rel_path: f.rel_path,
-                reason: f.reason,
-            })
-            .collect(),
+        failures: written.failures,
     }))
+}
+
+/// A mesh asked of the coordinator: its bytes, or why the coordinator has none.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Fetched {
+    /// The mesh file's bytes.
+    Mesh(Vec<u8>),
+    /// The coordinator has no such object or cannot read its file; the object fails, the
+    /// shard does not.
+    Missing(String),
+}
+
+impl From<Fetched> for Mesh {
+    fn from(f: Fetched) -> Mesh {
+        match f {
+            Fetched::Mesh(bytes) => Mesh::Bytes(bytes),
+            Fetched::Missing(reason) => Mesh::Unavailable(reason),
+        }
+    }
 }
 
 /// A mesh's bytes from the coordinator; a missing mesh is the object's failure, not the shard's.
 async fn fetch(
-    cfg: &WorkerConfig,
+    link: &Link,
     c: &mut Client,
     worker_id: &str,
     object_id: &str,
-) -> Result<Result<Vec<u8>, String>, WorkerError> {
-    let result = with_retry(cfg, "fetch mesh", || {
+) -> Result<Fetched, WorkerError> {
+    with_retry(link, "fetch mesh", || {
         let mut c = c.clone();
         let req = pb::FetchMeshRequest {
             worker_id: worker_id.to_string(),
@@ -521,7 +329,9 @@ async fn fetch(
         async move {
             let mut stream = match c.fetch_mesh(req).await {
                 Ok(s) => s.into_inner(),
-                Err(s) if s.code() == Code::NotFound => return Ok(Err(s.message().to_string())),
+                Err(s) if s.code() == Code::NotFound => {
+                    return Ok(Fetched::Missing(s.message().to_string()))
+                }
                 Err(s) => return Err(s),
             };
             let mut out = Vec::new();
@@ -531,9 +341,8 @@ async fn fetch(
                 }
                 out.extend_from_slice(&chunk.data);
             }
-            Ok(Ok(out))
+            Ok(Fetched::Mesh(out))
         }
     })
-    .await?;
-    Ok(result)
+    .await
 }

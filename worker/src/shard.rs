@@ -1,94 +1,250 @@
-//! Labelling the objects of one shard and writing the shard file.
+//! From meshes to a shard file: label a shard's objects and write them, with the shard's
+//! metadata, as one MCAP shard. The one path the farm worker and `uop label --out FILE.mcap`
+//! both take, so a shard's bytes depend only on its objects, parameters and seed.
 
 use rayon::prelude::*;
-use std::path::Path;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use uop_dataset::{ObjectRecord, ShardInfo, ShardMeta, ShardWriter};
-use uop_labeler::{label_bytes, Params};
+use uop_labeler::{label_bytes, label_file, Params};
+use uop_proto::farm::v1::ObjectFailure;
 
-/// One catalog object with its mesh bytes (or why they could not be had).
-pub struct Input {
-    pub object_id: String,
-    pub rel_path: String,
-    pub source: String,
-    pub bytes: Result<Vec<u8>, String>,
-}
-
+/// Where an object's mesh comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Failure {
+pub enum Mesh {
+    /// Bytes already in memory (fetched from the coordinator, or read by the caller); labelling
+    /// errors name the object's catalog path.
+    Bytes(Vec<u8>),
+    /// A file, read when the object's turn comes (so only a batch of meshes is in memory at
+    /// once); errors name the file as given.
+    File(PathBuf),
+    /// The mesh could not be had: the reason becomes the object's failure.
+    Unavailable(String),
+}
+
+/// One catalog object to label.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Input {
+    /// The object's id in the catalog (and in the shard).
     pub object_id: String,
+    /// Its catalog path, `/`-separated: the mesh name the annotation records, so the records do
+    /// not depend on where a machine keeps its files.
     pub rel_path: String,
-    pub reason: String,
+    /// The source data set it belongs to.
+    pub source: String,
+    /// Its mesh.
+    pub mesh: Mesh,
 }
 
-/// Labels every object on the pool's threads. The mesh is named by its catalog path, so the
-/// records do not depend on where a worker keeps its files. Returns `None` when cancelled.
-pub fn label_objects(
-    inputs: &[Input],
-    params: &Params,
-    pool: &rayon::ThreadPool,
-    cancel: &AtomicBool,
-) -> Option<(Vec<ObjectRecord>, Vec<Failure>)> {
-    let results: Vec<Option<Result<ObjectRecord, Failure>>> = pool.install(|| {
-        inputs
-            .par_iter()
-            .map(|inp| {
-                if cancel.load(Ordering::Relaxed) {
-                    return None;
-                }
-                let fail = |reason: String| Failure {
-                    object_id: inp.object_id.clone(),
-                    rel_path: inp.rel_path.clone(),
-                    reason,
-                };
-                Some(match &inp.bytes {
-                    Err(e) => Err(fail(e.clone())),
-                    Ok(bytes) => match label_bytes(&inp.rel_path, bytes, params) {
-                        Ok(ann) => {
-                            let r =
-                                uop_labeler::record::to_records(&ann, &inp.object_id, &inp.source);
-                            Ok(ObjectRecord {
-                                annotation: r.annotation,
-                                surface: r.surface,
-                                views: r.views,
-                            })
-                        }
-                        Err(e) => Err(fail(e.to_string())),
-                    },
-                })
-            })
-            .collect()
-    });
-    let mut records = Vec::new();
-    let mut failures = Vec::new();
-    for r in results {
-        match r? {
-            Ok(rec) => records.push(rec),
-            Err(f) => failures.push(f),
-        }
-    }
-    Some((records, failures))
+/// A written shard and the objects that are not in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Labelled {
+    /// The finished shard file.
+    pub info: ShardInfo,
+    /// Objects that could not be labelled, in input order.
+    pub failures: Vec<ObjectFailure>,
 }
 
-/// Writes the records as shard `index` in `dir` (temporary name, fsync, rename).
-pub fn write_shard(
-    dir: &Path,
-    index: u32,
-    params_json: &str,
-    params_sha256: &str,
-    seed: u64,
-    records: &[ObjectRecord],
-) -> uop_dataset::Result<ShardInfo> {
-    let meta = ShardMeta {
-        shard_index: index as u64,
+/// The metadata of shard `index` labelled with these parameters (as JSON, their hash, seed),
+/// stamped with this labeler's version.
+pub fn shard_meta(index: u64, params_json: &str, params_sha256: &str, seed: u64) -> ShardMeta {
+    ShardMeta {
+        shard_index: index,
         generator_version: uop_labeler::record::GENERATOR_VERSION.to_string(),
         params_json: params_json.to_string(),
         params_sha256: params_sha256.to_string(),
         seed,
-    };
-    let mut w = ShardWriter::create(dir, &uop_dataset::shard_file_name(index as u64), meta)?;
-    for r in records {
-        w.write(r)?;
     }
-    w.finish()
+}
+
+/// Objects labelled in parallel before their records are written: enough to keep every thread
+/// busy, few enough that a long input list is never held in memory whole.
+fn batch_len(pool: &rayon::ThreadPool) -> usize {
+    (2 * pool.current_num_threads()).max(16)
+}
+
+/// Labels one object; the mesh is named by its catalog path in the record.
+fn label_one(inp: &Input, params: &Params) -> Result<ObjectRecord, ObjectFailure> {
+    let fail = |reason: String| ObjectFailure {
+        object_id: inp.object_id.clone(),
+        rel_path: inp.rel_path.clone(),
+        reason,
+    };
+    let labelled = match &inp.mesh {
+        Mesh::Bytes(bytes) => label_bytes(&inp.rel_path, bytes, params),
+        Mesh::File(path) => label_file(path, params),
+        Mesh::Unavailable(reason) => return Err(fail(reason.clone())),
+    };
+    let mut ann = labelled.map_err(|e| fail(e.to_string()))?;
+    ann.mesh = inp.rel_path.clone();
+    Ok(uop_labeler::record::to_records(
+        &ann,
+        &inp.object_id,
+        &inp.source,
+    ))
+}
+
+/// Labels `inputs` on the pool's threads and writes their records, in input order, into
+/// `writer` (made with [`ShardWriter::create`] and [`shard_meta`]), then finishes the shard.
+/// `on_object` hears of every object once it is labelled (with its failure, if any), from the
+/// labelling threads.
+///
+/// Returns `Ok(None)`, leaving no file behind, when `cancel` is set before the end; an object
+/// that cannot be labelled is a failure of that object, not of the shard.
+pub fn label_shard(
+    inputs: &[Input],
+    params: &Params,
+    mut writer: ShardWriter,
+    pool: &rayon::ThreadPool,
+    cancel: &AtomicBool,
+    on_object: impl Fn(Option<&ObjectFailure>) + Sync,
+) -> uop_dataset::Result<Option<Labelled>> {
+    let mut failures = Vec::new();
+    for batch in inputs.chunks(batch_len(pool)) {
+        let results: Vec<Option<Result<ObjectRecord, ObjectFailure>>> = pool.install(|| {
+            batch
+                .par_iter()
+                .map(|inp| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return None;
+                    }
+                    let r = label_one(inp, params);
+                    on_object(r.as_ref().err());
+                    Some(r)
+                })
+                .collect()
+        });
+        for r in results {
+            // Dropping the writer removes its temporary file.
+            let Some(r) = r else { return Ok(None) };
+            match r {
+                Ok(record) => writer.write(&record)?,
+                Err(f) => failures.push(f),
+            }
+        }
+    }
+    if cancel.load(Ordering::Relaxed) {
+        return Ok(None);
+    }
+    Ok(Some(Labelled {
+        info: writer.finish()?,
+        failures,
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use uop_labeler::params::OrientationSampling;
+
+    fn quick() -> Params {
+        let mut p = Params {
+            orientation_sampling: OrientationSampling::Sphere,
+            drops: 8,
+            surface_points: 300,
+            ..Params::default()
+        };
+        p.views.views = 1;
+        p.views.points = 64;
+        p
+    }
+
+    const CUBE: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
+        f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\n\
+        f 3 8 7\nf 4 1 5\nf 4 5 8\n";
+
+    fn input(id: &str, mesh: Mesh) -> Input {
+        Input {
+            object_id: id.into(),
+            rel_path: format!("set/{id}.obj"),
+            source: "set".into(),
+            mesh,
+        }
+    }
+
+    #[test]
+    fn files_and_bytes_give_the_same_shard_and_failures_stay_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("local-name.obj");
+        std::fs::write(&file, CUBE).unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let params = quick();
+        let json = serde_json::to_string(&params).unwrap();
+        let write = |name: &str, cube: Mesh| {
+            let inputs = [
+                input("a", cube),
+                input("b", Mesh::Unavailable("gone".into())),
+                input("c", Mesh::Bytes(b"not a mesh".to_vec())),
+            ];
+            let seen = std::sync::atomic::AtomicUsize::new(0);
+            let meta = shard_meta(3, &json, &params.hash_hex(), params.seed);
+            let writer = ShardWriter::create(dir.path(), name, meta).unwrap();
+            let out = label_shard(
+                &inputs,
+                &params,
+                writer,
+                &pool,
+                &AtomicBool::new(false),
+                |_| {
+                    seen.fetch_add(1, Ordering::Relaxed);
+                },
+            )
+            .unwrap()
+            .unwrap();
+            assert_eq!(seen.into_inner(), 3);
+            out
+        };
+        let from_file = write("f.mcap", Mesh::File(file.clone()));
+        let from_bytes = write("b.mcap", Mesh::Bytes(CUBE.as_bytes().to_vec()));
+        assert_eq!(from_file.info.objects, 1);
+        assert_eq!(from_file.info.sha256, from_bytes.info.sha256);
+        assert_eq!(from_file.failures, from_bytes.failures);
+        let ids: Vec<_> = from_file.failures.iter().map(|f| &f.object_id).collect();
+        assert_eq!(ids, ["b", "c"]);
+        assert_eq!(from_file.failures[0].reason, "gone");
+        assert!(
+            from_file.failures[1].reason.contains("set/c.obj"),
+            "{:?}",
+            from_file.failures[1]
+        );
+        let rec = uop_dataset::ShardReader::open(&from_file.info.path)
+            .unwrap()
+            .get("a")
+            .unwrap();
+        assert_eq!(rec.annotation.source_path, "set/a.obj");
+        assert_eq!(
+            uop_dataset::ShardReader::open(&from_file.info.path)
+                .unwrap()
+                .metadata()
+                .unwrap()
+                .shard_index,
+            3
+        );
+    }
+
+    #[test]
+    fn cancelled_shard_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let params = quick();
+        let writer =
+            ShardWriter::create(dir.path(), "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
+        let out = label_shard(
+            &[input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
+            &params,
+            writer,
+            &pool,
+            &AtomicBool::new(true),
+            |_| {},
+        )
+        .unwrap();
+        assert!(out.is_none());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
 }

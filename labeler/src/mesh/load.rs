@@ -26,7 +26,8 @@ pub enum MeshFormat {
 }
 
 impl MeshFormat {
-    /// The format a file extension (without the dot, any case) stands for.
+    /// The format a file extension (without the dot, any case) stands for: one for each of
+    /// [`uop_proto::MESH_EXTENSIONS`], the list the catalog scans for.
     pub fn from_extension(ext: &str) -> Option<Self> {
         match ext.to_ascii_lowercase().as_str() {
             "obj" => Some(Self::Obj),
@@ -139,4 +140,21 @@ fn load(name: &str, bytes: &[u8], base_dir: Option<&Path>) -> Result<Mesh, MeshE
         MeshFormat::Gltf => formats::gltf::parse(name, bytes, base_dir),
     }?;
     mesh.validate(name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::MeshFormat;
+
+    #[test]
+    fn every_catalog_extension_has_a_format() {
+        for ext in uop_proto::MESH_EXTENSIONS {
+            assert!(MeshFormat::from_extension(ext).is_some(), "{ext}");
+            assert!(
+                MeshFormat::from_extension(&ext.to_ascii_uppercase()).is_some(),
+                "{ext}"
+            );
+        }
+        assert_eq!(MeshFormat::from_extension("mcap"), None);
+    }
 }

@@ -166,11 +166,3 @@ pub fn generate(seed: u64, index: u64) -> SynthObject {
 pub fn generate_kind(kind: ShapeKind, rng: &mut ChaCha8Rng) -> Mesh {
     catalog::sample(kind, rng).0
 }
-
-/// Like [`generate_kind`], also returning the dimensions used.
-pub fn generate_kind_with_params(
-    kind: ShapeKind,
-    rng: &mut ChaCha8Rng,
-) -> (Mesh, serde_json::Value) {
-    catalog::sample(kind, rng)
-}

@@ -43,12 +43,7 @@ pub fn write_shard(
                     let ann = label_mesh(&name, "", &mesh, params, &mut StageTimes::default())
                         .expect("label");
                     let id = format!("{:016x}", 0x5eed_0000u64 + i as u64);
-                    let r = uop_labeler::record::to_records(&ann, &id, "synth");
-                    uop_dataset::ObjectRecord {
-                        annotation: r.annotation,
-                        surface: r.surface,
-                        views: r.views,
-                    }
+                    uop_labeler::record::to_records(&ann, &id, "synth")
                 })
             })
             .collect();

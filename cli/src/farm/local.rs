@@ -1,11 +1,41 @@
 //! `uop farm local`: a coordinator and N worker processes on this machine.
 
-use crate::farm::{build_coordinator, progress_bar, CoordinatorArgs, LocalArgs};
+use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
+use super::status::{progress_bar, status_of};
+use crate::params_args::ParamArgs;
 use anyhow::{Context, Result};
+use clap::Args;
+use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
 use std::time::{Duration, Instant};
 use uop_coordinator::server::{serve, ServeConfig};
 
+/// Flags of `uop farm local`.
+#[derive(Args)]
+pub struct LocalArgs {
+    /// Number of worker processes.
+    #[arg(long, default_value_t = 2)]
+    pub workers: usize,
+    /// Label this directory of meshes...
+    #[arg(long, conflicts_with = "synth")]
+    pub meshes: Option<PathBuf>,
+    /// ...or this many generated meshes [default: 64 when --meshes is not given].
+    #[arg(long)]
+    pub synth: Option<u64>,
+    /// Output dataset directory.
+    #[arg(long, default_value = "uop-data")]
+    pub out: PathBuf,
+    /// Threads per worker [default: cores / workers].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Objects per shard.
+    #[arg(long, default_value_t = 16)]
+    pub shard_size: usize,
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// The worker processes, killed if the run ends early.
 struct Workers(Vec<Child>);
 
 impl Drop for Workers {
@@ -17,6 +47,8 @@ impl Drop for Workers {
     }
 }
 
+/// `uop farm local`: generates meshes unless given some, labels them with a local coordinator
+/// and worker processes, and writes and verifies the dataset's manifest.
 pub fn run(a: LocalArgs) -> Result<ExitCode> {
     anyhow::ensure!(a.workers >= 1, "--workers must be at least 1");
     std::fs::create_dir_all(&a.out)
@@ -41,7 +73,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         meshes: Some(meshes),
         list: None,
         out: a.out.display().to_string(),
-        state: Some(a.out.join("uop-job.redb")),
+        state: Some(a.out.join(STATE_FILE)),
         listen: "127.0.0.1:0".parse()?,
         metrics_listen: "127.0.0.1:0".parse()?,
         shard_size: a.shard_size,
@@ -69,7 +101,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 listen: cargs.listen,
                 metrics_listen: Some(cargs.metrics_listen),
                 token: None,
-                max_message_bytes: 256 << 20,
+                max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
                 tls: None,
                 health_listen: None,
             },
@@ -123,7 +155,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let final_status = rt.block_on(async {
         loop {
             tokio::time::sleep(Duration::from_millis(500)).await;
-            let s = match crate::farm::status_of(&url).await {
+            let s = match status_of(&url).await {
                 Ok(s) => s,
                 Err(e) => {
                     bar.suspend(|| eprintln!("status: {e:#}"));

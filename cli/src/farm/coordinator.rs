@@ -1,0 +1,141 @@
+//! `uop coordinator`: the catalog, the shard plan, leases and durable job state, served over
+//! gRPC with metrics.
+
+use super::runtime::{rt, shutdown_signal};
+use crate::params_args::ParamArgs;
+use crate::tls_args::ServerTlsArgs;
+use anyhow::{bail, Result};
+use clap::Args;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use uop_coordinator::server::{serve, ServeConfig};
+use uop_coordinator::{Catalog, Coordinator, JobSpec};
+use uop_worker::output::Output;
+
+/// Flags of `uop coordinator`.
+#[derive(Args, Clone)]
+pub struct CoordinatorArgs {
+    /// Directory of meshes to label (scanned recursively).
+    #[arg(long, conflicts_with = "list", required_unless_present = "list")]
+    pub meshes: Option<PathBuf>,
+    /// List file: one mesh path per line, relative to the file's folder.
+    #[arg(long)]
+    pub list: Option<PathBuf>,
+    /// Where workers put shards: a directory or s3://bucket/prefix.
+    #[arg(long)]
+    pub out: String,
+    /// Job state file (embedded transactional store) [default: OUT/uop-job.redb for a
+    /// directory output, ./uop-job.redb otherwise].
+    #[arg(long)]
+    pub state: Option<PathBuf>,
+    /// gRPC listen address.
+    #[arg(long, default_value = "0.0.0.0:50051", env = "UOP_LISTEN")]
+    pub listen: SocketAddr,
+    /// Prometheus metrics listen address (`/metrics`, `/healthz`).
+    #[arg(long, default_value = "0.0.0.0:9090", env = "UOP_METRICS_LISTEN")]
+    pub metrics_listen: SocketAddr,
+    /// Plain-text listener serving only grpc.health.v1, for probes that cannot speak TLS
+    /// (Kubernetes' native gRPC probes) [default: none].
+    #[arg(long, env = "UOP_HEALTH_LISTEN")]
+    pub health_listen: Option<SocketAddr>,
+    /// Objects per shard.
+    #[arg(long, default_value_t = 64)]
+    pub shard_size: usize,
+    /// Lease length without renewal, seconds.
+    #[arg(long, default_value_t = 60)]
+    pub lease_secs: u64,
+    /// Failed attempts before a shard is quarantined.
+    #[arg(long, default_value_t = 3)]
+    pub max_attempts: u32,
+    /// Do not duplicate straggling shards onto idle workers near the end.
+    #[arg(long)]
+    pub no_speculate: bool,
+    /// Shared token every worker must present (also from UOP_TOKEN).
+    #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+    #[command(flatten)]
+    pub tls: ServerTlsArgs,
+    #[command(flatten)]
+    pub params: ParamArgs,
+}
+
+/// The job state's file name, in the output directory (or the working directory for an object
+/// store output) unless `--state` says otherwise.
+pub const STATE_FILE: &str = "uop-job.redb";
+
+/// The coordinator the flags describe: catalog scanned, job state opened (or resumed).
+pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
+    let params = a.params.resolve()?;
+    let catalog = match (&a.meshes, &a.list) {
+        (Some(dir), _) => Catalog::scan(dir)?,
+        (None, Some(list)) => Catalog::from_list(list)?,
+        (None, None) => bail!("give --meshes DIR or --list FILE"),
+    };
+    anyhow::ensure!(
+        !catalog.entries.is_empty(),
+        "the catalog holds no mesh files"
+    );
+    anyhow::ensure!(a.shard_size >= 1, "--shard-size must be at least 1");
+    anyhow::ensure!(a.lease_secs >= 1, "--lease-secs must be at least 1");
+    anyhow::ensure!(a.max_attempts >= 1, "--max-attempts must be at least 1");
+    // Parsed now so a typo fails here, not in every worker.
+    let output = Output::parse(&a.out)?;
+    let state = a.state.clone().unwrap_or_else(|| match output {
+        Output::Dir(dir) => dir.join(STATE_FILE),
+        Output::Store { .. } => PathBuf::from(STATE_FILE),
+    });
+    let spec = JobSpec {
+        params_json: serde_json::to_string(&params)?,
+        params_sha256: params.hash_hex(),
+        seed: params.seed,
+        shard_size: a.shard_size,
+        lease_ms: a.lease_secs * 1000,
+        max_attempts: a.max_attempts,
+        speculate: !a.no_speculate,
+        output: a.out.clone(),
+    };
+    tracing::info!(objects = catalog.entries.len(), "catalog ready");
+    Ok(Coordinator::open(
+        &state,
+        spec,
+        catalog,
+        uop_coordinator::service::now_ms(),
+    )?)
+}
+
+/// `uop coordinator`: serves until SIGTERM or Ctrl-C.
+pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
+    // Before the job state is opened: a bad certificate should leave nothing behind.
+    let tls = a.tls.config()?;
+    let coordinator = build_coordinator(&a)?;
+    let objects = coordinator.catalog().entries.len();
+    let shards = coordinator.plan().shards;
+    let cfg = ServeConfig {
+        listen: a.listen,
+        metrics_listen: Some(a.metrics_listen),
+        token: a.token.clone(),
+        max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
+        tls,
+        health_listen: a.health_listen,
+    };
+    rt()?.block_on(async move {
+        serve(
+            coordinator,
+            cfg,
+            |b| {
+                // First line on stdout, for scripts and tests that start us on port 0.
+                println!(
+                    "listening grpc={} metrics={} health={}",
+                    b.grpc,
+                    b.metrics.map(|m| m.to_string()).unwrap_or_default(),
+                    b.health.map(|m| m.to_string()).unwrap_or_default()
+                );
+                eprintln!("coordinator: {objects} objects in {shards} shards");
+            },
+            shutdown_signal(),
+        )
+        .await
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
