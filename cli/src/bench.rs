@@ -17,7 +17,8 @@ use uop_labeler::{label_mesh, StageTimes};
 pub enum BenchCommand {
     /// Label meshes and print objects per core-hour and the time in each stage.
     Label(BenchLabelArgs),
-    /// Time UOP-Net training steps (default batch 32 × 2048 points) and print seconds per step.
+    /// Time UOP-Net training steps (default batch 32 × 2048 points in micro-batches of 8) and
+    /// print seconds per step.
     Train(BenchTrainArgs),
     /// Time UOP-Net inference (network + mean-shift + RANSAC) per cloud on CPU, in ms.
     Infer(BenchInferArgs),
@@ -27,10 +28,16 @@ pub enum BenchCommand {
 pub struct BenchTrainArgs {
     #[arg(long, default_value = "cpu")]
     pub device: uop_trainer::run::DeviceKind,
+    /// Clouds per optimiser step.
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
+    /// Clouds per forward/backward pass (gradients accumulated), as `uop train`.
+    #[arg(long, default_value_t = 8)]
+    pub micro_batch: usize,
+    /// Points per cloud.
     #[arg(long, default_value_t = 2048)]
     pub points: usize,
+    /// Neighbours per point.
     #[arg(long, default_value_t = 40)]
     pub k: usize,
     /// Timed steps after one warm-up step.
@@ -83,14 +90,16 @@ fn summary(times: &[f64]) -> (f64, f64, f64) {
 fn bench_train(a: BenchTrainArgs) -> Result<ExitCode> {
     let mut cfg = uop_trainer::train::TrainConfig::default();
     cfg.data.batch_size = a.batch_size;
+    cfg.micro_batch = a.micro_batch;
     cfg.data.points = a.points;
     cfg.model.k = a.k;
     cfg.validate()?;
     let times = uop_trainer::run::bench_train(&cfg, a.steps + 1, a.device)?;
     let (mean, min, max) = summary(&times[1..]);
     println!(
-        "train step, {:?}, batch {} x {} points, k {}: first (warm-up) {:.3} s; {} steps mean {:.3} s (min {:.3}, max {:.3}); {:.1} clouds/s",
-        a.device, a.batch_size, a.points, a.k, times[0], a.steps, mean, min, max,
+        "train step, {:?}, batch {} (micro-batches of {}) x {} points, k {}, {} rayon threads: first (warm-up) {:.3} s; {} steps mean {:.3} s (min {:.3}, max {:.3}); {:.1} clouds/s",
+        a.device, a.batch_size, a.micro_batch.min(a.batch_size), a.points, a.k,
+        rayon::current_num_threads(), times[0], a.steps, mean, min, max,
         a.batch_size as f64 / mean
     );
     Ok(ExitCode::SUCCESS)
@@ -104,6 +113,12 @@ fn bench_infer(a: BenchInferArgs) -> Result<ExitCode> {
     println!(
         "inference per cloud (CPU, {} points, k {}, {} rayon threads): mean {:.1} ms (min {:.1}, max {:.1}) over {} calls",
         a.points, a.k, rayon::current_num_threads(), mean, min, max, a.calls
+    );
+    let times = uop_trainer::run::bench_network(&cfg, a.points, a.calls + 1);
+    let (mean, min, max) = summary(&times[1..]);
+    println!(
+        "  of which the network alone: mean {:.1} ms (min {:.1}, max {:.1})",
+        mean, min, max
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -24,8 +24,14 @@ pub struct TrainArgs {
     pub device: DeviceKind,
     #[arg(long, default_value_t = 200)]
     pub epochs: usize,
+    /// Clouds per optimiser step (the effective batch).
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,
+    /// Clouds per forward/backward pass: each batch runs as micro-batches of this many with
+    /// their gradients accumulated, so memory follows this, not --batch-size (about 1.5 GB per
+    /// 8 clouds of 2048 points on the CPU). BatchNorm statistics are per micro-batch.
+    #[arg(long, default_value_t = 8)]
+    pub micro_batch: usize,
     /// Points per cloud.
     #[arg(long, default_value_t = 2048)]
     pub points: usize,
@@ -59,6 +65,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         ..TrainConfig::default()
     };
     cfg.data.batch_size = a.batch_size;
+    cfg.micro_batch = a.micro_batch;
     cfg.data.points = a.points;
     cfg.data.synth_views = a.synth_views;
     cfg.infer.points = a.points;

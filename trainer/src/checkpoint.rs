@@ -8,7 +8,7 @@ use burn::prelude::*;
 use burn_store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
-use crate::infer::InferParams;
+use crate::infer::params::InferParams;
 use crate::model::{ModelConfig, UopNet};
 use crate::TrainerError;
 

@@ -13,6 +13,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
+use crate::model::UopBackend;
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
 };
@@ -88,7 +89,7 @@ pub fn random_batch(b: usize, n: usize, seed: u64) -> Batch {
     }
 }
 
-fn bench_steps<B: AutodiffBackend>(
+fn bench_steps<B: AutodiffBackend + UopBackend>(
     cfg: &TrainConfig,
     steps: usize,
     device: &B::Device,
@@ -101,17 +102,21 @@ fn bench_steps<B: AutodiffBackend>(
     let mut times = Vec::with_capacity(steps);
     for _ in 0..steps {
         let t = Instant::now();
-        let bt = batch_tensors::<B>(&batch, device);
+        let parts: Vec<_> = batch
+            .split(cfg.micro_batch)
+            .iter()
+            .map(|part| batch_tensors::<B>(part, device))
+            .collect();
         // Reading the loss back synchronises, so the time covers the whole step.
-        let (next, _) = train_step(model, &mut optim, &bt, &cfg.loss, cfg.lr);
+        let (next, _) = train_step(model, &mut optim, &parts, &cfg.loss, cfg.lr);
         model = next;
         times.push(t.elapsed().as_secs_f64());
     }
     times
 }
 
-/// Seconds per training step (batch × points of `cfg`) for `steps` steps; the first includes
-/// warm-up (allocations, kernel compilation on CUDA).
+/// Seconds per training step (batch × points of `cfg`, in micro-batches of `cfg.micro_batch`)
+/// for `steps` steps; the first includes warm-up (allocations, kernel compilation on CUDA).
 pub fn bench_train(
     cfg: &TrainConfig,
     steps: usize,
@@ -132,6 +137,27 @@ pub fn bench_train(
         #[cfg(not(feature = "cuda"))]
         DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
     }
+}
+
+/// Milliseconds per forward pass of the network alone (inference mode, CPU) on a random cloud
+/// of `points` points, for `calls` calls.
+pub fn bench_network(cfg: &TrainConfig, points: usize, calls: usize) -> Vec<f64> {
+    use burn::prelude::*;
+    let device = Default::default();
+    let model = init_model::<crate::CpuBackend>(&cfg.model, cfg.seed, &device);
+    let cloud = random_batch(1, points, cfg.seed).points;
+    (0..calls)
+        .map(|_| {
+            let t = Instant::now();
+            let x = Tensor::<crate::CpuBackend, 3>::from_data(
+                TensorData::new(cloud.clone(), [1, points, 3]),
+                &device,
+            );
+            let out = model.forward(x);
+            let _ = out.embeddings.into_data();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect()
 }
 
 /// Milliseconds per `Predictor::predict` call on CPU for a random cloud of `points` points

@@ -57,6 +57,28 @@ pub struct Batch {
     pub plane_normals: Vec<Vec<[f64; 3]>>,
 }
 
+impl Batch {
+    /// The batch cut into consecutive parts of at most `size` clouds (micro-batches), in
+    /// order; `size` 0 is taken as 1.
+    pub fn split(&self, size: usize) -> Vec<Batch> {
+        let size = size.max(1);
+        (0..self.b)
+            .step_by(size)
+            .map(|start| {
+                let end = (start + size).min(self.b);
+                Batch {
+                    b: end - start,
+                    n: self.n,
+                    points: self.points[start * self.n * 3..end * self.n * 3].to_vec(),
+                    stable: self.stable[start..end].to_vec(),
+                    instance: self.instance[start..end].to_vec(),
+                    plane_normals: self.plane_normals[start..end].to_vec(),
+                }
+            })
+            .collect()
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum ViewRef {
     Stored(usize),

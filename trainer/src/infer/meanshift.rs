@@ -1,5 +1,10 @@
 //! Flat-kernel mean-shift on instance embeddings, with the bandwidth estimated from the data
 //! (the rule of scikit-learn's `estimate_bandwidth`, which the reference code calls).
+//!
+//! Both loops run in parallel over points / seeds and combine the results in input order, so
+//! the result does not depend on the thread count.
+
+use rayon::prelude::*;
 
 /// Squared Euclidean distance of two embeddings.
 fn dist2(a: &[f32], b: &[f32]) -> f64 {
@@ -20,16 +25,20 @@ pub fn estimate_bandwidth(points: &[&[f32]], quantile: f64) -> f64 {
         return 0.0;
     }
     let k = ((quantile * n as f64).ceil() as usize).clamp(1, n);
-    let mut row = vec![0f64; n];
-    let mut total = 0.0;
-    for p in points {
-        for (r, q) in row.iter_mut().zip(points) {
-            *r = dist2(p, q);
-        }
-        let (_, kth, _) = row.select_nth_unstable_by(k - 1, f64::total_cmp);
-        total += kth.sqrt();
-    }
-    total / n as f64
+    let kth: Vec<f64> = points
+        .par_iter()
+        .map_init(
+            || vec![0f64; n],
+            |row, p| {
+                for (r, q) in row.iter_mut().zip(points) {
+                    *r = dist2(p, q);
+                }
+                let (_, kth, _) = row.select_nth_unstable_by(k - 1, f64::total_cmp);
+                kth.sqrt()
+            },
+        )
+        .collect();
+    kth.iter().sum::<f64>() / n as f64
 }
 
 /// Result: cluster index per point (`None` for points in no cluster) and the number of clusters.
@@ -54,39 +63,14 @@ pub fn mean_shift(points: &[&[f32]], bw: f64) -> Clusters {
             modes: vec![],
         };
     }
-    let dim = points[0].len();
     let bw2 = bw * bw;
     let stride = n.div_ceil(MAX_SEEDS).max(1);
-    // (mode, points within bandwidth of it)
-    let mut found: Vec<(Vec<f32>, usize)> = Vec::new();
-    for seed in points.iter().step_by(stride) {
-        let mut mean: Vec<f32> = seed.to_vec();
-        let mut within = 0;
-        for _ in 0..MAX_ITERS {
-            let mut acc = vec![0f64; dim];
-            within = 0;
-            for p in points {
-                if dist2(p, &mean) <= bw2 {
-                    within += 1;
-                    for (a, x) in acc.iter_mut().zip(p.iter()) {
-                        *a += f64::from(*x);
-                    }
-                }
-            }
-            if within == 0 {
-                break;
-            }
-            let next: Vec<f32> = acc.iter().map(|a| (a / within as f64) as f32).collect();
-            let shift = dist2(&next, &mean);
-            mean = next;
-            if shift <= 1e-6 * bw2 {
-                break;
-            }
-        }
-        if within > 0 {
-            found.push((mean, within));
-        }
-    }
+    let seeds: Vec<&[f32]> = points.iter().step_by(stride).copied().collect();
+    // (mode, points within bandwidth of it), in seed order.
+    let mut found: Vec<(Vec<f32>, usize)> = seeds
+        .par_iter()
+        .filter_map(|seed| shift_to_mode(points, seed, bw2))
+        .collect();
     // Strongest modes first; a mode within one bandwidth of a stronger one is the same cluster.
     found.sort_by_key(|f| std::cmp::Reverse(f.1));
     let mut modes: Vec<Vec<f32>> = Vec::new();
@@ -107,6 +91,36 @@ pub fn mean_shift(points: &[&[f32]], bw: f64) -> Clusters {
         })
         .collect();
     Clusters { labels, modes }
+}
+
+/// Mean-shift from `seed` until it settles: the mode and the points within the bandwidth of it,
+/// or `None` when none are.
+fn shift_to_mode(points: &[&[f32]], seed: &[f32], bw2: f64) -> Option<(Vec<f32>, usize)> {
+    let dim = seed.len();
+    let mut mean: Vec<f32> = seed.to_vec();
+    let mut within = 0;
+    for _ in 0..MAX_ITERS {
+        let mut acc = vec![0f64; dim];
+        within = 0;
+        for p in points {
+            if dist2(p, &mean) <= bw2 {
+                within += 1;
+                for (a, x) in acc.iter_mut().zip(p.iter()) {
+                    *a += f64::from(*x);
+                }
+            }
+        }
+        if within == 0 {
+            break;
+        }
+        let next: Vec<f32> = acc.iter().map(|a| (a / within as f64) as f32).collect();
+        let shift = dist2(&next, &mean);
+        mean = next;
+        if shift <= 1e-6 * bw2 {
+            break;
+        }
+    }
+    (within > 0).then_some((mean, within))
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 //! cluster → scored planes → the rotation that puts the best one on the table.
 
 pub mod meanshift;
+pub mod params;
 pub mod plane;
 
 use std::path::Path;
@@ -12,43 +13,12 @@ use glam::{DQuat, DVec3};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::data::normalise::Normalisation;
 use crate::model::UopNet;
 use crate::{CpuBackend, TrainerError};
-
-/// Parameters of the post-processing; stored in the checkpoint and overridable.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct InferParams {
-    /// Points the network sees (the cloud is resampled to this many).
-    pub points: usize,
-    /// A point is stable when its stable probability exceeds this.
-    pub stable_threshold: f64,
-    /// Quantile of the bandwidth estimate (scikit-learn's `estimate_bandwidth`).
-    pub bandwidth_quantile: f64,
-    /// Clusters with fewer members are dropped.
-    pub min_cluster_points: usize,
-    pub ransac_iterations: usize,
-    /// RANSAC inlier distance as a fraction of the cloud's radius (farthest point from the
-    /// centroid); 0.02 of a 0.1 m radius is 2 mm.
-    pub ransac_threshold: f64,
-    pub seed: u64,
-}
-
-impl Default for InferParams {
-    fn default() -> Self {
-        InferParams {
-            points: 2048,
-            stable_threshold: 0.5,
-            bandwidth_quantile: 0.3,
-            min_cluster_points: 10,
-            ransac_iterations: 200,
-            ransac_threshold: 0.02,
-            seed: 0,
-        }
-    }
-}
+pub use params::InferParams;
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum InferError {

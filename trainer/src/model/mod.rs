@@ -1,17 +1,31 @@
 //! UOP-Net: a DGCNN backbone with a semantic head (stable / unstable per point) and an
 //! instance-embedding head, as in the UOP reference code.
 //!
-//! Layout is channels-last throughout (`[batch, points, (k,) features]`), so each 1×1
-//! convolution of the reference is a `Linear` on the last axis.
+//! Layout is channels-last, and every layer runs on 2-D `[rows, features]` tensors (rows are
+//! points, or point × neighbour edges), so each 1×1 convolution of the reference is one plain
+//! matrix product.
+//!
+//! The forward pass computes what the reference's does, arranged to cost less:
+//! - The first layer of each EdgeConv, on edge features `[x_j − x_i, x_i]`, is
+//!   `x_j·W_a + x_i·(W_b − W_a)` with `W = [W_a; W_b]`: two products per point and a gather
+//!   instead of a `[b, n, k, 2c]` tensor (the same parameters, so the same checkpoints).
+//! - `seg1` on `[global, local]` is `global·W_g + local·W_l`, where `global·W_g` is one row per
+//!   cloud instead of one per point.
+//! - BatchNorm + LeakyReLU is one fused operation ([`ops::UopBackend`]); in inference
+//!   BatchNorm's running statistics fold into a per-channel scale and shift.
+//! - kNN picks each point's `k` nearest by a selection, not a sort.
 
+mod autodiff_ops;
+mod flex_ops;
 mod norm;
+pub mod ops;
 
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
-use burn::tensor::activation::leaky_relu;
 use serde::{Deserialize, Serialize};
 
 pub use norm::BatchNormLast;
+pub use ops::UopBackend;
 
 /// The slope of every LeakyReLU in the reference DGCNN.
 const LEAKY_SLOPE: f64 = 0.2;
@@ -48,6 +62,8 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// A freshly initialised network of this architecture (see `train::init_model` for a
+    /// seeded one).
     pub fn init<B: Backend>(&self, device: &B::Device) -> UopNet<B> {
         let m = self.bn_momentum;
         UopNet {
@@ -72,20 +88,62 @@ impl ModelConfig {
 /// A 1×1 convolution (no bias: BatchNorm follows), BatchNorm and LeakyReLU(0.2).
 #[derive(Module, Debug)]
 pub struct ConvBn<B: Backend> {
+    /// `[d_in, d_out]` weights, no bias.
     pub linear: Linear<B>,
+    /// Normalisation of the `d_out` outputs.
     pub norm: BatchNormLast<B>,
 }
 
 impl<B: Backend> ConvBn<B> {
+    /// A layer from `d_in` to `d_out` features; `momentum` of BatchNorm's running statistics.
     pub fn new(momentum: f64, d_in: usize, d_out: usize, device: &B::Device) -> Self {
         ConvBn {
             linear: LinearConfig::new(d_in, d_out).with_bias(false).init(device),
             norm: BatchNormLast::new(d_out, momentum, device),
         }
     }
+}
 
-    pub fn forward<const D: usize>(&self, x: Tensor<B, D>) -> Tensor<B, D> {
-        leaky_relu(self.norm.forward(self.linear.forward(x)), LEAKY_SLOPE)
+impl<B: UopBackend> ConvBn<B> {
+    /// `[rows, d_in]` → `[rows, d_out]`.
+    pub fn forward(&self, x: Tensor<B, 2>) -> Tensor<B, 2> {
+        self.norm.forward_act(x.matmul(self.linear.weight.val()))
+    }
+
+    /// The first layer of an EdgeConv: on the edge features `[x_j − x_i, x_i]` of every point
+    /// `i` and each of its neighbours `j` (`idx`, `k` per point, point after point), from
+    /// per-point features `x` `[points, c]` (`d_in = 2c`); `[points · k, d_out]`.
+    pub fn forward_edges(&self, x: Tensor<B, 2>, idx: Tensor<B, 1, Int>, k: usize) -> Tensor<B, 2> {
+        let c = x.dims()[1];
+        let w = self.linear.weight.val();
+        let [d_in, d_out] = w.dims();
+        assert_eq!(d_in, 2 * c, "edge features are twice the point features");
+        let w_a = w.clone().slice([0..c, 0..d_out]);
+        let w_b = w.slice([c..2 * c, 0..d_out]);
+        let neighbour = x.clone().matmul(w_a.clone());
+        let centre = x.matmul(w_b - w_a);
+        self.norm.forward_edges_act(neighbour, centre, idx, k)
+    }
+
+    /// `[global, local]` through this layer, where `global` `[b, g]` is one row per cloud
+    /// shared by its `local.dims()[0] / b` points `[b · n, l]`, and `d_in = g + l`; the
+    /// global half of the product is taken once per cloud.
+    pub fn forward_global_local(&self, global: Tensor<B, 2>, local: Tensor<B, 2>) -> Tensor<B, 2> {
+        let [b, g] = global.dims();
+        let [rows, l] = local.dims();
+        let w = self.linear.weight.val();
+        let [d_in, d_out] = w.dims();
+        assert_eq!(d_in, g + l, "global and local features make the input");
+        let w_g = w.clone().slice([0..g, 0..d_out]);
+        let w_l = w.slice([g..g + l, 0..d_out]);
+        let per_cloud = global.matmul(w_g);
+        let per_point = local.matmul(w_l);
+        // The fused edge operation with each "edge" a point of the cloud and its "centre" the
+        // cloud's row: point r gathers its own row, cloud r / n adds its global term.
+        let device = per_point.device();
+        let own = Tensor::<B, 1, Int>::arange(0..rows as i64, &device);
+        self.norm
+            .forward_edges_act(per_point, per_cloud, own, rows / b.max(1))
     }
 }
 
@@ -93,11 +151,17 @@ impl<B: Backend> ConvBn<B> {
 /// to the identity.
 #[derive(Module, Debug)]
 pub struct TransformNet<B: Backend> {
+    /// Edge features (6) → 64.
     pub conv1: ConvBn<B>,
+    /// 64 → 128, then max over neighbours.
     pub conv2: ConvBn<B>,
+    /// 128 → 1024, then max over points.
     pub conv3: ConvBn<B>,
+    /// 1024 → 512.
     pub fc1: ConvBn<B>,
+    /// 512 → 256.
     pub fc2: ConvBn<B>,
+    /// 256 → 9, the matrix row by row.
     pub out: Linear<B>,
 }
 
@@ -122,34 +186,61 @@ impl<B: Backend> TransformNet<B> {
             out,
         }
     }
+}
 
-    /// `edges` `[b, n, k, 6]` → `[b, 3, 3]`.
-    fn forward(&self, edges: Tensor<B, 4>) -> Tensor<B, 3> {
-        let [b, n, _, _] = edges.dims();
-        let x = self.conv2.forward(self.conv1.forward(edges));
-        let x: Tensor<B, 3> = x.max_dim(2).reshape([b, n, 128]);
+impl<B: UopBackend> TransformNet<B> {
+    /// `points` `[b·n, 3]` of `b` clouds and their kNN `idx` → `[b, 3, 3]`.
+    fn forward(
+        &self,
+        points: Tensor<B, 2>,
+        idx: Tensor<B, 1, Int>,
+        b: usize,
+        k: usize,
+    ) -> Tensor<B, 3> {
+        let rows = points.dims()[0];
+        let x = self.conv2.forward(self.conv1.forward_edges(points, idx, k));
+        let x = max_over_neighbours(x, rows, k);
         let x = self.conv3.forward(x);
-        let x: Tensor<B, 2> = x.max_dim(1).reshape([b, 1024]);
+        let width = x.dims()[1];
+        let x: Tensor<B, 2> = x
+            .reshape([b, rows / b, width])
+            .max_dim(1)
+            .reshape([b, width]);
         let x = self.fc2.forward(self.fc1.forward(x));
         self.out.forward(x).reshape([b, 3, 3])
     }
 }
 
+/// UOP-Net; the field names are the checkpoint's tensor names.
 #[derive(Module, Debug)]
 pub struct UopNet<B: Backend> {
+    /// The input transform.
     pub transform: TransformNet<B>,
+    /// EdgeConv 1, first layer (edge features of the transformed points → 64).
     pub edge1a: ConvBn<B>,
+    /// EdgeConv 1, second layer (64 → 64).
     pub edge1b: ConvBn<B>,
+    /// EdgeConv 2, first layer (edge features of EdgeConv 1's output → 64).
     pub edge2a: ConvBn<B>,
+    /// EdgeConv 2, second layer (64 → 64).
     pub edge2b: ConvBn<B>,
+    /// EdgeConv 3 (edge features of EdgeConv 2's output → 64).
     pub edge3: ConvBn<B>,
+    /// The shared layer (192 local features → `shared_dims`), max-pooled over the cloud.
     pub shared: ConvBn<B>,
+    /// `[global, local]` → 512.
     pub seg1: ConvBn<B>,
+    /// 512 → 256.
     pub seg2: ConvBn<B>,
+    /// Semantic head, hidden layer (256 → 128).
     pub semantic_hidden: ConvBn<B>,
+    /// Semantic head, logits (128 → 2).
     pub semantic_out: Linear<B>,
+    /// Instance head, hidden layer (256 → 128).
     pub instance_hidden: ConvBn<B>,
+    /// Instance head, embedding (128 → `embedding_dims`).
     pub instance_out: Linear<B>,
+    /// Neighbours per point.
     pub k: usize,
 }
 
@@ -162,70 +253,62 @@ pub struct NetOutput<B: Backend> {
     pub embeddings: Tensor<B, 3>,
 }
 
-impl<B: Backend> UopNet<B> {
+impl<B: UopBackend> UopNet<B> {
     /// `points` `[b, n, 3]` with `n > k`.
     pub fn forward(&self, points: Tensor<B, 3>) -> NetOutput<B> {
         let [b, n, _] = points.dims();
+        let rows = b * n;
         let k = self.k.min(n);
-        let t = self.transform.forward(edge_features(points.clone(), k));
+        let t = self.transform.forward(
+            points.clone().reshape([rows, 3]),
+            knn(points.clone(), k),
+            b,
+            k,
+        );
         let x = points.matmul(t);
 
-        let x1: Tensor<B, 3> = max_over_neighbours(
-            self.edge1b
-                .forward(self.edge1a.forward(edge_features(x, k))),
-        );
-        let x2 = max_over_neighbours(
-            self.edge2b
-                .forward(self.edge2a.forward(edge_features(x1.clone(), k))),
-        );
-        let x3 = max_over_neighbours(self.edge3.forward(edge_features(x2.clone(), k)));
-        let local = Tensor::cat(vec![x1, x2, x3], 2);
+        let edge_conv = |x: Tensor<B, 2>, first: &ConvBn<B>, second: Option<&ConvBn<B>>| {
+            let c = x.dims()[1];
+            let idx = knn(x.clone().reshape([b, n, c]), k);
+            let e = first.forward_edges(x, idx, k);
+            let e = match second {
+                Some(layer) => layer.forward(e),
+                None => e,
+            };
+            max_over_neighbours(e, rows, k)
+        };
+        let x1 = edge_conv(x.reshape([rows, 3]), &self.edge1a, Some(&self.edge1b));
+        let x2 = edge_conv(x1.clone(), &self.edge2a, Some(&self.edge2b));
+        let x3 = edge_conv(x2.clone(), &self.edge3, None);
+        let local = Tensor::cat(vec![x1, x2, x3], 1);
 
-        let global = self.shared.forward(local.clone()).max_dim(1);
-        let width = global.dims()[2];
-        let global = global.expand([b, n, width]);
+        let shared = self.shared.forward(local.clone());
+        let width = shared.dims()[1];
+        let global: Tensor<B, 2> = shared.reshape([b, n, width]).max_dim(1).reshape([b, width]);
         let x = self
             .seg2
-            .forward(self.seg1.forward(Tensor::cat(vec![global, local], 2)));
+            .forward(self.seg1.forward_global_local(global, local));
+        let head = |hidden: &ConvBn<B>, out: &Linear<B>, x: Tensor<B, 2>| {
+            let y = out.forward(hidden.forward(x));
+            let d = y.dims()[1];
+            y.reshape([b, n, d])
+        };
         NetOutput {
-            semantic_logits: self
-                .semantic_out
-                .forward(self.semantic_hidden.forward(x.clone())),
-            embeddings: self.instance_out.forward(self.instance_hidden.forward(x)),
+            semantic_logits: head(&self.semantic_hidden, &self.semantic_out, x.clone()),
+            embeddings: head(&self.instance_hidden, &self.instance_out, x),
         }
     }
 }
 
-fn max_over_neighbours<B: Backend>(x: Tensor<B, 4>) -> Tensor<B, 3> {
-    let [b, n, _, c] = x.dims();
-    x.max_dim(2).reshape([b, n, c])
+/// `[points · k, c]` edge rows → `[points, c]`, the maximum over each point's `k` edges.
+fn max_over_neighbours<B: Backend>(x: Tensor<B, 2>, points: usize, k: usize) -> Tensor<B, 2> {
+    let c = x.dims()[1];
+    x.reshape([points, k, c]).max_dim(1).reshape([points, c])
 }
 
 /// Indices (into the flattened `[b·n]` points) of each point's `k` nearest neighbours in
-/// feature space, itself included, as the reference's `knn`. No gradient flows through them.
-pub fn knn<B: Backend>(x: Tensor<B, 3>, k: usize) -> Tensor<B, 1, Int> {
-    let x = x.detach();
-    let [b, n, _] = x.dims();
-    let device = x.device();
-    let sq = x.clone().square().sum_dim(2);
-    let inner = x.clone().matmul(x.swap_dims(1, 2));
-    let neg_dist = inner.mul_scalar(2.0) - sq.clone() - sq.swap_dims(1, 2);
-    let (_, idx) = neg_dist.topk_with_indices(k, 2);
-    let offsets = Tensor::<B, 1, Int>::arange(0..b as i64, &device)
-        .mul_scalar(n as i64)
-        .reshape([b, 1, 1]);
-    (idx + offsets).reshape([b * n * k])
-}
-
-/// DGCNN edge features `[x_j − x_i, x_i]` over the kNN graph: `[b, n, c]` → `[b, n, k, 2c]`.
-pub fn edge_features<B: Backend>(x: Tensor<B, 3>, k: usize) -> Tensor<B, 4> {
-    let [b, n, c] = x.dims();
-    let idx = knn(x.clone(), k);
-    let neighbours = x
-        .clone()
-        .reshape([b * n, c])
-        .select(0, idx)
-        .reshape([b, n, k, c]);
-    let centre: Tensor<B, 4> = x.unsqueeze_dim::<4>(2).expand([b, n, k, c]);
-    Tensor::cat(vec![neighbours - centre.clone(), centre], 3)
+/// feature space, itself included, as the reference's `knn`; `[b·n·k]`, point after point, in
+/// no particular order within a point. No gradient flows through them.
+pub fn knn<B: UopBackend>(x: Tensor<B, 3>, k: usize) -> Tensor<B, 1, Int> {
+    Tensor::from_primitive(B::knn(x.into_primitive().tensor(), k))
 }

@@ -21,7 +21,7 @@ use crate::checkpoint::{save_model, CheckpointMeta, CHECKPOINT_FORMAT};
 use crate::data::{epoch_batches, DataConfig, ObjectData};
 use crate::infer::InferParams;
 use crate::loss::LossConfig;
-use crate::model::{ModelConfig, UopNet};
+use crate::model::{ModelConfig, UopBackend, UopNet};
 use crate::TrainerError;
 pub use metrics::EpochMetrics;
 pub use step::{batch_tensors, evaluate, train_step, BatchTensors, Evaluation};
@@ -32,6 +32,11 @@ pub struct TrainConfig {
     pub loss: LossConfig,
     pub data: DataConfig,
     pub infer: InferParams,
+    /// Clouds per forward and backward pass: each batch of `data.batch_size` runs as
+    /// micro-batches of this many, their gradients summed into one optimiser step. Peak
+    /// memory follows this, not the batch size (CPU: about 1.5 GB per 8 clouds of 2048 points).
+    #[serde(default = "default_micro_batch")]
+    pub micro_batch: usize,
     pub epochs: usize,
     pub lr: f64,
     pub weight_decay: f64,
@@ -46,6 +51,12 @@ pub struct TrainConfig {
     pub seed: u64,
 }
 
+/// Eight clouds of 2048 points fit in a few GB on the CPU; the default batch of 32 runs as
+/// four of them.
+fn default_micro_batch() -> usize {
+    8
+}
+
 impl Default for TrainConfig {
     fn default() -> Self {
         TrainConfig {
@@ -53,6 +64,7 @@ impl Default for TrainConfig {
             loss: LossConfig::default(),
             data: DataConfig::default(),
             infer: InferParams::default(),
+            micro_batch: default_micro_batch(),
             epochs: 200,
             lr: 1e-3,
             weight_decay: 1e-4,
@@ -74,8 +86,8 @@ impl TrainConfig {
                 self.model.k, self.data.points
             ));
         }
-        if self.data.batch_size == 0 || self.epochs == 0 {
-            return bad("batch size and epochs must be positive".into());
+        if self.data.batch_size == 0 || self.micro_batch == 0 || self.epochs == 0 {
+            return bad("batch size, micro-batch and epochs must be positive".into());
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.weight_decay < 0.0 {
             return bad("learning rates and weight decay must be finite and non-negative".into());
@@ -182,14 +194,17 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainerError> {
 }
 
 /// Trains on `train` objects, validating on `val`, writing into `out`.
-pub fn train<B: AutodiffBackend>(
+pub fn train<B: AutodiffBackend + UopBackend>(
     train: Vec<ObjectData>,
     val: Vec<ObjectData>,
     cfg: &TrainConfig,
     out: &Path,
     opts: &RunOptions,
     device: &B::Device,
-) -> Result<TrainSummary, TrainerError> {
+) -> Result<TrainSummary, TrainerError>
+where
+    B::InnerBackend: UopBackend,
+{
     cfg.validate()?;
     if train.is_empty() || val.is_empty() {
         return Err(TrainerError::NoData(
@@ -275,8 +290,12 @@ pub fn train<B: AutodiffBackend>(
             let Ok(batch) = rx.recv() else { break };
             waited += t.elapsed().as_secs_f64();
             lr = cfg.lr_at(epoch * steps_per_epoch + step_in_epoch, warmup, total);
-            let bt = batch_tensors::<B>(&batch, device);
-            let (next, losses) = train_step(model, &mut optim, &bt, &cfg.loss, lr);
+            let parts: Vec<BatchTensors<B>> = batch
+                .split(cfg.micro_batch)
+                .iter()
+                .map(|part| batch_tensors::<B>(part, device))
+                .collect();
+            let (next, losses) = train_step(model, &mut optim, &parts, &cfg.loss, lr);
             model = next;
             sum += losses.0 * batch.b as f64;
             sem += losses.1 * batch.b as f64;
@@ -294,6 +313,7 @@ pub fn train<B: AutodiffBackend>(
             &cfg.infer,
             cfg.normal_check_clouds,
             cfg.seed,
+            cfg.micro_batch,
             &device.clone(),
         );
         let m = EpochMetrics {

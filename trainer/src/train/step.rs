@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use burn::optim::{GradientsParams, Optimizer};
+use burn::optim::{GradientsAccumulator, GradientsParams, Optimizer};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 use burn::tensor::backend::AutodiffBackend;
@@ -12,7 +12,7 @@ use super::metrics::SemanticCounts;
 use crate::data::{epoch_batches, Batch, DataConfig, ObjectData};
 use crate::infer::{extract_planes, InferParams, PointEvidence};
 use crate::loss::{one_hot_stable, total_loss, InstanceTargets, LossConfig};
-use crate::model::UopNet;
+use crate::model::{UopBackend, UopNet};
 
 /// A batch on the device.
 pub struct BatchTensors<B: Backend> {
@@ -36,30 +36,39 @@ fn scalar<B: Backend>(t: Tensor<B, 1>) -> f64 {
     t.into_scalar().elem::<f64>()
 }
 
-/// Forward, backward and an Adam step at learning rate `lr`; returns the updated model and
-/// (total, semantic, instance) losses.
-pub fn train_step<B: AutodiffBackend, O: Optimizer<UopNet<B>, B>>(
+/// Forward, backward and an Adam step at learning rate `lr` on one batch given as `parts`
+/// (micro-batches, run one after the other so that memory holds one part's activations): each
+/// part's loss is weighted by its share of the batch's clouds, so the summed gradients are the
+/// whole batch's (BatchNorm statistics are each part's own). Returns the updated model and the
+/// batch's (total, semantic, instance) losses.
+pub fn train_step<B: AutodiffBackend + UopBackend, O: Optimizer<UopNet<B>, B>>(
     model: UopNet<B>,
     optim: &mut O,
-    batch: &BatchTensors<B>,
+    parts: &[BatchTensors<B>],
     loss_cfg: &LossConfig,
     lr: f64,
 ) -> (UopNet<B>, (f64, f64, f64)) {
-    let out = model.forward(batch.points.clone());
-    let losses = total_loss(
-        out.semantic_logits,
-        out.embeddings,
-        batch.semantic.clone(),
-        &batch.instances,
-        loss_cfg,
-    );
-    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-    let values = (
-        scalar(losses.total.detach()),
-        scalar(losses.semantic.detach()),
-        scalar(losses.instance.detach()),
-    );
-    (optim.step(lr, model, grads), values)
+    let clouds: usize = parts.iter().map(|p| p.points.dims()[0]).sum();
+    let mut accumulated = GradientsAccumulator::<UopNet<B>>::new();
+    let mut values = (0.0, 0.0, 0.0);
+    for part in parts {
+        let share = part.points.dims()[0] as f64 / clouds.max(1) as f64;
+        let out = model.forward(part.points.clone());
+        let losses = total_loss(
+            out.semantic_logits,
+            out.embeddings,
+            part.semantic.clone(),
+            &part.instances,
+            loss_cfg,
+        );
+        let grads =
+            GradientsParams::from_grads(losses.total.clone().mul_scalar(share).backward(), &model);
+        accumulated.accumulate(&model, grads);
+        values.0 += share * scalar(losses.total.detach());
+        values.1 += share * scalar(losses.semantic.detach());
+        values.2 += share * scalar(losses.instance.detach());
+    }
+    (optim.step(lr, model, accumulated.grads()), values)
 }
 
 #[derive(Debug, Clone, Default)]
@@ -73,9 +82,10 @@ pub struct Evaluation {
 }
 
 /// Losses and metrics of `model` (inference mode) on the fixed views of `objects`; the full
-/// inference runs on the first `normal_clouds` clouds for the plane-normal error.
+/// inference runs on the first `normal_clouds` clouds for the plane-normal error. Batches run
+/// `micro_batch` clouds at a time.
 #[allow(clippy::too_many_arguments)]
-pub fn evaluate<B: Backend>(
+pub fn evaluate<B: UopBackend>(
     model: &UopNet<B>,
     objects: Arc<Vec<ObjectData>>,
     data: &DataConfig,
@@ -83,11 +93,15 @@ pub fn evaluate<B: Backend>(
     infer: &InferParams,
     normal_clouds: usize,
     seed: u64,
+    micro_batch: usize,
     device: &B::Device,
 ) -> Evaluation {
     let mut e = Evaluation::default();
     let (mut seen, mut checked, mut err_sum, mut err_n) = (0usize, 0usize, 0.0, 0usize);
-    for batch in epoch_batches(objects, data.clone(), seed, 0, false) {
+    let parts = epoch_batches(objects, data.clone(), seed, 0, false)
+        .into_iter()
+        .flat_map(|batch| batch.split(micro_batch));
+    for batch in parts {
         let bt = batch_tensors::<B>(&batch, device);
         let out = model.forward(bt.points.clone());
         let losses = total_loss(
