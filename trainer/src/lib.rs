@@ -20,6 +20,8 @@ pub type CpuBackend = burn::backend::Flex;
 pub type CpuTrainBackend = burn::backend::Autodiff<CpuBackend>;
 
 #[cfg(feature = "cuda")]
+/// The CUDA backend (burn's cubecl CUDA runtime with kernel fusion), for training on a GPU.
 pub type CudaBackend = burn::backend::Cuda;
 #[cfg(feature = "cuda")]
+/// The CUDA backend with autodiff.
 pub type CudaTrainBackend = burn::backend::Autodiff<CudaBackend>;

@@ -15,10 +15,12 @@ pub struct InferParams {
     pub bandwidth_quantile: f64,
     /// Clusters with fewer members are dropped.
     pub min_cluster_points: usize,
+    /// RANSAC hypotheses per cluster.
     pub ransac_iterations: usize,
     /// RANSAC inlier distance as a fraction of the cloud's radius (farthest point from the
     /// centroid); 0.02 of a 0.1 m radius is 2 mm.
     pub ransac_threshold: f64,
+    /// Seed of the resampling and of RANSAC.
     pub seed: u64,
 }
 
