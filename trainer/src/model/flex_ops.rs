@@ -155,6 +155,42 @@ fn edge_row<'a>(
     }
 }
 
+/// The inputs of an edge operation, contiguous, with the indices on the host.
+struct Edges {
+    nbr: FlexTensor,
+    centre: FlexTensor,
+    idx: Vec<usize>,
+    k: usize,
+    c: usize,
+}
+
+impl Edges {
+    fn new(input: &EdgeInput<Flex>) -> Self {
+        Edges {
+            nbr: input.neighbour.to_contiguous(),
+            centre: input.centre.to_contiguous(),
+            idx: indices(&input.idx),
+            k: input.k,
+            c: shape2(&input.neighbour)[1],
+        }
+    }
+
+    /// Edge rows (centres × k).
+    fn rows(&self) -> usize {
+        self.idx.len()
+    }
+
+    fn row(&self) -> impl Fn(usize, &mut [f32]) + Sync + '_ {
+        edge_row(
+            slice(&self.nbr),
+            slice(&self.centre),
+            &self.idx,
+            self.k,
+            self.c,
+        )
+    }
+}
+
 fn plain_row(x: &[f32], c: usize) -> impl Fn(usize, &mut [f32]) + Sync + '_ {
     move |r, out| out.copy_from_slice(&x[r * c..r * c + c])
 }
@@ -381,16 +417,9 @@ impl UopBackend for Flex {
         beta: FloatTensor<Self>,
         p: NormAct,
     ) -> NormOutput<Self> {
-        let c = shape2(&input.neighbour)[1];
-        let k = input.k;
-        let idx = indices(&input.idx);
-        let (nbr, centre) = (
-            input.neighbour.to_contiguous(),
-            input.centre.to_contiguous(),
-        );
+        let e = Edges::new(&input);
         let (g, b) = (gamma.to_contiguous(), beta.to_contiguous());
-        let row = edge_row(slice(&nbr), slice(&centre), &idx, k, c);
-        norm_forward(idx.len(), c, slice(&g), slice(&b), p, row)
+        norm_forward(e.rows(), e.c, slice(&g), slice(&b), p, e.row())
     }
 
     fn edge_norm_act_backward(
@@ -407,15 +436,10 @@ impl UopBackend for Flex {
         }
         let [points, c] = shape2(&input.neighbour);
         let centres = shape2(&input.centre)[0];
-        let k = input.k;
-        let idx = indices(&input.idx);
-        let (nbr, centre) = (
-            input.neighbour.to_contiguous(),
-            input.centre.to_contiguous(),
-        );
+        let e = Edges::new(&input);
+        let (k, idx, row) = (e.k, &e.idx, e.row());
         let grad = grad.to_contiguous();
         let gs = slice(&grad);
-        let row = edge_row(slice(&nbr), slice(&centre), &idx, k, c);
         let mut nb = NormBackward::new(&gamma, &beta, &mean, &var, p);
         nb.reduce(idx.len(), gs, &row);
         // The centre gradient is a sum over a point's own k rows (disjoint per point); the
@@ -494,17 +518,10 @@ impl UopBackend for Flex {
         shift: FloatTensor<Self>,
         slope: f64,
     ) -> FloatTensor<Self> {
-        let c = shape2(&input.neighbour)[1];
-        let k = input.k;
-        let idx = indices(&input.idx);
-        let (nbr, centre) = (
-            input.neighbour.to_contiguous(),
-            input.centre.to_contiguous(),
-        );
+        let e = Edges::new(&input);
         let (s, t) = (scale.to_contiguous(), shift.to_contiguous());
-        let row = edge_row(slice(&nbr), slice(&centre), &idx, k, c);
-        let y = write_affine_act(idx.len(), slice(&s), slice(&t), slope as f32, row);
-        tensor(y, vec![idx.len(), c])
+        let y = write_affine_act(e.rows(), slice(&s), slice(&t), slope as f32, e.row());
+        tensor(y, vec![e.rows(), e.c])
     }
 }
 
