@@ -4,6 +4,7 @@ use crate::label::thread_pool;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use sha2::Digest;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -40,9 +41,12 @@ pub enum Views {
     Object stability is the rotation (°) and translation (cm) accumulated step by step; a \
     placement succeeds when it turned less than 10°. Writes tables.md, table_i.csv (per source \
     dataset), table_ii.csv (partial vs whole), table_iii.csv (seen vs unseen categories), \
-    trials.csv, success_rate.{png,svg} and stability.{png,svg} into --out.\n\n\
-    Categories: a generated mesh NNNNNN_kind.obj belongs to its shape kind, any other mesh to the \
-    first folder below its source folder (or the source). Unseen: the categories given with \
+    protocol.json, trials.csv, success_rate.{png,svg} and stability.{png,svg} into --out. Every \
+    placement runs in a physics world of its own, so a trial's result does not depend on which \
+    other methods, views or objects are evaluated; the tables state the protocol (duration, \
+    tilt, early stop, physics, each method's seed or checkpoint SHA-256).\n\n\
+    Categories: a generated mesh belongs to the shape kind its folder's synth.json records, any \
+    other mesh to the first folder below its source folder (or the source). Unseen: the categories given with \
     --unseen-categories, and with --split those that no training object has (training objects \
     are then left out of the evaluation)."
 )]
@@ -96,15 +100,30 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// UOP-Net as a placement method. The lead wires `uop_trainer::infer::Predictor` in here.
+/// UOP-Net as a placement method, from the checkpoint `model`.
 fn uop_method(model: &Path) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
     let predictor = uop_trainer::infer::Predictor::load(model)
         .with_context(|| format!("cannot load the UOP-Net model {}", model.display()))?;
-    Ok(Box::new(UopNet(predictor)))
+    // The tables name the checkpoint by its bytes, so two tables of "uop" can be told apart.
+    let bytes = std::fs::read(model)
+        .with_context(|| format!("cannot read the UOP-Net model {}", model.display()))?;
+    let checkpoint = format!(
+        "checkpoint {} with SHA-256 {}",
+        model.display(),
+        hex::encode(sha2::Sha256::digest(&bytes))
+    );
+    Ok(Box::new(UopNet {
+        predictor,
+        checkpoint,
+    }))
 }
 
 /// UOP-Net as a placement method: the best-scored plane of the trainer's inference.
-struct UopNet(uop_trainer::infer::Predictor);
+struct UopNet {
+    predictor: uop_trainer::infer::Predictor,
+    /// The checkpoint's path and SHA-256, for the protocol.
+    checkpoint: String,
+}
 
 impl PlacementMethod for UopNet {
     fn name(&self) -> &str {
@@ -113,7 +132,7 @@ impl PlacementMethod for UopNet {
 
     fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError> {
         use uop_trainer::infer::InferError;
-        let prediction = self.0.predict(cloud).map_err(|e| match e {
+        let prediction = self.predictor.predict(cloud).map_err(|e| match e {
             InferError::EmptyCloud => MethodError::EmptyCloud,
             InferError::TooFewPoints { got, min } => MethodError::TooFewPoints { got, min },
             InferError::NonFinite { index } => MethodError::NonFinite { index },
@@ -121,6 +140,10 @@ impl PlacementMethod for UopNet {
         Ok(prediction.planes.first().map(|best| Placement {
             normal: best.normal,
         }))
+    }
+
+    fn protocol(&self) -> String {
+        self.checkpoint.clone()
     }
 }
 
@@ -206,7 +229,7 @@ pub fn run(a: EvalArgs) -> Result<ExitCode> {
     if let Some(split) = &a.split {
         let split = uop_dataset::Split::load(split)
             .with_context(|| format!("reading the split {}", split.display()))?;
-        let catalogue = uop_eval::data::catalogue(&a.data)
+        let catalogue = uop_eval::data::catalogue(&a.data, &meshes)
             .with_context(|| format!("reading annotations in {}", a.data.display()))?;
         let trained: BTreeSet<&str> = split
             .train

@@ -85,6 +85,7 @@ fn eval_writes_tables_and_plots_and_is_deterministic() {
     assert!(String::from_utf8_lossy(&o1.stderr).contains("trials per core-second"));
     for f in [
         "tables.md",
+        "protocol.json",
         "table_i.csv",
         "table_ii.csv",
         "table_iii.csv",
@@ -226,4 +227,13 @@ fn eval_runs_a_trained_uop_net_beside_the_baselines() {
         std::fs::read_to_string(out2.join("trials.csv")).unwrap()
     );
     assert_eq!(t1.lines().filter(|l| l.contains(",uop,")).count(), 4);
+    // The tables name the checkpoint by its SHA-256.
+    let hash = md
+        .split_once("with SHA-256 ")
+        .map(|(_, rest)| &rest[..64.min(rest.len())])
+        .unwrap_or_default();
+    assert!(
+        hash.len() == 64 && hash.bytes().all(|b| b.is_ascii_hexdigit()),
+        "no checkpoint SHA-256 in:\n{md}"
+    );
 }

@@ -1,37 +1,12 @@
 //! The evaluation's view of a dataset: objects with their clouds, their meshes, categories.
 
+use crate::category::Categories;
 use crate::EvalError;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use uop_dataset::{ObjectAnnotation, ObjectRecord};
-use uop_labeler::synth::ShapeKind;
 use uop_labeler::{Params, PreparedObject};
-
-/// The category of an object, for the seen / unseen split.
-///
-/// - a generated mesh named `NNNNNN_kind.obj` (what `uop synth` writes) belongs to its shape
-///   kind (`mug`, `box`, …);
-/// - any other mesh to the first folder below its source folder (`pybullet_data/random_urdfs/
-///   000/000.obj` → `random_urdfs`), or to its source when it sits directly in it.
-pub fn category_of(source: &str, source_path: &str) -> String {
-    let path = Path::new(source_path);
-    if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
-        if let Some((digits, kind)) = stem.split_once('_') {
-            if !digits.is_empty()
-                && digits.bytes().all(|b| b.is_ascii_digit())
-                && ShapeKind::from_name(kind).is_some()
-            {
-                return kind.to_string();
-            }
-        }
-    }
-    let parts: Vec<&str> = source_path.split('/').collect();
-    match parts.iter().position(|p| *p == source) {
-        Some(i) if i + 2 < parts.len() => parts[i + 1].to_string(),
-        _ => source.to_string(),
-    }
-}
 
 /// Where the mesh of `ann` lives under the catalog root.
 pub fn mesh_path(meshes_root: &Path, ann: &ObjectAnnotation) -> PathBuf {
@@ -51,8 +26,8 @@ pub fn params_of(ann: &ObjectAnnotation) -> Result<Params, EvalError> {
     })
 }
 
-/// The bytes of the annotation's mesh under `meshes_root`, refused when the file is missing or
-/// its SHA-256 is not the one the annotation recorded.
+/// The bytes of the annotation's mesh under `meshes_root`, refused when the file is missing,
+/// when the annotation records no SHA-256, or when the file's is not the one recorded.
 pub fn read_checked_mesh(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<Vec<u8>, EvalError> {
     let path = mesh_path(meshes_root, ann);
     let bytes = match std::fs::read(&path) {
@@ -65,8 +40,16 @@ pub fn read_checked_mesh(meshes_root: &Path, ann: &ObjectAnnotation) -> Result<V
         }
         Err(e) => return Err(EvalError::io(path, e)),
     };
+    // Without a recorded checksum nothing says this is the mesh that was labelled, and a
+    // different mesh would put the physics out of the clouds' frame without any other sign.
+    if ann.mesh_sha256.is_empty() {
+        return Err(EvalError::NoChecksum {
+            object_id: ann.object_id.clone(),
+            path,
+        });
+    }
     let found = hex::encode(Sha256::digest(&bytes));
-    if !ann.mesh_sha256.is_empty() && found != ann.mesh_sha256 {
+    if found != ann.mesh_sha256 {
         return Err(EvalError::MeshChanged {
             object_id: ann.object_id.clone(),
             path,
@@ -111,15 +94,20 @@ pub fn points(flat: &[f32]) -> Vec<[f32; 3]> {
     flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
 
-/// Source and category of every object in a dataset directory, from the annotations alone.
-pub fn catalogue(dir: &Path) -> Result<BTreeMap<String, (String, String)>, EvalError> {
+/// Source and category (see [`crate::category`]) of every object in a dataset directory, from
+/// the annotations and the synth manifests under the catalog root `meshes_root`.
+pub fn catalogue(
+    dir: &Path,
+    meshes_root: &Path,
+) -> Result<BTreeMap<String, (String, String)>, EvalError> {
+    let mut categories = Categories::new(meshes_root);
     let mut out = BTreeMap::new();
     for shard in uop_dataset::read_annotations_dir(dir)? {
         if let Some(e) = shard.error {
             return Err(e.into());
         }
         for a in shard.items {
-            let cat = category_of(&a.source, &a.source_path);
+            let cat = categories.of(&a)?;
             out.insert(a.object_id, (a.source, cat));
         }
     }
@@ -137,15 +125,23 @@ mod tests {
     use super::*;
 
     #[test]
-    fn categories_of_generated_and_collected_meshes() {
-        assert_eq!(category_of("meshes", "000042_mug.obj"), "mug");
-        assert_eq!(category_of("synth", "synth/000007_l_block.obj"), "l_block");
-        assert_eq!(
-            category_of("pybullet_data", "pybullet_data/random_urdfs/000/000.obj"),
-            "random_urdfs"
-        );
-        assert_eq!(category_of("ycb", "ycb/mug.obj"), "ycb");
-        // A name that merely looks generated is not a shape kind.
-        assert_eq!(category_of("misc", "misc/000001_teapot.obj"), "misc");
+    fn a_mesh_is_refused_without_a_recorded_checksum_or_with_another() {
+        let tmp = tempfile::tempdir().unwrap();
+        let bytes = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
+        std::fs::write(tmp.path().join("tri.obj"), bytes).unwrap();
+        let mut ann = ObjectAnnotation {
+            object_id: "tri".into(),
+            source: "meshes".into(),
+            source_path: "tri.obj".into(),
+            ..Default::default()
+        };
+        let err = read_checked_mesh(tmp.path(), &ann).unwrap_err();
+        assert!(matches!(err, EvalError::NoChecksum { .. }), "{err}");
+        assert!(err.to_string().contains("no SHA-256"), "{err}");
+        ann.mesh_sha256 = "00".repeat(32);
+        let err = read_checked_mesh(tmp.path(), &ann).unwrap_err();
+        assert!(matches!(err, EvalError::MeshChanged { .. }), "{err}");
+        ann.mesh_sha256 = hex::encode(Sha256::digest(bytes));
+        assert_eq!(read_checked_mesh(tmp.path(), &ann).unwrap(), bytes);
     }
 }

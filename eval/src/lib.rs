@@ -7,10 +7,15 @@
 //! turned less than 10° in all (success rate, SR). The baselines of the UOP paper live here
 //! (CHSA, BBF, RPF); UOP-Net comes in through the same trait from the command line.
 
+#![warn(missing_docs)]
+
+pub mod aggregate;
+pub mod category;
 pub mod data;
 mod error;
 pub mod methods;
 pub mod plots;
+pub mod protocol;
 pub mod report;
 pub mod run;
 pub mod stability;
@@ -18,6 +23,7 @@ pub mod trial;
 
 pub use error::EvalError;
 pub use methods::{bbf::Bbf, chsa::Chsa, rpf::Rpf, MethodError, Placement, PlacementMethod};
+pub use protocol::Protocol;
 pub use run::{evaluate, EvalConfig, EvalRun, TrialRecord, ViewKind, ViewSet};
 pub use stability::Accumulator;
-pub use trial::{run_placements, PlacementSettings, TrialOutcome};
+pub use trial::{run_placement, run_placements, PlacementSettings, TrialOutcome};

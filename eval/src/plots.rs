@@ -32,7 +32,7 @@ fn success_rates(run: &EvalRun) -> Vec<(String, Vec<(ViewKind, f64)>)> {
                 .views
                 .iter()
                 .map(|v| {
-                    let c = crate::report::cell(
+                    let c = crate::aggregate::cell(
                         run.trials.iter().filter(|t| &t.method == m && t.view == *v),
                     );
                     (*v, c.success_pct.unwrap_or(0.0))
@@ -158,7 +158,7 @@ fn draw_curves<DB: DrawingBackend>(
         .margin(16)
         .x_label_area_size(44)
         .y_label_area_size(64)
-        .build_cartesian_2d(0.0..run.duration_s, 0.0..ymax)
+        .build_cartesian_2d(0.0..run.protocol.duration_s, 0.0..ymax)
         .map_err(e)?;
     chart
         .configure_mesh()
@@ -170,7 +170,7 @@ fn draw_curves<DB: DrawingBackend>(
     // The success threshold.
     chart
         .draw_series(LineSeries::new(
-            [(0.0, 10.0), (run.duration_s, 10.0)],
+            [(0.0, 10.0), (run.protocol.duration_s, 10.0)],
             BLACK.mix(0.4).stroke_width(1),
         ))
         .map_err(e)?
@@ -183,9 +183,12 @@ fn draw_curves<DB: DrawingBackend>(
         let style = colour.stroke_width(width);
         chart
             .draw_series(LineSeries::new(
-                c.iter()
-                    .enumerate()
-                    .map(|(k, y)| ((k as f64 * run.curve_dt).min(run.duration_s), *y)),
+                c.iter().enumerate().map(|(k, y)| {
+                    (
+                        (k as f64 * run.protocol.curve_dt).min(run.protocol.duration_s),
+                        *y,
+                    )
+                }),
                 style,
             ))
             .map_err(e)?

@@ -1,82 +1,12 @@
 //! The paper's tables (I: per source dataset, II: partial vs whole clouds, III: seen vs unseen
-//! categories) as Markdown and CSV, and the per-trial CSV.
+//! categories) as Markdown and CSV, each stating the run's protocol, and the per-trial CSV.
 
+pub use crate::aggregate::{cell, Cell};
+use crate::protocol::Protocol;
 use crate::run::{EvalRun, TrialRecord, ViewKind};
 use crate::EvalError;
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-
-/// One cell group of a table: a method on a subset of the trials.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Cell {
-    pub objects: usize,
-    pub trials: usize,
-    /// Trials where the method found no plane.
-    pub no_plane: usize,
-    /// Object stability: accumulated rotation (°) and translation (cm), per object averaged over
-    /// its placed trials, then over objects. `None` when nothing was placed.
-    pub rotation_deg: Option<f64>,
-    pub translation_cm: Option<f64>,
-    /// Success rate in percent, per object over all its trials (no plane = failure), then over
-    /// objects. `None` without trials.
-    pub success_pct: Option<f64>,
-}
-
-/// Aggregates trials of one method.
-pub fn cell<'a>(trials: impl IntoIterator<Item = &'a TrialRecord>) -> Cell {
-    struct Obj {
-        trials: usize,
-        success: usize,
-        rot: f64,
-        trans: f64,
-        placed: usize,
-    }
-    let mut by_object: BTreeMap<&str, Obj> = BTreeMap::new();
-    let mut no_plane = 0;
-    let mut n = 0;
-    for t in trials {
-        n += 1;
-        let o = by_object.entry(&t.object_id).or_insert(Obj {
-            trials: 0,
-            success: 0,
-            rot: 0.0,
-            trans: 0.0,
-            placed: 0,
-        });
-        o.trials += 1;
-        match &t.outcome {
-            Some(out) => {
-                o.placed += 1;
-                o.rot += out.rotation_deg;
-                o.trans += out.translation_cm;
-                o.success += out.success as usize;
-            }
-            None => no_plane += 1,
-        }
-    }
-    let placed: Vec<&Obj> = by_object.values().filter(|o| o.placed > 0).collect();
-    let mean = |f: &dyn Fn(&Obj) -> f64| {
-        (!placed.is_empty()).then(|| {
-            placed.iter().map(|o| f(o) / o.placed as f64).sum::<f64>() / placed.len() as f64
-        })
-    };
-    Cell {
-        objects: by_object.len(),
-        trials: n,
-        no_plane,
-        rotation_deg: mean(&|o| o.rot),
-        translation_cm: mean(&|o| o.trans),
-        success_pct: (!by_object.is_empty()).then(|| {
-            100.0
-                * by_object
-                    .values()
-                    .map(|o| o.success as f64 / o.trials as f64)
-                    .sum::<f64>()
-                / by_object.len() as f64
-        }),
-    }
-}
 
 /// Which trials a column group holds.
 type Filter<'a> = Box<dyn Fn(&TrialRecord) -> bool + 'a>;
@@ -86,9 +16,11 @@ type Filter<'a> = Box<dyn Fn(&TrialRecord) -> bool + 'a>;
 pub struct Table {
     /// `table_i`, `table_ii`, `table_iii`.
     pub id: &'static str,
+    /// Heading in `tables.md`.
     pub title: String,
     /// The clouds of the table (`partial`, `whole`, or `both` for Table II).
     pub view: String,
+    /// Names of the column groups (sources, cloud kinds, or seen / unseen).
     pub groups: Vec<String>,
     /// (method, one cell per group)
     pub rows: Vec<(String, Vec<Cell>)>,
@@ -208,21 +140,24 @@ fn fmt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "—".to_string(), |x| format!("{x:.digits$}"))
 }
 
-/// Markdown of the tables, with the run's settings.
+/// Markdown of the tables, with the run's protocol.
 pub fn markdown(run: &EvalRun, tables: &[Table]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Placement evaluation\n");
+    let p = &run.protocol;
     let _ = writeln!(
         s,
         "{} objects, {} trials; {} s simulated per placement, table tilt {}°. \
          OS = object stability: accumulated rotation (°) / translation (cm), lower is better; \
-         SR = success rate (accumulated rotation under 10°), higher is better. Per object \
+         SR = success rate (accumulated rotation under {}°), higher is better. Per object \
          averaged over its trials, then over objects; a method that finds no plane fails.\n",
         run.objects,
         run.trials.len(),
-        run.duration_s,
-        run.tilt_deg
+        p.duration_s,
+        p.tilt_deg,
+        p.success_deg
     );
+    let _ = writeln!(s, "## Protocol\n\n{}", p.markdown());
     for t in tables {
         let _ = writeln!(s, "## {}\n", t.title);
         let mut head = String::from("| Method |");
@@ -279,8 +214,10 @@ fn csv_err(path: &Path, e: impl std::fmt::Display) -> EvalError {
     }
 }
 
-/// One long-format CSV per table: a row per (group, method).
-pub fn write_table_csv(path: &Path, t: &Table) -> Result<(), EvalError> {
+/// One long-format CSV per table: a row per (group, method), each ending with the protocol
+/// settings that differ between runs (duration, tilt, early stop, the method's seed or
+/// checkpoint), so a row can be compared with another run's without its `tables.md`.
+pub fn write_table_csv(path: &Path, t: &Table, protocol: &Protocol) -> Result<(), EvalError> {
     let mut w = csv::Writer::from_path(path).map_err(|e| csv_err(path, e))?;
     w.write_record([
         "table",
@@ -293,9 +230,16 @@ pub fn write_table_csv(path: &Path, t: &Table) -> Result<(), EvalError> {
         "rotation_deg",
         "translation_cm",
         "success_rate_pct",
+        "duration_s",
+        "tilt_deg",
+        "rest_hold_s",
+        "method_settings",
     ])
     .map_err(|e| csv_err(path, e))?;
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.6}")).unwrap_or_default();
+    let rest = protocol
+        .rest_hold_s
+        .map_or_else(|| "none".to_string(), |h| h.to_string());
     for (gi, g) in t.groups.iter().enumerate() {
         for (m, cells) in &t.rows {
             let c = &cells[gi];
@@ -310,6 +254,10 @@ pub fn write_table_csv(path: &Path, t: &Table) -> Result<(), EvalError> {
                 opt(c.rotation_deg),
                 opt(c.translation_cm),
                 opt(c.success_pct),
+                protocol.duration_s.to_string(),
+                protocol.tilt_deg.to_string(),
+                rest.clone(),
+                protocol.method_settings(m).to_string(),
             ])
             .map_err(|e| csv_err(path, e))?;
         }
@@ -362,8 +310,8 @@ pub fn write_trials_csv(path: &Path, run: &EvalRun) -> Result<(), EvalError> {
     w.flush().map_err(|e| csv_err(path, e))
 }
 
-/// Writes `tables.md`, `table_i.csv`, `table_ii.csv`, `table_iii.csv`, `trials.csv` and the plots
-/// into `out`; returns the paths written.
+/// Writes `tables.md`, `table_i.csv`, `table_ii.csv`, `table_iii.csv`, `protocol.json`,
+/// `trials.csv` and the plots into `out`; returns the paths written.
 pub fn write_all(run: &EvalRun, out: &Path) -> Result<Vec<PathBuf>, EvalError> {
     std::fs::create_dir_all(out).map_err(|e| EvalError::io(out, e))?;
     let tables = tables(run);
@@ -373,9 +321,13 @@ pub fn write_all(run: &EvalRun, out: &Path) -> Result<Vec<PathBuf>, EvalError> {
     written.push(md);
     for t in &tables {
         let p = out.join(format!("{}.csv", t.id));
-        write_table_csv(&p, t)?;
+        write_table_csv(&p, t, &run.protocol)?;
         written.push(p);
     }
+    let p = out.join("protocol.json");
+    let json = serde_json::to_string_pretty(&run.protocol).map_err(|e| csv_err(&p, e))?;
+    std::fs::write(&p, json + "\n").map_err(|e| EvalError::io(&p, e))?;
+    written.push(p);
     let p = out.join("trials.csv");
     write_trials_csv(&p, run)?;
     written.push(p);

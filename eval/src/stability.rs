@@ -50,10 +50,12 @@ impl Accumulator {
         }
     }
 
+    /// Rotation accumulated so far, degrees.
     pub fn rotation_deg(&self) -> f64 {
         self.rotation.to_degrees()
     }
 
+    /// Translation accumulated so far, centimetres.
     pub fn translation_cm(&self) -> f64 {
         self.translation * 100.0
     }

@@ -1,5 +1,5 @@
 //! A placement trial: the real mesh, turned so the chosen face points down, set on the
-//! labeler's physics table and left alone.
+//! labeler's physics table and left alone, in a physics world of its own.
 
 use crate::stability::Accumulator;
 use glam::{DQuat, DVec3};
@@ -10,18 +10,24 @@ use uop_labeler::Params;
 /// A placement succeeds when the object turned less than this in all (paper).
 pub const SUCCESS_DEG: f64 = 10.0;
 
+/// Everything that fixes the physics of a placement besides the object and its normal.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlacementSettings {
     /// Simulated time, seconds (the paper speaks of a minute; the reference code runs 5 s).
     pub duration_s: f64,
     /// Table tilt, degrees (the table slopes down along +x of the world).
     pub tilt_deg: f64,
+    /// Physics time step, seconds (the labelling parameters').
     pub dt: f64,
+    /// Friction coefficient of table and object.
     pub friction: f64,
+    /// Rapier's solver iterations per step.
     pub solver_iterations: usize,
+    /// Whether the labeler's support-polygon contact hook holds the object up.
     pub full_support_contacts: bool,
     /// Window `L` and threshold ε₁ of paper Eq. 1–2.
     pub window: usize,
+    /// Threshold ε₁ of the rest measure `U`.
     pub eps_rest: f64,
     /// A trial ends once it has been at rest for this long (`None`: always run `duration_s`).
     pub rest_hold_s: Option<f64>,
@@ -50,6 +56,7 @@ impl PlacementSettings {
         }
     }
 
+    /// Refuses a duration, tilt or curve interval the simulation cannot run with.
     pub fn validate(&self) -> Result<(), String> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0) {
             return Err(format!(
@@ -66,6 +73,7 @@ impl PlacementSettings {
         Ok(())
     }
 
+    /// Physics steps of the whole duration.
     pub fn steps(&self) -> usize {
         (self.duration_s / self.dt).round().max(1.0) as usize
     }
@@ -87,6 +95,7 @@ pub struct TrialOutcome {
     pub rotation_deg: f64,
     /// Accumulated translation of the centre of mass, centimetres at the normalised scale.
     pub translation_cm: f64,
+    /// Whether the rotation stayed under [`SUCCESS_DEG`].
     pub success: bool,
     /// Steps simulated (fewer than the duration's when it stopped at rest).
     pub steps: usize,
@@ -101,18 +110,9 @@ pub fn rotation_onto_table(n: DVec3) -> DQuat {
     DQuat::from_rotation_arc(n.normalize(), -DVec3::Z)
 }
 
-/// Places the object once per normal (object frame, outward) and simulates every placement in
-/// one world.
-pub fn run_placements(
-    model: &RigidModel,
-    normals: &[DVec3],
-    s: &PlacementSettings,
-) -> Vec<TrialOutcome> {
-    if normals.is_empty() {
-        return Vec::new();
-    }
-    let starts: Vec<DQuat> = normals.iter().map(|n| rotation_onto_table(*n)).collect();
-    let settings = SimSettings {
+/// The labeler's simulation settings of a placement (one body, the table, tilted gravity).
+fn sim_settings(model: &RigidModel, s: &PlacementSettings) -> SimSettings {
+    SimSettings {
         dt: s.dt,
         gravity: tilted_gravity(s.tilt_deg),
         friction: s.friction,
@@ -124,31 +124,50 @@ pub fn run_placements(
         gap: s.clearance * model.size,
         abort_beyond: None,
         full_support_contacts: s.full_support_contacts,
-    };
+    }
+}
+
+/// Places the object once, on the face with outward normal `normal` (object frame), and
+/// simulates it in a physics world of its own.
+///
+/// The outcome is a function of `model`, `normal` and `s` alone: no other body shares the
+/// world, and the body always starts at the same place (over the world's origin), so the
+/// solver's order and its floating-point rounding cannot depend on what else is evaluated, in
+/// which order, or on how many threads.
+pub fn run_placement(model: &RigidModel, normal: DVec3, s: &PlacementSettings) -> TrialOutcome {
+    let start = rotation_onto_table(normal);
+    let settings = sim_settings(model, s);
     // Stopping once at rest leaves the figures as they would be after the full duration: a body
     // at rest on a fixed table under constant gravity is a fixed point of the simulation (no
     // other body, no input, rapier's solver is deterministic), so every later step adds only
     // solver jitter far below eps_rest (≈ 0.8°/s at the default), and after a held second of
     // rest there is no motion left to restart. `early_stop_changes_nothing` checks this.
     let hold = s.rest_hold_s.map(|h| (h / s.dt).round().max(1.0) as usize);
-    let mut acc: Vec<Accumulator> = normals
-        .iter()
-        .map(|_| Accumulator::new(s.sample_every()))
-        .collect();
-    let results = run_trials_observed(model, &starts, &settings, hold, &mut |i, _, q, p| {
-        acc[i].push(q, p)
+    let mut acc = Accumulator::new(s.sample_every());
+    // One start: the labeler's batch of trials reduces to a world with one body in it.
+    let results = run_trials_observed(model, &[start], &settings, hold, &mut |_, _, q, p| {
+        acc.push(q, p)
     });
-    let samples = s.curve_len();
-    results
+    let (steps, settled) = results.first().map_or((0, false), |r| (r.steps, r.settled));
+    TrialOutcome {
+        rotation_deg: acc.rotation_deg(),
+        translation_cm: acc.translation_cm(),
+        success: acc.rotation_deg() < SUCCESS_DEG,
+        steps,
+        settled,
+        curve: acc.curve(s.curve_len()),
+    }
+}
+
+/// [`run_placement`] once per normal, each placement in its own world: the outcome of a normal
+/// is the same whichever other normals are given with it.
+pub fn run_placements(
+    model: &RigidModel,
+    normals: &[DVec3],
+    s: &PlacementSettings,
+) -> Vec<TrialOutcome> {
+    normals
         .iter()
-        .zip(&acc)
-        .map(|(r, a)| TrialOutcome {
-            rotation_deg: a.rotation_deg(),
-            translation_cm: a.translation_cm(),
-            success: a.rotation_deg() < SUCCESS_DEG,
-            steps: r.steps,
-            settled: r.settled,
-            curve: a.curve(samples),
-        })
+        .map(|n| run_placement(model, *n, s))
         .collect()
 }

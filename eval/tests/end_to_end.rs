@@ -3,47 +3,9 @@
 use glam::DVec3;
 use std::path::Path;
 use uop_eval::{evaluate, Bbf, Chsa, EvalConfig, EvalError, PlacementMethod, Rpf, ViewSet};
-use uop_labeler::{label_file, Params};
 
-fn small_params() -> Params {
-    let mut p = Params {
-        surface_points: 2000,
-        ..Params::default()
-    };
-    p.views.views = 2;
-    p.views.points = 512;
-    p
-}
-
-/// Three generated meshes labelled into one shard; returns (meshes root, dataset dir).
-fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
-    let meshes = root.join("meshes");
-    let data = root.join("data");
-    std::fs::create_dir_all(&data).unwrap();
-    let paths = uop_labeler::synth::write_dataset(&meshes, 3, 0).unwrap();
-    let params = small_params();
-    let meta = uop_dataset::ShardMeta {
-        shard_index: 0,
-        generator_version: uop_labeler::record::GENERATOR_VERSION.into(),
-        params_json: serde_json::to_string(&params).unwrap(),
-        params_sha256: params.hash_hex(),
-        seed: params.seed,
-    };
-    let mut w = uop_dataset::ShardWriter::create(&data, "shard-00000.mcap", meta).unwrap();
-    for p in &paths {
-        let mut ann = label_file(p, &params).unwrap();
-        let rel = p.file_name().unwrap().to_string_lossy().into_owned();
-        ann.mesh = rel.clone();
-        w.write(&uop_labeler::record::to_records(
-            &ann,
-            &format!("id-{rel}"),
-            "meshes",
-        ))
-        .unwrap();
-    }
-    w.finish().unwrap();
-    (meshes, data)
-}
+mod common;
+use common::dataset;
 
 fn methods() -> Vec<Box<dyn PlacementMethod + Send + Sync>> {
     vec![Box::new(Chsa), Box::new(Bbf), Box::new(Rpf::with_seed(0))]
@@ -112,6 +74,18 @@ fn dataset_evaluates_deterministically_and_bad_meshes_fail_clearly() {
     assert_eq!(a.trials.len(), 3 * 3 * 3);
     assert!(a.trials.iter().any(|t| !t.seen) && a.trials.iter().any(|t| t.seen));
     assert!(a.trials.iter().all(|t| t.seen == (t.category != "bowl")));
+    // Categories are the kinds the synth manifest stores for each file.
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(meshes.join("synth.json")).unwrap()).unwrap();
+    for o in manifest["objects"].as_array().unwrap() {
+        let id = format!("id-{}", o["file"].as_str().unwrap());
+        let kind = o["kind"].as_str().unwrap();
+        assert!(a
+            .trials
+            .iter()
+            .filter(|t| t.object_id == id)
+            .all(|t| t.category == kind));
+    }
     assert!(a.sim_steps > 0);
     // Whole clouds of these simple shapes: CHSA finds a stable face.
     let whole_chsa: Vec<_> = a

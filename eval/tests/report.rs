@@ -1,7 +1,9 @@
 //! Tables and plots from hand-made trials.
 
+use uop_eval::protocol::{MethodProtocol, Physics};
 use uop_eval::report::{cell, tables, write_all};
-use uop_eval::{EvalRun, TrialOutcome, TrialRecord, ViewKind};
+use uop_eval::{EvalRun, PlacementSettings, Protocol, TrialOutcome, TrialRecord, ViewKind};
+use uop_labeler::Params;
 
 fn outcome(rot: f64, trans: f64) -> Option<TrialOutcome> {
     Some(TrialOutcome {
@@ -35,6 +37,24 @@ fn trial(
     }
 }
 
+/// 5 s placements on a 10° table, every method with its own settings line.
+fn protocol(methods: &[&str]) -> Protocol {
+    let settings = PlacementSettings::from_params(&Params::default(), 5.0, 10.0);
+    let mut p = Protocol::new(
+        &settings,
+        methods
+            .iter()
+            .map(|m| MethodProtocol {
+                name: m.to_string(),
+                settings: format!("settings of {m}"),
+            })
+            .collect(),
+    );
+    p.count_physics(Physics::of(&settings));
+    p.count_physics(Physics::of(&settings));
+    p
+}
+
 fn run() -> EvalRun {
     let methods = ["chsa", "bbf", "rpf", "uop"];
     let mut trials = Vec::new();
@@ -50,9 +70,7 @@ fn run() -> EvalRun {
     EvalRun {
         methods: methods.iter().map(|s| s.to_string()).collect(),
         views: vec![ViewKind::Partial, ViewKind::Whole],
-        duration_s: 5.0,
-        tilt_deg: 0.0,
-        curve_dt: 0.1,
+        protocol: protocol(&methods),
         trials,
         objects: 2,
         sim_steps: 0,
@@ -97,6 +115,7 @@ fn tables_and_plots_hold_every_method_and_split() {
     let written = write_all(&r, dir.path()).unwrap();
     for name in [
         "tables.md",
+        "protocol.json",
         "table_i.csv",
         "table_ii.csv",
         "table_iii.csv",
@@ -128,7 +147,30 @@ fn tables_and_plots_hold_every_method_and_split() {
     }
     for m in &r.methods {
         assert!(md.contains(&format!("| {m} |")), "tables.md lacks {m}");
+        assert!(
+            md.contains(&format!("Method {m}: settings of {m}.")),
+            "tables.md lacks the settings of {m}"
+        );
     }
+    // The protocol: duration, tilt, early stop, and one physics line for the two objects.
+    for needle in [
+        "## Protocol",
+        "5 s simulated",
+        "table tilt 10°",
+        "early stop: after 1 s at rest",
+        "Physics (2 objects",
+        "physics world of its own",
+    ] {
+        assert!(md.contains(needle), "tables.md lacks {needle}:\n{md}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("protocol.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["duration_s"], 5.0);
+    assert_eq!(json["tilt_deg"], 10.0);
+    assert_eq!(json["rest_hold_s"], 1.0);
+    assert_eq!(json["physics"].as_array().unwrap().len(), 1);
+    assert_eq!(json["methods"][3]["settings"], "settings of uop");
     for (file, groups) in [
         ("table_i.csv", vec!["synth", "ycb", "total"]),
         ("table_ii.csv", vec!["partial", "whole"]),
@@ -139,10 +181,15 @@ fn tables_and_plots_hold_every_method_and_split() {
         assert_eq!(rows.len(), groups.len() * r.methods.len(), "{file}");
         for g in &groups {
             for m in &r.methods {
-                assert!(
-                    rows.iter().any(|row| &row[2] == *g && &row[3] == m),
-                    "{file}: {g}/{m}"
-                );
+                let row = rows
+                    .iter()
+                    .find(|row| &row[2] == *g && &row[3] == m)
+                    .unwrap_or_else(|| panic!("{file}: {g}/{m}"));
+                // Each row states the protocol it was measured under.
+                assert_eq!(&row[10], "5");
+                assert_eq!(&row[11], "10");
+                assert_eq!(&row[12], "1");
+                assert_eq!(&row[13], format!("settings of {m}"));
             }
         }
     }

@@ -10,6 +10,7 @@ use glam::DVec3;
 pub struct BoxFace {
     /// Outward unit normal.
     pub normal: DVec3,
+    /// Area of the face.
     pub area: f64,
 }
 

@@ -25,6 +25,7 @@ pub struct StablePose {
 /// The analysis of one cloud.
 #[derive(Debug, Clone)]
 pub struct HullAnalysis {
+    /// Convex hull of the cloud.
     pub hull: ConvexHull,
     /// Centre of mass of the solid hull.
     pub center_of_mass: DVec3,

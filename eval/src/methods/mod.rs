@@ -15,14 +15,27 @@ pub struct Placement {
     pub normal: [f64; 3],
 }
 
+/// Why a method could not work on a cloud (the trial then fails).
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MethodError {
+    /// The cloud has no points.
     #[error("the point cloud is empty")]
     EmptyCloud,
+    /// The cloud has fewer points than the method needs.
     #[error("the point cloud has {got} points; at least {min} are needed")]
-    TooFewPoints { got: usize, min: usize },
+    TooFewPoints {
+        /// Points in the cloud.
+        got: usize,
+        /// Points the method needs.
+        min: usize,
+    },
+    /// A coordinate is NaN or infinite.
     #[error("point {index} of the cloud is not finite")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// Index of the first such point.
+        index: usize,
+    },
+    /// Any other reason, in words.
     #[error("{0}")]
     Failed(String),
 }
@@ -33,6 +46,11 @@ pub trait PlacementMethod {
     fn name(&self) -> &str;
     /// `Ok(None)`: the method found no plane, which counts as a failed placement.
     fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError>;
+    /// What fixes the method's answers besides the cloud (its seed, its parameters, the hash of
+    /// its model checkpoint), in words, for the protocol the tables state.
+    fn protocol(&self) -> String {
+        "deterministic, no seed".to_string()
+    }
 }
 
 /// The cloud as `DVec3`s after checking it is usable.

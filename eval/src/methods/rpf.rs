@@ -21,6 +21,7 @@ pub struct Rpf {
     pub std_ratio: f64,
     /// Inlier distance of a plane, metres (objects are normalised to 0.2 m).
     pub distance: f64,
+    /// RANSAC rounds per plane.
     pub iterations: usize,
     /// Planes segmented at most.
     pub max_planes: usize,
@@ -49,11 +50,14 @@ impl Default for Rpf {
 pub struct SegmentedPlane {
     /// Unit normal pointing away from the cloud's centroid.
     pub normal: DVec3,
+    /// A point on the plane.
     pub point: DVec3,
+    /// Points within the inlier distance.
     pub inliers: usize,
 }
 
 impl Rpf {
+    /// The default settings with `seed`.
     pub fn with_seed(seed: u64) -> Self {
         Rpf {
             seed,
@@ -175,5 +179,18 @@ impl PlacementMethod for Rpf {
             .segment(&kept, &mut rng)
             .first()
             .and_then(|p| placement(p.normal)))
+    }
+
+    fn protocol(&self) -> String {
+        format!(
+            "seed {} (mixed with a hash of each cloud); outlier removal {} neighbours, {}σ; \
+             RANSAC {} iterations, {} m inlier distance, up to {} planes",
+            self.seed,
+            self.neighbours,
+            self.std_ratio,
+            self.iterations,
+            self.distance,
+            self.max_planes
+        )
     }
 }

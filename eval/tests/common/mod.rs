@@ -1,6 +1,7 @@
 #![allow(dead_code)]
 
 use glam::{DQuat, DVec3};
+use std::path::Path;
 
 /// Points on the surface of an axis-aligned box centred at the origin, on a regular grid of
 /// each face that includes its edges and corners (so the hull of the cloud is the box).
@@ -73,4 +74,46 @@ pub fn off_face_deg(n: DVec3, q: DQuat) -> f64 {
     .iter()
     .map(|a| angle_deg(n, q * *a))
     .fold(f64::INFINITY, f64::min)
+}
+
+/// Labelling parameters small enough for tests: 2,000 surface points, two 512-point views.
+pub fn small_params() -> uop_labeler::Params {
+    let mut p = uop_labeler::Params {
+        surface_points: 2000,
+        ..uop_labeler::Params::default()
+    };
+    p.views.views = 2;
+    p.views.points = 512;
+    p
+}
+
+/// Three generated meshes (`uop synth`, with its manifest) labelled into one shard; returns
+/// (meshes root, dataset dir).
+pub fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let meshes = root.join("meshes");
+    let data = root.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    let paths = uop_labeler::synth::write_dataset(&meshes, 3, 0).unwrap();
+    let params = small_params();
+    let meta = uop_dataset::ShardMeta {
+        shard_index: 0,
+        generator_version: uop_labeler::record::GENERATOR_VERSION.into(),
+        params_json: serde_json::to_string(&params).unwrap(),
+        params_sha256: params.hash_hex(),
+        seed: params.seed,
+    };
+    let mut w = uop_dataset::ShardWriter::create(&data, "shard-00000.mcap", meta).unwrap();
+    for p in &paths {
+        let mut ann = uop_labeler::label_file(p, &params).unwrap();
+        let rel = p.file_name().unwrap().to_string_lossy().into_owned();
+        ann.mesh = rel.clone();
+        w.write(&uop_labeler::record::to_records(
+            &ann,
+            &format!("id-{rel}"),
+            "meshes",
+        ))
+        .unwrap();
+    }
+    w.finish().unwrap();
+    (meshes, data)
 }
