@@ -2,7 +2,7 @@
 //! compared without guessing (placement duration, tilt, early stop, the physics, each method's
 //! seed or checkpoint).
 
-use crate::trial::{PlacementSettings, SUCCESS_DEG};
+use crate::trial::{Physics, PlacementSettings, SUCCESS_DEG};
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -25,7 +25,7 @@ pub struct Protocol {
     pub methods: Vec<MethodProtocol>,
     /// The physics settings met among the objects (from their labelling parameters), each with
     /// the number of objects that use it; one entry when the dataset was labelled uniformly.
-    pub physics: Vec<Physics>,
+    pub physics: Vec<PhysicsCount>,
 }
 
 /// One method and what fixes its answers ([`crate::PlacementMethod::protocol`]).
@@ -37,46 +37,14 @@ pub struct MethodProtocol {
     pub settings: String,
 }
 
-/// The physics of a placement, as the labelling parameters of its object set it.
+/// A physics setting met among the objects, with the number of objects that use it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Physics {
-    /// Time step, seconds.
-    pub dt: f64,
-    /// Friction coefficient of table and object.
-    pub friction: f64,
-    /// Rapier's solver iterations per step.
-    pub solver_iterations: usize,
-    /// Whether the labeler's support-polygon contact hook is on.
-    pub full_support_contacts: bool,
-    /// Window `L` of the rest measure, steps.
-    pub window: usize,
-    /// Rest threshold ε₁ of the rest measure.
-    pub eps_rest: f64,
-    /// Objects evaluated with these settings.
+pub struct PhysicsCount {
+    /// The setting.
+    #[serde(flatten)]
+    pub physics: Physics,
+    /// Objects evaluated with it.
     pub objects: usize,
-}
-
-impl Physics {
-    /// The physics part of `s`, for one object.
-    pub fn of(s: &PlacementSettings) -> Self {
-        Physics {
-            dt: s.dt,
-            friction: s.friction,
-            solver_iterations: s.solver_iterations,
-            full_support_contacts: s.full_support_contacts,
-            window: s.window,
-            eps_rest: s.eps_rest,
-            objects: 1,
-        }
-    }
-
-    fn same_settings(&self, o: &Physics) -> bool {
-        Physics { objects: 0, ..*o }
-            == Physics {
-                objects: 0,
-                ..*self
-            }
-    }
 }
 
 impl Protocol {
@@ -95,11 +63,14 @@ impl Protocol {
         }
     }
 
-    /// Counts one more object evaluated with the physics of `p`.
+    /// Counts one more object evaluated with the physics `p`.
     pub fn count_physics(&mut self, p: Physics) {
-        match self.physics.iter_mut().find(|q| q.same_settings(&p)) {
-            Some(q) => q.objects += p.objects,
-            None => self.physics.push(p),
+        match self.physics.iter_mut().find(|q| q.physics == p) {
+            Some(q) => q.objects += 1,
+            None => self.physics.push(PhysicsCount {
+                physics: p,
+                objects: 1,
+            }),
         }
     }
 
@@ -134,13 +105,13 @@ impl Protocol {
             self.success_deg,
             self.curve_dt
         );
-        for p in &self.physics {
+        for PhysicsCount { physics: p, objects } in &self.physics {
             let _ = writeln!(
                 s,
                 "- Physics ({} objects, from their labelling parameters): dt {} s, friction {}, \
                  {} solver iterations, support-contact hook {}, rest measure window {} steps \
                  with ε₁ = {}.",
-                p.objects,
+                objects,
                 p.dt,
                 p.friction,
                 p.solver_iterations,

@@ -3,8 +3,8 @@
 use crate::category::Categories;
 use crate::data::{params_of, points, prepare, read_checked_mesh, read_shard};
 use crate::methods::PlacementMethod;
-use crate::protocol::{MethodProtocol, Physics, Protocol};
-use crate::trial::{run_placement, PlacementSettings, TrialOutcome};
+use crate::protocol::{MethodProtocol, Protocol};
+use crate::trial::{run_placement, Physics, PlacementSettings, TrialOutcome};
 use crate::EvalError;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -322,7 +322,7 @@ fn evaluate_object(
     }
     Ok(ObjectResult {
         trials,
-        physics: Physics::of(&settings),
+        physics: settings.physics,
         steps,
         busy,
     })

@@ -5,19 +5,16 @@ use crate::stability::Accumulator;
 use glam::{DQuat, DVec3};
 use uop_labeler::annotate::tilted_gravity;
 use uop_labeler::physics::{run_trials_observed, RigidModel, SimSettings};
+use serde::Serialize;
 use uop_labeler::Params;
 
 /// A placement succeeds when the object turned less than this in all (paper).
 pub const SUCCESS_DEG: f64 = 10.0;
 
-/// Everything that fixes the physics of a placement besides the object and its normal.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlacementSettings {
-    /// Simulated time, seconds (the paper speaks of a minute; the reference code runs 5 s).
-    pub duration_s: f64,
-    /// Table tilt, degrees (the table slopes down along +x of the world).
-    pub tilt_deg: f64,
-    /// Physics time step, seconds (the labelling parameters').
+/// The labeler's physics of a placement, as the labelling parameters of its object set it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Physics {
+    /// Physics time step, seconds.
     pub dt: f64,
     /// Friction coefficient of table and object.
     pub friction: f64,
@@ -25,10 +22,35 @@ pub struct PlacementSettings {
     pub solver_iterations: usize,
     /// Whether the labeler's support-polygon contact hook holds the object up.
     pub full_support_contacts: bool,
-    /// Window `L` and threshold ε₁ of paper Eq. 1–2.
+    /// Window `L` of the rest measure `U` (paper Eq. 1–2), steps.
     pub window: usize,
     /// Threshold ε₁ of the rest measure `U`.
     pub eps_rest: f64,
+}
+
+impl Physics {
+    /// The physics of the labelling parameters `p`.
+    pub fn from_params(p: &Params) -> Self {
+        Physics {
+            dt: p.dt,
+            friction: p.friction,
+            solver_iterations: p.solver_iterations,
+            full_support_contacts: p.full_support_contacts,
+            window: p.window,
+            eps_rest: p.eps_rest,
+        }
+    }
+}
+
+/// Everything that fixes a placement besides the object and its normal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacementSettings {
+    /// Simulated time, seconds (the paper speaks of a minute; the reference code runs 5 s).
+    pub duration_s: f64,
+    /// Table tilt, degrees (the table slopes down along +x of the world).
+    pub tilt_deg: f64,
+    /// Time step, friction, solver and rest measure of the labelling parameters.
+    pub physics: Physics,
     /// A trial ends once it has been at rest for this long (`None`: always run `duration_s`).
     pub rest_hold_s: Option<f64>,
     /// Gap under the lowest hull point at the start, as a fraction of the object's size.
@@ -44,12 +66,7 @@ impl PlacementSettings {
         PlacementSettings {
             duration_s,
             tilt_deg,
-            dt: p.dt,
-            friction: p.friction,
-            solver_iterations: p.solver_iterations,
-            full_support_contacts: p.full_support_contacts,
-            window: p.window,
-            eps_rest: p.eps_rest,
+            physics: Physics::from_params(p),
             rest_hold_s: Some(1.0),
             clearance: 1e-4,
             curve_dt: 0.1,
@@ -67,7 +84,7 @@ impl PlacementSettings {
         if !(self.tilt_deg.is_finite() && (0.0..90.0).contains(&self.tilt_deg)) {
             return Err(format!("tilt {}° must be within [0, 90)", self.tilt_deg));
         }
-        if !(self.dt > 0.0 && self.curve_dt >= self.dt) {
+        if !(self.physics.dt > 0.0 && self.curve_dt >= self.physics.dt) {
             return Err("the curve interval must be at least one time step".into());
         }
         Ok(())
@@ -75,11 +92,11 @@ impl PlacementSettings {
 
     /// Physics steps of the whole duration.
     pub fn steps(&self) -> usize {
-        (self.duration_s / self.dt).round().max(1.0) as usize
+        (self.duration_s / self.physics.dt).round().max(1.0) as usize
     }
 
     fn sample_every(&self) -> usize {
-        (self.curve_dt / self.dt).round().max(1.0) as usize
+        (self.curve_dt / self.physics.dt).round().max(1.0) as usize
     }
 
     /// Samples of the stability curve, at 0, `curve_dt`, …, `duration_s`.
@@ -113,17 +130,17 @@ pub fn rotation_onto_table(n: DVec3) -> DQuat {
 /// The labeler's simulation settings of a placement (one body, the table, tilted gravity).
 fn sim_settings(model: &RigidModel, s: &PlacementSettings) -> SimSettings {
     SimSettings {
-        dt: s.dt,
+        dt: s.physics.dt,
         gravity: tilted_gravity(s.tilt_deg),
-        friction: s.friction,
-        solver_iterations: s.solver_iterations,
-        window: s.window,
+        friction: s.physics.friction,
+        solver_iterations: s.physics.solver_iterations,
+        window: s.physics.window,
         stop_at_rest: false,
-        eps_rest: s.eps_rest,
+        eps_rest: s.physics.eps_rest,
         max_steps: s.steps(),
         gap: s.clearance * model.size,
         abort_beyond: None,
-        full_support_contacts: s.full_support_contacts,
+        full_support_contacts: s.physics.full_support_contacts,
     }
 }
 
@@ -142,7 +159,7 @@ pub fn run_placement(model: &RigidModel, normal: DVec3, s: &PlacementSettings) -
     // other body, no input, rapier's solver is deterministic), so every later step adds only
     // solver jitter far below eps_rest (≈ 0.8°/s at the default), and after a held second of
     // rest there is no motion left to restart. `early_stop_changes_nothing` checks this.
-    let hold = s.rest_hold_s.map(|h| (h / s.dt).round().max(1.0) as usize);
+    let hold = s.rest_hold_s.map(|h| (h / s.physics.dt).round().max(1.0) as usize);
     let mut acc = Accumulator::new(s.sample_every());
     // One start: the labeler's batch of trials reduces to a world with one body in it.
     let results = run_trials_observed(model, &[start], &settings, hold, &mut |_, _, q, p| {

@@ -1,6 +1,6 @@
 //! Tables and plots from hand-made trials.
 
-use uop_eval::protocol::{MethodProtocol, Physics};
+use uop_eval::protocol::MethodProtocol;
 use uop_eval::report::{cell, tables, write_all};
 use uop_eval::{EvalRun, PlacementSettings, Protocol, TrialOutcome, TrialRecord, ViewKind};
 use uop_labeler::Params;
@@ -50,8 +50,8 @@ fn protocol(methods: &[&str]) -> Protocol {
             })
             .collect(),
     );
-    p.count_physics(Physics::of(&settings));
-    p.count_physics(Physics::of(&settings));
+    p.count_physics(settings.physics);
+    p.count_physics(settings.physics);
     p
 }
 
