@@ -105,7 +105,11 @@ impl Protocol {
             self.success_deg,
             self.curve_dt
         );
-        for PhysicsCount { physics: p, objects } in &self.physics {
+        for PhysicsCount {
+            physics: p,
+            objects,
+        } in &self.physics
+        {
             let _ = writeln!(
                 s,
                 "- Physics ({} objects, from their labelling parameters): dt {} s, friction {}, \

@@ -3,9 +3,9 @@
 
 use crate::stability::Accumulator;
 use glam::{DQuat, DVec3};
+use serde::Serialize;
 use uop_labeler::annotate::tilted_gravity;
 use uop_labeler::physics::{run_trials_observed, RigidModel, SimSettings};
-use serde::Serialize;
 use uop_labeler::Params;
 
 /// A placement succeeds when the object turned less than this in all (paper).
@@ -159,7 +159,9 @@ pub fn run_placement(model: &RigidModel, normal: DVec3, s: &PlacementSettings) -
     // other body, no input, rapier's solver is deterministic), so every later step adds only
     // solver jitter far below eps_rest (≈ 0.8°/s at the default), and after a held second of
     // rest there is no motion left to restart. `early_stop_changes_nothing` checks this.
-    let hold = s.rest_hold_s.map(|h| (h / s.physics.dt).round().max(1.0) as usize);
+    let hold = s
+        .rest_hold_s
+        .map(|h| (h / s.physics.dt).round().max(1.0) as usize);
     let mut acc = Accumulator::new(s.sample_every());
     // One start: the labeler's batch of trials reduces to a world with one body in it.
     let results = run_trials_observed(model, &[start], &settings, hold, &mut |_, _, q, p| {
