@@ -4,6 +4,15 @@
 //! back every intact chunk and a typed error, never a panic, and the read path must be cheap
 //! enough for 100K annotations per second per core. Every length in the file is untrusted here:
 //! all slicing is checked, and chunk sizes are capped before anything is allocated.
+//!
+//! The `mcap` crate's sans-io `LinearReader` (0.26) was weighed as a replacement for the linear
+//! walk here and not taken, because the recovery the damage tests check needs what it does not
+//! give: it reports no byte offsets (a `Truncated` error says how many bytes are whole, a
+//! `Corrupt` one where the damage is); after a chunk whose zstd stream fails it is left inside
+//! that chunk, so the walk cannot go on to the next object; with `prevalidate_chunk_crcs` a CRC
+//! mismatch repeats on every call instead of skipping the chunk, and without it a chunk's
+//! records are handed out before its CRC is checked; and its record parsing accepts bytes left
+//! over at the end of a record body, which this parser refuses as damage.
 
 use std::collections::BTreeMap;
 

@@ -126,7 +126,7 @@ fn verify_shard_named(path: &Path, name: &str) -> (Vec<Problem>, Facts) {
         }
     }) {}
     let leftovers = std::mem::take(&mut asm.pending);
-    let truncated = cursor.damage.iter().any(|d| d.truncated);
+    let truncated = cursor.is_cut();
     // Other readers (Python, Foxglove) find the decoder through these records alone.
     for t in Topic::ALL {
         let Some(c) = cursor.defined_channels.iter().find(|c| c.topic == t.name()) else {
