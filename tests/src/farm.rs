@@ -1,20 +1,18 @@
-//! Real coordinator and worker processes on loopback, for the farm tests.
-#![allow(dead_code)]
+//! Real coordinator and worker processes on loopback, and the `uop` calls the farm suites make
+//! around them (synthesising meshes, reading status, listing shards).
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-pub fn uop() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_uop"));
-    c.env("RUST_LOG", "info");
-    c
-}
+pub use crate::bin::uop;
 
 /// A child process killed when dropped; its stderr goes to a log file.
 pub struct Proc {
+    /// The running process.
     pub child: Child,
+    /// The file its stderr (the tracing log) goes to.
     pub log: PathBuf,
 }
 
@@ -26,9 +24,11 @@ impl Drop for Proc {
 }
 
 impl Proc {
+    /// The log so far (empty if it cannot be read).
     pub fn log_text(&self) -> String {
         std::fs::read_to_string(&self.log).unwrap_or_default()
     }
+    /// Sends `kill SIG` (e.g. `-TERM`) to the process; panics if that fails.
     pub fn signal(&self, sig: &str) {
         let ok = Command::new("kill")
             .args([sig, &self.child.id().to_string()])
@@ -50,6 +50,7 @@ impl Proc {
     }
 }
 
+/// Writes `count` generated meshes to `dir` with `uop synth`.
 pub fn synth(dir: &Path, count: u64) {
     let out = uop()
         .args([
@@ -106,6 +107,7 @@ pub fn coordinator_at(work: &Path, tag: &str, port: u16, args: &[&str]) -> Proc 
     Proc { child, log }
 }
 
+/// Starts `uop worker` (one thread, scratch under `work`) against the coordinator at `url`.
 pub fn worker(work: &Path, tag: &str, url: &str, extra: &[&str]) -> Proc {
     let log = work.join(format!("worker-{tag}.log"));
     let child = uop()
@@ -128,6 +130,7 @@ pub fn worker(work: &Path, tag: &str, url: &str, extra: &[&str]) -> Proc {
     Proc { child, log }
 }
 
+/// The coordinator's `uop farm status --json`, or `None` while it does not answer.
 pub fn status(url: &str, extra: &[&str]) -> Option<serde_json::Value> {
     let out = uop()
         .args(["farm", "status", url, "--json"])
@@ -170,6 +173,7 @@ pub fn wait_for_with(
     }
 }
 
+/// A loopback port free at the time of the call.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -204,6 +208,7 @@ pub fn object_ids(dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// Whether `uop dataset verify` passes on `dir`.
 pub fn verify(dir: &Path) -> bool {
     uop()
         .args(["dataset", "verify", dir.to_str().unwrap()])
@@ -212,6 +217,7 @@ pub fn verify(dir: &Path) -> bool {
         .unwrap_or(false)
 }
 
+/// Writes the manifest of `dir` with `uop dataset manifest`; panics if that fails.
 pub fn manifest(dir: &Path) {
     let out = uop()
         .args(["dataset", "manifest", dir.to_str().unwrap()])
@@ -224,6 +230,7 @@ pub fn manifest(dir: &Path) {
     );
 }
 
+/// The shard files (`*.mcap`) of `dir`, sorted.
 pub fn shard_files(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .unwrap()

@@ -11,7 +11,7 @@ use std::process::Command;
 const KUBERNETES: &str = "1.34.0";
 
 fn deploy_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy")
+    uop_tests::workspace_root().join("deploy")
 }
 
 fn yaml_files(dir: &Path, out: &mut Vec<PathBuf>) {
@@ -81,7 +81,7 @@ fn every_manifest_validates_against_the_kubernetes_schemas() {
 
 /// Long flags and `[env: X]` names that `uop SUB --help` lists.
 fn accepted(sub: &str) -> (BTreeSet<String>, BTreeSet<String>) {
-    let out = Command::new(env!("CARGO_BIN_EXE_uop"))
+    let out = Command::new(uop_tests::uop_bin())
         .args([sub, "--help"])
         .output()
         .unwrap();

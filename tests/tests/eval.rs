@@ -4,7 +4,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn uop(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_uop"))
+    Command::new(uop_tests::uop_bin())
         .args(args)
         .output()
         .expect("run uop")

@@ -1,9 +1,7 @@
 //! The farm with real processes on loopback: exactly-once output, and faults.
 
-mod farm_support;
-
-use farm_support::*;
 use std::time::Duration;
+use uop_tests::farm::*;
 
 const FAST: [&str; 2] = ["--surface-points", "500"];
 

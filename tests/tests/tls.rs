@@ -1,14 +1,12 @@
 //! TLS on the farm's gRPC link, with real processes and certificates made here at run time.
 
-mod farm_support;
-
-use farm_support::*;
 use rcgen::{
     BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose, IsCa,
     KeyPair, KeyUsagePurpose,
 };
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use uop_tests::farm::*;
 
 const FAST: [&str; 2] = ["--surface-points", "500"];
 
