@@ -45,10 +45,15 @@ pub use uop_proto::dataset::v1::{
     Plane, SurfaceCloud, TiltTrial,
 };
 
+/// Topic of the [`ObjectAnnotation`] of each object.
 pub const TOPIC_ANNOTATION: &str = "/uop/annotation";
+/// Topic of each object's labelled [`SurfaceCloud`].
 pub const TOPIC_SURFACE: &str = "/uop/surface";
+/// Topic of each object's [`PartialView`]s.
 pub const TOPIC_VIEW: &str = "/uop/view";
+/// Topic of the surface cloud as a Foxglove `PointCloud`, for viewing.
 pub const TOPIC_FOXGLOVE_SURFACE: &str = "/foxglove/surface";
+/// Topic of the planes as a Foxglove `SceneUpdate`, for viewing.
 pub const TOPIC_FOXGLOVE_PLANES: &str = "/foxglove/planes";
 /// `frame_id` of every Foxglove message: the object frame of `annotation.proto`.
 pub const FRAME_ID: &str = "object";
@@ -56,6 +61,7 @@ pub const FRAME_ID: &str = "object";
 pub const SHARD_METADATA_NAME: &str = "uop.shard";
 /// Value of the `format` key of that record; bumped on incompatible layout changes.
 pub const SHARD_FORMAT: &str = "uop-sim-shard/1";
+/// Name of the manifest file in a dataset directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 /// Nanoseconds of log time per object: object `k` of a shard logs in `[k s, k+1 s)`.
 pub const OBJECT_TIME_NS: u64 = 1_000_000_000;
@@ -63,14 +69,20 @@ pub const OBJECT_TIME_NS: u64 = 1_000_000_000;
 /// The topics of a shard.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
+    /// [`TOPIC_ANNOTATION`].
     Annotation,
+    /// [`TOPIC_SURFACE`].
     Surface,
+    /// [`TOPIC_VIEW`].
     View,
+    /// [`TOPIC_FOXGLOVE_SURFACE`].
     FoxgloveSurface,
+    /// [`TOPIC_FOXGLOVE_PLANES`].
     FoxglovePlanes,
 }
 
 impl Topic {
+    /// Every topic, in the order an object's messages are written.
     pub const ALL: [Topic; 5] = [
         Topic::Annotation,
         Topic::FoxglovePlanes,
@@ -79,6 +91,7 @@ impl Topic {
         Topic::View,
     ];
 
+    /// The topic's MCAP name, e.g. `/uop/annotation`.
     pub fn name(self) -> &'static str {
         match self {
             Topic::Annotation => TOPIC_ANNOTATION,
@@ -89,6 +102,7 @@ impl Topic {
         }
     }
 
+    /// The topic named `name`, if it is one of the shard's.
     pub fn from_name(name: &str) -> Option<Topic> {
         Topic::ALL.into_iter().find(|t| t.name() == name)
     }

@@ -11,31 +11,47 @@ use std::path::{Path, PathBuf};
 /// Value of [`Manifest::format`].
 pub const MANIFEST_FORMAT: &str = "uop-sim-manifest/1";
 
+/// One shard as the manifest lists it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ShardEntry {
     /// File name, relative to the manifest's directory.
     pub file: String,
+    /// SHA-256 (hex) of the shard file's bytes.
     pub sha256: String,
+    /// Size of the shard file.
     pub bytes: u64,
+    /// Objects the shard holds.
     pub objects: u64,
+    /// Partial views the shard holds, over all its objects.
     pub views: u64,
+    /// Object ids in the order they were written.
     pub object_ids: Vec<String>,
+    /// The shard's index in the run (`shard-K`).
     pub shard_index: u64,
+    /// Hash of the labelling parameters the shard was made with.
     pub params_sha256: String,
+    /// Version of the program that wrote the shard.
     pub generator_version: String,
 }
 
+/// The `manifest.json` of a dataset directory: every shard with its counts and checksum.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
+    /// [`MANIFEST_FORMAT`] when written by this version.
     pub format: String,
     /// The generator version every shard shares; `None` when shards disagree (see each entry).
     pub generator_version: Option<String>,
     /// The parameter hash every shard shares; `None` when shards disagree.
     pub params_sha256: Option<String>,
+    /// Every shard, by file name.
     pub shards: Vec<ShardEntry>,
+    /// Number of shards.
     pub total_shards: u64,
+    /// Objects over all shards.
     pub total_objects: u64,
+    /// Partial views over all shards.
     pub total_views: u64,
+    /// Bytes over all shard files.
     pub total_bytes: u64,
 }
 

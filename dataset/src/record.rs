@@ -265,16 +265,27 @@ pub fn check_record(r: &ObjectRecord) -> Vec<String> {
 /// The `uop.shard` metadata record of a shard, written when the shard is finished.
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct ShardMetadata {
+    /// [`SHARD_FORMAT`](crate::SHARD_FORMAT) when written by this version.
     pub format: String,
+    /// Version of the program that wrote the shard.
     pub generator_version: String,
+    /// The shard's index in the run.
     pub shard_index: u64,
+    /// The labelling parameters, as JSON.
     pub params_json: String,
+    /// Hash of those parameters.
     pub params_sha256: String,
+    /// The labelling seed.
     pub seed: u64,
+    /// Objects in the shard.
     pub objects: u64,
+    /// Partial views over all objects.
     pub views: u64,
+    /// Candidate planes over all objects.
     pub planes: u64,
+    /// Planes that held on the tilted table.
     pub stable_planes: u64,
+    /// Surface samples over all objects.
     pub surface_points: u64,
     /// Object ids in the order they were written (object `k` logs at `k` seconds).
     pub object_ids: Vec<String>,

@@ -11,10 +11,12 @@ use sha2::{Digest, Sha256};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+/// How to split a dataset's objects into train, validation and held-out test sets.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SplitConfig {
     /// Fraction of (non-held-out) objects in the training set; the paper uses 8:2.
     pub train_ratio: f64,
+    /// Seed of the split: the same seed and objects give the same split.
     pub seed: u64,
     /// Every object of these sources goes to `test`, none to train or validation, to measure
     /// generalisation to an unseen collection.
@@ -31,11 +33,14 @@ impl Default for SplitConfig {
     }
 }
 
+/// A train / validation / test split of object ids, as `split.json` holds it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Split {
+    /// The configuration it was made with.
     pub config: SplitConfig,
     /// Sorted object ids.
     pub train: Vec<String>,
+    /// Sorted object ids.
     pub validation: Vec<String>,
     /// Objects of the held-out sources.
     pub test: Vec<String>,
@@ -89,6 +94,7 @@ pub fn split<'a>(
 pub const SPLIT_FILE: &str = "split.json";
 
 impl Split {
+    /// The split as pretty JSON, the bytes of `split.json`.
     pub fn to_json(&self) -> String {
         // Strings and numbers always serialise.
         let mut s = serde_json::to_string_pretty(self).unwrap_or_default();

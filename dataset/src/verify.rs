@@ -17,8 +17,11 @@ use uop_proto::foxglove::{PointCloud, SceneUpdate};
 /// One thing wrong, named by shard (and object, when it concerns one).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Problem {
+    /// File name of the shard.
     pub shard: String,
+    /// The object concerned, if the problem is one object's.
     pub object_id: Option<String>,
+    /// What is wrong.
     pub what: String,
 }
 

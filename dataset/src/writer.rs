@@ -22,27 +22,38 @@ pub fn shard_file_name(index: u64) -> String {
 /// What every object of a shard shares, recorded in the shard's `uop.shard` metadata.
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct ShardMeta {
+    /// The shard's index in the run (`shard-K`).
     pub shard_index: u64,
     /// e.g. "uop-farm 0.1.0".
     pub generator_version: String,
+    /// The labelling parameters, as JSON.
     pub params_json: String,
+    /// Hash of those parameters.
     pub params_sha256: String,
+    /// The labelling seed.
     pub seed: u64,
 }
 
 /// A finished shard.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ShardInfo {
+    /// Where the shard was written.
     pub path: PathBuf,
     /// SHA-256 (hex) of the file's bytes.
     pub sha256: String,
+    /// Size of the file.
     pub bytes: u64,
+    /// Objects written.
     pub objects: u64,
+    /// Partial views written, over all objects.
     pub views: u64,
     /// In the order written.
     pub object_ids: Vec<String>,
+    /// The shard's index in the run.
     pub shard_index: u64,
+    /// Hash of the labelling parameters.
     pub params_sha256: String,
+    /// Version of the program that wrote it.
     pub generator_version: String,
 }
 

@@ -1,3 +1,5 @@
+//! Manifests, verification and splits over a directory of shards.
+
 mod common;
 
 use common::*;

@@ -1,3 +1,6 @@
+//! Shards written and read back: every field survives, the same records give the same bytes,
+//! the metadata and statistics describe the shard, and bad records are refused.
+
 mod common;
 
 use common::*;

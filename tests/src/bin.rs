@@ -1,15 +1,19 @@
 //! Finding the `uop` binary that the suites run.
 //!
 //! Cargo's `CARGO_BIN_EXE_<name>` exists only for the tests of the binary's own package, so this
-//! crate asks cargo itself: the first call runs `$CARGO build -p uop --bin uop` for the profile
-//! (and target, and target directory) the test executable was built for, and takes the path of
-//! the binary from cargo's JSON messages. Cargo decides freshness, so a run never uses a binary
-//! older than the sources, and a clean clone builds it on first use; when `cargo test` has just
-//! built it, the call costs one fingerprint check.
+//! crate finds the binary where cargo puts it, beside the test executable:
+//! `<target-dir>/[<triple>/]<profile>/uop`. `cargo test --workspace` builds it there before any
+//! test runs (the CLI's own tests need it), with the features of the workspace test build. When
+//! it is missing, or older than any source it is built from (`cargo test -p uop-tests` alone
+//! after an edit), the first call builds it with `$CARGO build -p uop --bin uop` for the same
+//! profile, target and target directory, and takes its path from cargo's JSON messages. That
+//! build is not the default because it resolves other dependency features than the workspace
+//! test build and would recompile their crates every time.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
+use std::time::SystemTime;
 
 /// The workspace root (the directory holding the workspace `Cargo.toml`).
 pub fn workspace_root() -> PathBuf {
@@ -24,14 +28,77 @@ pub fn uop() -> Command {
     c
 }
 
-/// The path of an up-to-date `uop` binary, built on the first call. Panics (failing the test)
-/// with cargo's message when it cannot be built.
+/// The path of a `uop` binary no older than its sources, built on the first call if needed.
+/// Panics (failing the test) with cargo's message when it cannot be built.
 pub fn uop_bin() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| match build() {
+    BIN.get_or_init(|| match find_or_build() {
         Ok(p) => p,
-        Err(e) => panic!("building the uop binary for the end-to-end tests: {e}"),
+        Err(e) => panic!("the uop binary for the end-to-end tests: {e}"),
     })
+}
+
+/// The packages the binary is built from, relative to the workspace root.
+const SOURCES: [&str; 8] = [
+    "cli",
+    "labeler",
+    "dataset",
+    "proto",
+    "coordinator",
+    "worker",
+    "eval",
+    "trainer",
+];
+
+/// The newest modification time of what the binary is built from: the workspace manifest and
+/// lock file, and each package's manifest, build script, `src/` and `proto/` trees.
+fn newest_source(root: &Path) -> std::io::Result<SystemTime> {
+    fn walk(p: &Path, newest: &mut SystemTime) -> std::io::Result<()> {
+        let meta = match std::fs::metadata(p) {
+            Ok(m) => m,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(e),
+        };
+        if meta.is_dir() {
+            for entry in std::fs::read_dir(p)? {
+                walk(&entry?.path(), newest)?;
+            }
+        } else {
+            *newest = (*newest).max(meta.modified()?);
+        }
+        Ok(())
+    }
+    let mut newest = SystemTime::UNIX_EPOCH;
+    walk(&root.join("Cargo.toml"), &mut newest)?;
+    walk(&root.join("Cargo.lock"), &mut newest)?;
+    for package in SOURCES {
+        let dir = root.join(package);
+        for part in ["Cargo.toml", "build.rs", "src", "proto"] {
+            walk(&dir.join(part), &mut newest)?;
+        }
+    }
+    Ok(newest)
+}
+
+fn find_or_build() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("locating the test executable: {e}"))?;
+    let dir = build_dir(&exe, |d| d.join("CACHEDIR.TAG").is_file())
+        .ok_or_else(|| format!("{} is not inside a cargo target directory", exe.display()))?;
+    let built = dir
+        .profile_dir
+        .join(format!("uop{}", std::env::consts::EXE_SUFFIX));
+    let newest = newest_source(&workspace_root()).map_err(|e| format!("reading sources: {e}"))?;
+    let fresh = std::fs::metadata(&built)
+        .and_then(|m| m.modified())
+        .is_ok_and(|t| t >= newest);
+    if fresh {
+        return Ok(built);
+    }
+    eprintln!(
+        "{} is missing or older than its sources: building it",
+        built.display()
+    );
+    build(&dir)
 }
 
 /// Where the test executable was built: the target directory, the profile and, when cargo was
@@ -39,6 +106,7 @@ pub fn uop_bin() -> &'static Path {
 #[derive(Debug, PartialEq)]
 struct BuildDir {
     target_dir: PathBuf,
+    profile_dir: PathBuf,
     profile: String,
     triple: Option<String>,
 }
@@ -58,6 +126,7 @@ fn build_dir(exe: &Path, is_target_dir: impl Fn(&Path) -> bool) -> Option<BuildD
     if is_target_dir(above) {
         return Some(BuildDir {
             target_dir: above.to_path_buf(),
+            profile_dir: profile_dir.to_path_buf(),
             profile,
             triple: None,
         });
@@ -68,15 +137,14 @@ fn build_dir(exe: &Path, is_target_dir: impl Fn(&Path) -> bool) -> Option<BuildD
     }
     Some(BuildDir {
         target_dir: root.to_path_buf(),
+        profile_dir: profile_dir.to_path_buf(),
         profile,
         triple: Some(above.file_name()?.to_str()?.to_string()),
     })
 }
 
-fn build() -> Result<PathBuf, String> {
-    let exe = std::env::current_exe().map_err(|e| format!("locating the test executable: {e}"))?;
-    let dir = build_dir(&exe, |d| d.join("CACHEDIR.TAG").is_file())
-        .ok_or_else(|| format!("{} is not inside a cargo target directory", exe.display()))?;
+/// Builds the binary with cargo for the build directory `dir`; its path as cargo reports it.
+fn build(dir: &BuildDir) -> Result<PathBuf, String> {
     // Cargo runs tests with CARGO set to itself; `cargo` on PATH otherwise.
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let mut cmd = Command::new(&cargo);
@@ -121,6 +189,7 @@ mod tests {
             build_dir(Path::new("/t/debug/deps/farm-0123"), is_root),
             Some(BuildDir {
                 target_dir: "/t".into(),
+                profile_dir: "/t/debug".into(),
                 profile: "dev".into(),
                 triple: None
             })
@@ -132,11 +201,35 @@ mod tests {
             ),
             Some(BuildDir {
                 target_dir: "/t".into(),
+                profile_dir: "/t/x86_64-unknown-linux-gnu/release".into(),
                 profile: "release".into(),
                 triple: Some("x86_64-unknown-linux-gnu".into())
             })
         );
         assert_eq!(build_dir(Path::new("/elsewhere/bin/farm"), is_root), None);
+    }
+
+    #[test]
+    fn newest_source_sees_an_edit_under_any_package_source_tree() {
+        let root = tempfile::tempdir().unwrap();
+        let file = |rel: &str, secs: u64| {
+            let p = root.path().join(rel);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            let f = std::fs::File::create(&p).unwrap();
+            f.set_modified(SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(secs))
+                .unwrap();
+        };
+        file("Cargo.toml", 100);
+        file("cli/src/main.rs", 200);
+        // Not a source of the binary: its tests and README.
+        file("labeler/tests/big.rs", 900);
+        file("labeler/README.md", 900);
+        let at = |secs| SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(secs);
+        assert_eq!(newest_source(root.path()).unwrap(), at(200));
+        file("proto/proto/uop/farm/v1/farm.proto", 300);
+        assert_eq!(newest_source(root.path()).unwrap(), at(300));
+        file("labeler/src/mesh/load.rs", 400);
+        assert_eq!(newest_source(root.path()).unwrap(), at(400));
     }
 
     #[test]

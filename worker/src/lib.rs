@@ -11,3 +11,6 @@ pub mod shard;
 pub mod transport;
 
 pub use error::WorkerError;
+pub use output::{Output, OutputError};
+pub use run::{run, Exit, WorkerConfig};
+pub use shard::{label_shard, Input, Labelled};
