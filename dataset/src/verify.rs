@@ -17,8 +17,11 @@ use uop_proto::foxglove::{PointCloud, SceneUpdate};
 /// One thing wrong, named by shard (and object, when it concerns one).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Problem {
+    /// File name of the shard.
     pub shard: String,
+    /// The object concerned, if the problem is one object's.
     pub object_id: Option<String>,
+    /// What is wrong.
     pub what: String,
 }
 
@@ -126,7 +129,7 @@ fn verify_shard_named(path: &Path, name: &str) -> (Vec<Problem>, Facts) {
         }
     }) {}
     let leftovers = std::mem::take(&mut asm.pending);
-    let truncated = cursor.damage.iter().any(|d| d.truncated);
+    let truncated = cursor.is_cut();
     // Other readers (Python, Foxglove) find the decoder through these records alone.
     for t in Topic::ALL {
         let Some(c) = cursor.defined_channels.iter().find(|c| c.topic == t.name()) else {
