@@ -82,7 +82,7 @@ fn newest_source(root: &Path) -> std::io::Result<SystemTime> {
 
 fn find_or_build() -> Result<PathBuf, String> {
     let exe = std::env::current_exe().map_err(|e| format!("locating the test executable: {e}"))?;
-    let dir = build_dir(&exe, |d| d.join("CACHEDIR.TAG").is_file())
+    let dir = build_dir(&exe, looks_like_target_dir)
         .ok_or_else(|| format!("{} is not inside a cargo target directory", exe.display()))?;
     let built = dir
         .profile_dir
@@ -112,9 +112,10 @@ struct BuildDir {
 }
 
 /// Reads the [`BuildDir`] off a test executable's path,
-/// `<target-dir>/[<triple>/]<profile-dir>/deps/<test>-<hash>`. The target directory is the one
-/// holding cargo's `CACHEDIR.TAG`; the profile directory is `debug` for the `dev` and `test`
-/// profiles and the profile's name otherwise.
+/// `<target-dir>/[<triple>/]<profile-dir>/deps/<test>-<hash>`; the profile directory is `debug`
+/// for the `dev` and `test` profiles and the profile's name otherwise. `is_target_dir` tells the
+/// target directory (see [`looks_like_target_dir`]); when neither candidate passes, the one
+/// without a triple is taken, as a plain `cargo test` lays it out.
 fn build_dir(exe: &Path, is_target_dir: impl Fn(&Path) -> bool) -> Option<BuildDir> {
     let deps = exe.parent()?;
     let profile_dir = deps.parent()?;
@@ -123,24 +124,30 @@ fn build_dir(exe: &Path, is_target_dir: impl Fn(&Path) -> bool) -> Option<BuildD
         other => other.to_string(),
     };
     let above = profile_dir.parent()?;
+    let plain = BuildDir {
+        target_dir: above.to_path_buf(),
+        profile_dir: profile_dir.to_path_buf(),
+        profile: profile.clone(),
+        triple: None,
+    };
     if is_target_dir(above) {
-        return Some(BuildDir {
-            target_dir: above.to_path_buf(),
+        return Some(plain);
+    }
+    match (above.parent(), above.file_name().and_then(|n| n.to_str())) {
+        (Some(root), Some(triple)) if is_target_dir(root) => Some(BuildDir {
+            target_dir: root.to_path_buf(),
             profile_dir: profile_dir.to_path_buf(),
             profile,
-            triple: None,
-        });
+            triple: Some(triple.to_string()),
+        }),
+        _ => Some(plain),
     }
-    let root = above.parent()?;
-    if !is_target_dir(root) {
-        return None;
-    }
-    Some(BuildDir {
-        target_dir: root.to_path_buf(),
-        profile_dir: profile_dir.to_path_buf(),
-        profile,
-        triple: Some(above.file_name()?.to_str()?.to_string()),
-    })
+}
+
+/// Whether `dir` is a cargo target directory: cargo leaves its rustc cache there on every run,
+/// and a `CACHEDIR.TAG` when it created the directory itself.
+fn looks_like_target_dir(dir: &Path) -> bool {
+    dir.join(".rustc_info.json").is_file() || dir.join("CACHEDIR.TAG").is_file()
 }
 
 /// Builds the binary with cargo for the build directory `dir`; its path as cargo reports it.
@@ -206,7 +213,17 @@ mod tests {
                 triple: Some("x86_64-unknown-linux-gnu".into())
             })
         );
-        assert_eq!(build_dir(Path::new("/elsewhere/bin/farm"), is_root), None);
+        // No marker found: the plain layout.
+        assert_eq!(
+            build_dir(Path::new("/other/debug/deps/farm-0123"), is_root),
+            Some(BuildDir {
+                target_dir: "/other".into(),
+                profile_dir: "/other/debug".into(),
+                profile: "dev".into(),
+                triple: None
+            })
+        );
+        assert_eq!(build_dir(Path::new("farm"), is_root), None);
     }
 
     #[test]
