@@ -7,30 +7,49 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use thiserror::Error;
 
+/// Why an output could not be set up or a shard not published.
 #[derive(Debug, Error)]
 pub enum OutputError {
+    /// The output URL cannot be used (unknown scheme, no bucket, bad S3 settings).
     #[error("output {url}: {reason}")]
-    Config { url: String, reason: String },
+    Config {
+        /// The URL as given.
+        url: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// Writing to the output directory failed.
     #[error("output {location}: {source}")]
     Io {
+        /// The file or directory concerned.
         location: String,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
+    /// The object store refused or failed a request.
     #[error("output {location}: {source}")]
     Store {
+        /// The object concerned.
         location: String,
+        /// The object store's error.
         #[source]
         source: object_store::Error,
     },
 }
 
+/// Where a run's shards are published.
 #[derive(Clone)]
 pub enum Output {
+    /// A local (or mounted) directory: shards are renamed (or copied and renamed) into place.
     Dir(PathBuf),
+    /// An object store: one put per shard, so a shard is whole or absent.
     Store {
+        /// The store (S3 or S3-compatible).
         store: Arc<dyn ObjectStore>,
+        /// Key prefix of the shards, without leading or trailing `/`.
         prefix: String,
+        /// The URL as given, for messages.
         url: String,
     },
 }
@@ -77,6 +96,7 @@ impl Output {
         Ok(Output::Dir(PathBuf::from(dir)))
     }
 
+    /// The output as a user named it: the directory or the URL.
     pub fn describe(&self) -> String {
         match self {
             Output::Dir(d) => d.display().to_string(),
