@@ -12,19 +12,25 @@ use crate::infer::params::InferParams;
 use crate::model::{ModelConfig, UopNet};
 use crate::TrainerError;
 
+/// The `format` a checkpoint's metadata must carry; bumped when the tensor layout changes.
 pub const CHECKPOINT_FORMAT: &str = "uop-net/1";
 /// Metadata key holding [`CheckpointMeta`] as JSON.
 const META_KEY: &str = "uop_net";
 
+/// What a checkpoint says about itself, stored as JSON in the safetensors metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
+    /// Always [`CHECKPOINT_FORMAT`]; a loader refuses anything else.
     pub format: String,
+    /// The network's architecture, enough to rebuild it before loading the tensors.
     pub model: ModelConfig,
     /// Points per cloud the network saw in training.
     pub points: usize,
+    /// The inference parameters (mean-shift, RANSAC, scoring) that go with these weights.
     pub infer: InferParams,
     /// Epochs completed when this was written.
     pub epoch: usize,
+    /// Validation loss of that epoch, when the run had a validation split.
     pub val_loss: Option<f64>,
 }
 

@@ -6,22 +6,43 @@ use std::path::Path;
 use ply_rs::parser::Parser;
 use ply_rs::ply::{DefaultElement, Property};
 
+/// Why a point-cloud file could not be read; every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum CloudFileError {
+    /// The file could not be read at all.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: String,
+        /// The operating system's error.
         #[source]
         source: std::io::Error,
     },
+    /// The bytes are not a PLY file with a usable `vertex` element.
     #[error("{path}: not a readable PLY point cloud: {reason}")]
-    Ply { path: String, reason: String },
+    Ply {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The bytes are not a PCD file with usable x, y, z fields.
     #[error("{path}: not a readable PCD point cloud: {reason}")]
-    Pcd { path: String, reason: String },
+    Pcd {
+        /// The file.
+        path: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The extension is none of the cloud formats `uop predict` reads.
     #[error("{path}: unsupported cloud format (use .ply, .pcd or .mcap)")]
-    Unsupported { path: String },
+    Unsupported {
+        /// The file.
+        path: String,
+    },
 }
 
+/// Reads the points of a `.ply` or `.pcd` file, chosen by extension.
 pub fn read_cloud(path: &Path) -> Result<Vec<[f32; 3]>, CloudFileError> {
     let name = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| CloudFileError::Io {
@@ -57,6 +78,7 @@ fn scalar(p: &Property) -> Option<f64> {
 /// Header counts this long overflow the integer ply-rs unwraps them into (it would panic).
 const MAX_COUNT_DIGITS: usize = 19;
 
+/// Parses PLY bytes (`name` only labels errors) into the `vertex` element's x, y, z.
 pub fn read_ply(name: &str, bytes: &[u8]) -> Result<Vec<[f32; 3]>, CloudFileError> {
     let err = |reason: String| CloudFileError::Ply {
         path: name.to_string(),
@@ -97,6 +119,7 @@ pub fn read_ply(name: &str, bytes: &[u8]) -> Result<Vec<[f32; 3]>, CloudFileErro
         .collect()
 }
 
+/// Parses PCD bytes (`name` only labels errors) into their x, y, z fields.
 pub fn read_pcd(name: &str, bytes: &[u8]) -> Result<Vec<[f32; 3]>, CloudFileError> {
     let err = |reason: String| CloudFileError::Pcd {
         path: name.to_string(),

@@ -8,14 +8,19 @@ use serde::{Deserialize, Serialize};
 /// Weights and margins; defaults are the paper's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LossConfig {
+    /// Weight of the semantic (stable / not stable) cross-entropy.
     pub semantic_weight: f64,
+    /// Weight of the discriminative instance loss.
     pub instance_weight: f64,
     /// Pull margin δ_v.
     pub delta_v: f64,
     /// Push margin δ_d (cluster centres are pushed 2·δ_d apart).
     pub delta_d: f64,
+    /// Weight of the pull (variance) term.
     pub var_weight: f64,
+    /// Weight of the push (distance) term.
     pub dist_weight: f64,
+    /// Weight of the regulariser that keeps cluster centres near the origin.
     pub reg_weight: f64,
 }
 
@@ -134,8 +139,11 @@ fn norm_last<B: Backend, const D: usize, const D2: usize>(x: Tensor<B, D>) -> Te
 /// The three terms of the discriminative loss, each averaged over the batch's clouds.
 #[derive(Debug, Clone)]
 pub struct DiscriminativeTerms<B: Backend> {
+    /// Pull term: members farther than δ_v from their instance's mean.
     pub var: Tensor<B, 1>,
+    /// Push term: instance means closer than 2·δ_d.
     pub dist: Tensor<B, 1>,
+    /// Regulariser: the norms of the instance means.
     pub reg: Tensor<B, 1>,
 }
 
@@ -178,6 +186,7 @@ pub fn discriminative_terms<B: Backend>(
     DiscriminativeTerms { var, dist, reg }
 }
 
+/// The weighted sum of the three discriminative terms.
 pub fn discriminative_loss<B: Backend>(
     embeddings: Tensor<B, 3>,
     t: &InstanceTargets<B>,
@@ -217,11 +226,15 @@ pub fn one_hot_stable<B: Backend>(stable: &[Vec<bool>], device: &B::Device) -> T
 /// The losses of one batch.
 #[derive(Debug, Clone)]
 pub struct Losses<B: Backend> {
+    /// `semantic_weight` × semantic + `instance_weight` × instance.
     pub total: Tensor<B, 1>,
+    /// The semantic cross-entropy, unweighted.
     pub semantic: Tensor<B, 1>,
+    /// The discriminative loss, unweighted.
     pub instance: Tensor<B, 1>,
 }
 
+/// Both losses of a batch from the network's two heads and the host-built targets.
 pub fn total_loss<B: Backend>(
     logits: Tensor<B, 3>,
     embeddings: Tensor<B, 3>,

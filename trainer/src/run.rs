@@ -19,9 +19,12 @@ use crate::train::{
 };
 use crate::TrainerError;
 
+/// Where training and benchmarks run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DeviceKind {
+    /// burn's flex CPU backend (always built).
     Cpu,
+    /// burn's CUDA backend (needs the `cuda` feature and a GPU).
     Cuda,
 }
 

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cloud::Cloud;
 
+/// How training clouds are perturbed; the defaults are PointNet/DGCNN-style augmentation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AugmentConfig {
     /// Rotate by a uniformly random rotation (the network must not rely on the object frame).
@@ -14,6 +15,7 @@ pub struct AugmentConfig {
     pub shear: f64,
     /// Per-point jitter: N(0, σ) clipped at ±`jitter_clip` (PointNet's jitter).
     pub jitter_sigma: f64,
+    /// Jitter beyond ±this is clipped.
     pub jitter_clip: f64,
     /// Gaussian noise along one random direction per cloud (depth-like noise), σ.
     pub noise_sigma: f64,
@@ -35,6 +37,7 @@ impl Default for AugmentConfig {
 }
 
 impl AugmentConfig {
+    /// No augmentation at all (validation, benchmarks).
     pub fn none() -> Self {
         AugmentConfig {
             rotate: false,

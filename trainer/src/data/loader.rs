@@ -16,15 +16,18 @@ use super::normalise::normalise;
 use super::synth_view::{random_direction, visible_points};
 use crate::infer::resample;
 
+/// What the loader feeds the network: cloud size, batch, which views, augmentation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DataConfig {
     /// Points per cloud.
     pub points: usize,
+    /// Clouds per optimiser step (the effective batch; micro-batches split it).
     pub batch_size: usize,
     /// Use the partial views stored in the shards.
     pub stored_views: bool,
     /// Views synthesised per object and epoch from the labelled surface (fresh ones each epoch).
     pub synth_views: usize,
+    /// Augmentation applied to every training cloud.
     pub augment: AugmentConfig,
     /// Batches prepared ahead of the training step.
     pub prefetch: usize,
@@ -46,11 +49,15 @@ impl Default for DataConfig {
 /// A batch, host side: `b` clouds of `n` normalised points.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Batch {
+    /// Clouds in the batch.
     pub b: usize,
+    /// Points per cloud.
     pub n: usize,
     /// `b · n · 3` coordinates.
     pub points: Vec<f32>,
+    /// Per cloud and point: a support point of some stable plane.
     pub stable: Vec<Vec<bool>>,
+    /// Per cloud and point: the stable-plane instance label, −1 for none.
     pub instance: Vec<Vec<i32>>,
     /// Per cloud: the object's plane normals (index = instance label), in the cloud's
     /// (normalised, augmented) frame.

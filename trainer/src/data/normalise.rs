@@ -1,14 +1,17 @@
 //! The network's input frame: centred on the cloud's centroid and scaled so the farthest point
 //! is at distance 1. Training and inference share this one function.
 
+/// The translation and scale from a cloud's frame to the network's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Normalisation {
+    /// The cloud's centroid, subtracted first.
     pub centroid: [f32; 3],
     /// Multiplies centred coordinates.
     pub scale: f32,
 }
 
 impl Normalisation {
+    /// The normalisation of `points`: their centroid and 1 / the largest distance from it.
     pub fn of(points: &[[f32; 3]]) -> Self {
         let n = points.len().max(1) as f64;
         let mut c = [0f64; 3];
@@ -33,6 +36,7 @@ impl Normalisation {
         }
     }
 
+    /// Maps one point into the network's frame.
     pub fn apply(&self, p: [f32; 3]) -> [f32; 3] {
         [0, 1, 2].map(|a| (p[a] - self.centroid[a]) * self.scale)
     }

@@ -41,10 +41,12 @@ pub fn estimate_bandwidth(points: &[&[f32]], quantile: f64) -> f64 {
     kth.iter().sum::<f64>() / n as f64
 }
 
-/// Result: cluster index per point (`None` for points in no cluster) and the number of clusters.
+/// Result of mean-shift: every point assigned to its nearest mode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Clusters {
+    /// Per point, the index into `modes` of its nearest mode.
     pub labels: Vec<usize>,
+    /// The modes found, strongest first, each an embedding of the input's dimension.
     pub modes: Vec<Vec<f32>>,
 }
 

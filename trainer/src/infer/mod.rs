@@ -20,16 +20,29 @@ use crate::model::UopNet;
 use crate::{CpuBackend, TrainerError};
 pub use params::InferParams;
 
+/// Why a cloud cannot be predicted on.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum InferError {
+    /// No points at all.
     #[error("the point cloud is empty")]
     EmptyCloud,
+    /// Fewer points than the network's neighbourhood needs.
     #[error("the point cloud has {got} points; at least {min} are needed")]
-    TooFewPoints { got: usize, min: usize },
+    TooFewPoints {
+        /// Points in the cloud.
+        got: usize,
+        /// Points needed.
+        min: usize,
+    },
+    /// A coordinate is NaN or infinite.
     #[error("point {index} has a NaN or infinite coordinate")]
-    NonFinite { index: usize },
+    NonFinite {
+        /// The first such point.
+        index: usize,
+    },
 }
 
+/// One candidate support plane found in a cloud.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PredictedPlane {
     /// Unit, outward from the object, input frame: the object rests on this plane when this
@@ -39,10 +52,13 @@ pub struct PredictedPlane {
     pub point: [f64; 3],
     /// Semantic confidence × cluster membership × inlier count.
     pub score: f64,
+    /// Points within the RANSAC threshold of the plane.
     pub inliers: usize,
+    /// Points of the mean-shift cluster the plane was fitted to.
     pub members: usize,
 }
 
+/// What `uop predict` says about one cloud: the planes, best first, and how to turn it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Prediction {
     /// Best first; empty means no plane was found.
@@ -52,6 +68,7 @@ pub struct Prediction {
 }
 
 impl Prediction {
+    /// A prediction from planes already sorted best first; the rotation follows the first.
     pub fn from_planes(planes: Vec<PredictedPlane>) -> Self {
         let rotation = planes.first().map(|p| {
             let q = rotation_onto_gravity(DVec3::from_array(p.normal));
@@ -74,6 +91,7 @@ pub struct PointEvidence<'a> {
     pub stable_prob: &'a [f64],
     /// `points.len()` embeddings of `dim` values, row after row.
     pub embeddings: &'a [f32],
+    /// Values per embedding.
     pub dim: usize,
 }
 
@@ -147,6 +165,7 @@ pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predic
 /// A trained UOP-Net on the CPU backend with its post-processing parameters.
 pub struct Predictor {
     model: UopNet<CpuBackend>,
+    /// Post-processing parameters; the checkpoint's unless the caller overrides them.
     pub params: InferParams,
     device: burn::backend::flex::FlexDevice,
 }
@@ -163,6 +182,7 @@ impl Predictor {
         })
     }
 
+    /// A predictor for a model already in memory (tests, benchmarks, evaluation after training).
     pub fn from_model(model: UopNet<CpuBackend>, params: InferParams) -> Self {
         Predictor {
             model,

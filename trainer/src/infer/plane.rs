@@ -4,12 +4,14 @@ use glam::{DMat3, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// A fitted plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plane {
     /// Unit; its sign is the caller's business.
     pub normal: DVec3,
     /// A point on the plane (the inliers' centroid).
     pub point: DVec3,
+    /// Points within the RANSAC threshold of it.
     pub inliers: usize,
 }
 

@@ -5,15 +5,24 @@ use std::path::Path;
 
 use crate::TrainerError;
 
+/// One epoch's figures, as written to `metrics.csv`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct EpochMetrics {
+    /// The epoch, 1-based.
     pub epoch: usize,
+    /// Learning rate at the epoch's last step.
     pub lr: f64,
+    /// Mean total training loss.
     pub train_loss: f64,
+    /// Mean semantic training loss.
     pub train_semantic: f64,
+    /// Mean instance training loss.
     pub train_instance: f64,
+    /// Total validation loss (the early stop and `best` follow it).
     pub val_loss: f64,
+    /// Semantic validation loss.
     pub val_semantic: f64,
+    /// Instance validation loss.
     pub val_instance: f64,
     /// Fraction of validation points whose stable / unstable class is right.
     pub val_accuracy: f64,
@@ -26,12 +35,15 @@ pub struct EpochMetrics {
     pub val_no_plane: usize,
     /// Seconds the training step waited for data (0 when loading keeps up).
     pub data_wait_s: f64,
+    /// Wall-clock seconds of the epoch, validation included.
     pub epoch_s: f64,
 }
 
+/// The first line of `metrics.csv`; [`EpochMetrics::csv_row`] writes the same columns.
 pub const CSV_HEADER: &str = "epoch,lr,train_loss,train_semantic,train_instance,val_loss,val_semantic,val_instance,val_accuracy,val_stable_iou,val_normal_error_deg,val_no_plane,data_wait_s,epoch_s";
 
 impl EpochMetrics {
+    /// The epoch as one CSV line, without the newline.
     pub fn csv_row(&self) -> String {
         format!(
             "{},{:.6e},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3},{},{:.3},{:.3}",
@@ -75,14 +87,20 @@ pub fn append_csv(path: &Path, m: &EpochMetrics) -> Result<(), TrainerError> {
 /// Running counts for the semantic metrics.
 #[derive(Debug, Clone, Default)]
 pub struct SemanticCounts {
+    /// Points classified right.
     pub correct: usize,
+    /// Points classified.
     pub total: usize,
+    /// Points predicted and truly stable.
     pub tp: usize,
+    /// Points predicted stable that are not.
     pub fp: usize,
+    /// Stable points predicted not stable.
     pub fn_: usize,
 }
 
 impl SemanticCounts {
+    /// Counts one point's predicted and true class.
     pub fn add(&mut self, predicted: bool, truth: bool) {
         self.total += 1;
         self.correct += usize::from(predicted == truth);
@@ -94,6 +112,7 @@ impl SemanticCounts {
         }
     }
 
+    /// Fraction of points classified right (0 when none were counted).
     pub fn accuracy(&self) -> f64 {
         self.correct as f64 / self.total.max(1) as f64
     }

@@ -26,19 +26,27 @@ use crate::TrainerError;
 pub use metrics::EpochMetrics;
 pub use step::{batch_tensors, evaluate, train_step, BatchTensors, Evaluation};
 
+/// Everything that decides what a training run computes: its recipe, saved with the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
+    /// The network's architecture.
     pub model: ModelConfig,
+    /// The loss weights and margins.
     pub loss: LossConfig,
+    /// Points, batch, views and augmentation.
     pub data: DataConfig,
+    /// Post-processing stored in the checkpoints for prediction.
     pub infer: InferParams,
     /// Clouds per forward and backward pass: each batch of `data.batch_size` runs as
     /// micro-batches of this many, their gradients summed into one optimiser step. Peak
     /// memory follows this, not the batch size (CPU: about 1.5 GB per 8 clouds of 2048 points).
     #[serde(default = "default_micro_batch")]
     pub micro_batch: usize,
+    /// Most epochs to run.
     pub epochs: usize,
+    /// Peak learning rate (Adam).
     pub lr: f64,
+    /// Decoupled weight decay.
     pub weight_decay: f64,
     /// Epochs of linear warm-up from `lr / 100` to `lr`.
     pub warmup_epochs: usize,
@@ -48,6 +56,7 @@ pub struct TrainConfig {
     pub patience: usize,
     /// Validation clouds per epoch on which the full inference runs for the plane-normal error.
     pub normal_check_clouds: usize,
+    /// Seed of initialisation, data order, augmentation and synthesised views.
     pub seed: u64,
 }
 
@@ -78,6 +87,7 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// Refuses recipes that cannot run (k beyond the cloud, zero sizes, bad rates).
     pub fn validate(&self) -> Result<(), TrainerError> {
         let bad = |m: String| Err(TrainerError::Config(m));
         if self.data.points < 2 || self.model.k < 1 || self.model.k > self.data.points {
@@ -109,19 +119,24 @@ impl TrainConfig {
 
 /// Where training writes.
 pub struct OutputPaths {
+    /// The run's output directory.
     pub dir: PathBuf,
 }
 
 impl OutputPaths {
+    /// The checkpoint with the lowest validation loss so far.
     pub fn best(&self) -> PathBuf {
         self.dir.join("best.safetensors")
     }
+    /// The checkpoint of the last completed epoch.
     pub fn last(&self) -> PathBuf {
         self.dir.join("last.safetensors")
     }
+    /// One CSV row per epoch.
     pub fn metrics(&self) -> PathBuf {
         self.dir.join("metrics.csv")
     }
+    /// The [`TrainState`] for `--resume`, as JSON.
     pub fn state(&self) -> PathBuf {
         self.dir.join("state.json")
     }
@@ -129,6 +144,7 @@ impl OutputPaths {
     pub fn resume_model(&self) -> PathBuf {
         self.dir.join("resume-model")
     }
+    /// The optimiser's record for `--resume`.
     pub fn resume_optim(&self) -> PathBuf {
         self.dir.join("resume-optimizer")
     }
@@ -137,28 +153,41 @@ impl OutputPaths {
 /// What `--resume` needs besides the records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainState {
+    /// The recipe the run was started with.
     pub config: TrainConfig,
     /// Epochs completed.
     pub epoch: usize,
+    /// The lowest validation loss so far.
     pub best_val_loss: f64,
+    /// The epoch (1-based) that reached it.
     pub best_epoch: usize,
+    /// Epochs since it was reached, for the early stop.
     pub epochs_without_improvement: usize,
 }
 
+/// How a finished run went.
 #[derive(Debug, Clone)]
 pub struct TrainSummary {
+    /// One row per epoch this call ran (a resumed run lists only its new epochs).
     pub history: Vec<EpochMetrics>,
+    /// The lowest validation loss.
     pub best_val_loss: f64,
+    /// The epoch (1-based) that reached it.
     pub best_epoch: usize,
+    /// Whether `patience` ended the run before `epochs`.
     pub stopped_early: bool,
+    /// Path of `best.safetensors`.
     pub best: PathBuf,
+    /// Path of `last.safetensors`.
     pub last: PathBuf,
 }
 
 /// Options that are not part of the model's recipe.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
+    /// Continue from the output directory's saved state instead of starting afresh.
     pub resume: bool,
+    /// Show a progress bar.
     pub progress: bool,
 }
 

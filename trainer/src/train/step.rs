@@ -16,11 +16,15 @@ use crate::model::{UopBackend, UopNet};
 
 /// A batch on the device.
 pub struct BatchTensors<B: Backend> {
+    /// Normalised points `[b, n, 3]`.
     pub points: Tensor<B, 3>,
+    /// One-hot stable labels `[b, n, 2]`.
     pub semantic: Tensor<B, 3>,
+    /// The instance bookkeeping of the discriminative loss.
     pub instances: InstanceTargets<B>,
 }
 
+/// Uploads a host batch to `device`.
 pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTensors<B> {
     BatchTensors {
         points: Tensor::from_data(
@@ -71,13 +75,20 @@ pub fn train_step<B: AutodiffBackend + UopBackend, O: Optimizer<UopNet<B>, B>>(
     (optim.step(lr, model, accumulated.grads()), values)
 }
 
+/// Validation losses and metrics of a model, from [`evaluate`].
 #[derive(Debug, Clone, Default)]
 pub struct Evaluation {
+    /// Mean total loss.
     pub loss: f64,
+    /// Mean semantic loss.
     pub semantic: f64,
+    /// Mean instance loss.
     pub instance: f64,
+    /// Point classification counts.
     pub counts: SemanticCounts,
+    /// Mean plane-normal error in degrees over the checked clouds that gave a plane (NaN when none did).
     pub normal_error_deg: f64,
+    /// Checked clouds where no plane was found.
     pub no_plane: usize,
 }
 
