@@ -54,6 +54,10 @@ pub struct TrainArgs {
     pub resume: bool,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The source revision this binary was built from (e.g. `git rev-parse HEAD`), recorded in
+    /// the checkpoints' metadata beside the dataset's manifest hash and the recipe.
+    #[arg(long)]
+    pub source_revision: Option<String>,
 }
 
 pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
@@ -81,6 +85,10 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         &RunOptions {
             resume: a.resume,
             progress: true,
+            provenance: uop_trainer::checkpoint::Provenance {
+                source_revision: a.source_revision.clone(),
+                ..Default::default()
+            },
         },
     )
     .with_context(|| format!("training on {}", a.data.display()))?;

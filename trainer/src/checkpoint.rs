@@ -32,6 +32,29 @@ pub struct CheckpointMeta {
     pub epoch: usize,
     /// Validation loss of that epoch, when the run had a validation split.
     pub val_loss: Option<f64>,
+    /// What the run was trained on and with; absent in checkpoints written before it existed.
+    #[serde(default)]
+    pub provenance: Option<Provenance>,
+}
+
+/// The inputs of a training run, recorded in its checkpoints so that a shipped model can be
+/// traced back to its data, recipe and code.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// The dataset directory as given to training.
+    pub dataset: String,
+    /// SHA-256 (hex) of the dataset's `manifest.json`, which lists every shard's SHA-256; `None`
+    /// when the directory had no manifest.
+    pub dataset_manifest_sha256: Option<String>,
+    /// SHA-256 (hex) of the dataset's `split.json`, when training used one.
+    pub split_sha256: Option<String>,
+    /// The source revision the binary was built from, as the caller stated it (`uop train
+    /// --source-revision`); `None` when not stated.
+    pub source_revision: Option<String>,
+    /// The version of the trainer crate that wrote the checkpoint.
+    pub trainer_version: String,
+    /// The whole training configuration (`TrainConfig` as JSON, seed included).
+    pub recipe: serde_json::Value,
 }
 
 /// Writes `model` to `path` (atomically: a temporary file renamed into place).
@@ -58,20 +81,26 @@ pub(crate) fn tmp_path(path: &Path) -> PathBuf {
 /// The metadata of a checkpoint, without loading its tensors.
 pub fn read_meta(path: &Path) -> Result<CheckpointMeta, TrainerError> {
     let bytes = std::fs::read(path).map_err(|e| TrainerError::io(path, e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| TrainerError::checkpoint(path, format!("not a safetensors file: {e}")))?;
+    meta_of_bytes(&bytes, path)
+}
+
+/// The metadata of checkpoint bytes; `label` names them in errors (a path, or the shipped
+/// model's name).
+pub fn meta_of_bytes(bytes: &[u8], label: &Path) -> Result<CheckpointMeta, TrainerError> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+        .map_err(|e| TrainerError::checkpoint(label, format!("not a safetensors file: {e}")))?;
     let json = header
         .metadata()
         .as_ref()
         .and_then(|m| m.get(META_KEY))
         .ok_or_else(|| {
-            TrainerError::checkpoint(path, "no UOP-Net metadata (not a uop checkpoint)")
+            TrainerError::checkpoint(label, "no UOP-Net metadata (not a uop checkpoint)")
         })?;
     let meta: CheckpointMeta =
-        serde_json::from_str(json).map_err(|e| TrainerError::checkpoint(path, e))?;
+        serde_json::from_str(json).map_err(|e| TrainerError::checkpoint(label, e))?;
     if meta.format != CHECKPOINT_FORMAT {
         return Err(TrainerError::checkpoint(
-            path,
+            label,
             format!("format {:?}, expected {CHECKPOINT_FORMAT:?}", meta.format),
         ));
     }
@@ -83,15 +112,26 @@ pub fn load_model<B: Backend>(
     path: &Path,
     device: &B::Device,
 ) -> Result<(UopNet<B>, CheckpointMeta), TrainerError> {
-    let meta = read_meta(path)?;
+    let bytes = std::fs::read(path).map_err(|e| TrainerError::io(path, e))?;
+    load_model_bytes(bytes, path, device)
+}
+
+/// Loads checkpoint bytes (a file's, or the model shipped in the binary) onto `device`; `label`
+/// names them in errors.
+pub fn load_model_bytes<B: Backend>(
+    bytes: Vec<u8>,
+    label: &Path,
+    device: &B::Device,
+) -> Result<(UopNet<B>, CheckpointMeta), TrainerError> {
+    let meta = meta_of_bytes(&bytes, label)?;
     let mut model = meta.model.init::<B>(device);
-    let mut store = SafetensorsStore::from_file(path);
+    let mut store = SafetensorsStore::from_bytes(Some(bytes));
     let result = model
         .load_from(&mut store)
-        .map_err(|e| TrainerError::checkpoint(path, e))?;
+        .map_err(|e| TrainerError::checkpoint(label, e))?;
     if !result.is_success() || !result.missing.is_empty() {
         return Err(TrainerError::checkpoint(
-            path,
+            label,
             format!("tensors do not match the architecture: {result}"),
         ));
     }

@@ -14,6 +14,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
 use crate::model::UopBackend;
+use crate::checkpoint::Provenance;
+use sha2::{Digest, Sha256};
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
 };
@@ -50,6 +52,15 @@ pub fn train_dir(
     cfg.validate()?;
     let objects = load_dir(data)?;
     let (train_set, val_set) = split_objects(data, objects)?;
+    let opts = &RunOptions {
+        provenance: Provenance {
+            dataset: data.display().to_string(),
+            dataset_manifest_sha256: file_sha256(&data.join(uop_dataset::MANIFEST_FILE))?,
+            split_sha256: file_sha256(&data.join(uop_dataset::SPLIT_FILE))?,
+            ..opts.provenance.clone()
+        },
+        ..opts.clone()
+    };
     tracing::info!(
         train = train_set.len(),
         validation = val_set.len(),
@@ -70,6 +81,15 @@ pub fn train_dir(
         ),
         #[cfg(not(feature = "cuda"))]
         DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
+    }
+}
+
+/// SHA-256 (hex) of a file, `None` when it does not exist.
+fn file_sha256(path: &Path) -> Result<Option<String>, TrainerError> {
+    match std::fs::read(path) {
+        Ok(bytes) => Ok(Some(hex::encode(Sha256::digest(bytes)))),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(TrainerError::io(path, e)),
     }
 }
 

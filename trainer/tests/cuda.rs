@@ -63,6 +63,7 @@ fn cuda_forward_matches_cpu_in_training_and_inference() {
         infer: Default::default(),
         epoch: 0,
         val_loss: None,
+        provenance: None,
     };
     save_model(
         &init_model::<CpuBackend>(&cfg, 5, &Default::default()),

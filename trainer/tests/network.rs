@@ -90,6 +90,7 @@ fn save_then_load_gives_identical_outputs() {
         infer: Default::default(),
         epoch: 1,
         val_loss: None,
+        provenance: None,
     };
     save_model(&model, &meta, &path).unwrap();
     let (loaded, meta2) = load_model::<CpuBackend>(&path, &device).unwrap();

@@ -268,6 +268,7 @@ fn checkpoint_tensors(model: &UopNet<CpuBackend>, cfg: &ModelConfig) -> Vec<Stri
         infer: Default::default(),
         epoch: 0,
         val_loss: None,
+        provenance: None,
     };
     save_model(model, &meta, &path).unwrap();
     let bytes = std::fs::read(&path).unwrap();

@@ -31,6 +31,14 @@ fn small_config(epochs: usize) -> TrainConfig {
     c
 }
 
+fn hex_sha256(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
 #[test]
 fn overfits_a_handful_of_objects_and_resumes() {
     let data = tempfile::tempdir().unwrap();
@@ -77,6 +85,17 @@ fn overfits_a_handful_of_objects_and_resumes() {
     let pred = predictor.predict(&view).expect("prediction");
     assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
 
+    // The checkpoint records its inputs: the split it trained on and the whole recipe.
+    let meta = uop_trainer::checkpoint::read_meta(&s.best).expect("metadata");
+    let prov = meta.provenance.expect("provenance");
+    let split = std::fs::read(data.path().join("split.json")).unwrap();
+    assert_eq!(
+        prov.split_sha256.as_deref(),
+        Some(hex_sha256(&split).as_str())
+    );
+    assert_eq!(prov.recipe, serde_json::to_value(&cfg).unwrap());
+    assert_eq!(prov.dataset, data.path().display().to_string());
+
     // Resume for one more epoch: it continues at epoch 41 where the first run stopped.
     let more = train_dir(
         data.path(),
@@ -86,6 +105,7 @@ fn overfits_a_handful_of_objects_and_resumes() {
         &RunOptions {
             resume: true,
             progress: false,
+            ..Default::default()
         },
     )
     .expect("resume");

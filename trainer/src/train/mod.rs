@@ -17,7 +17,7 @@ use burn::tensor::backend::AutodiffBackend;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{save_model, CheckpointMeta, CHECKPOINT_FORMAT};
+use crate::checkpoint::{save_model, CheckpointMeta, Provenance, CHECKPOINT_FORMAT};
 use crate::data::{epoch_batches, DataConfig, ObjectData};
 use crate::infer::InferParams;
 use crate::loss::LossConfig;
@@ -48,7 +48,8 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Decoupled weight decay.
     pub weight_decay: f64,
-    /// Epochs of linear warm-up from `lr / 100` to `lr`.
+    /// Epochs of linear warm-up from `lr / 100` to `lr`, at most a tenth of the run (a short
+    /// run would otherwise never reach `lr`).
     pub warmup_epochs: usize,
     /// The cosine decay ends at this learning rate.
     pub min_lr: f64,
@@ -189,6 +190,9 @@ pub struct RunOptions {
     pub resume: bool,
     /// Show a progress bar.
     pub progress: bool,
+    /// What the checkpoints record about the run's inputs; training fills in the recipe and
+    /// its own version.
+    pub provenance: Provenance,
 }
 
 /// burn's backends seed one global generator; holding this while seeding and initialising
@@ -284,8 +288,8 @@ where
     let val = Arc::new(val);
     let per_epoch = crate::data::loader::epoch_len(&train, &cfg.data);
     let steps_per_epoch = per_epoch.div_ceil(cfg.data.batch_size);
-    let warmup = cfg.warmup_epochs * steps_per_epoch;
     let total = cfg.epochs * steps_per_epoch;
+    let warmup = (cfg.warmup_epochs * steps_per_epoch).min(total / 10);
     let bar = if opts.progress {
         let b = ProgressBar::new((cfg.epochs.saturating_sub(state.epoch) * steps_per_epoch) as u64);
         b.set_style(
@@ -386,6 +390,12 @@ where
             },
             epoch: state.epoch,
             val_loss: Some(m.val_loss),
+            provenance: Some(Provenance {
+                trainer_version: env!("CARGO_PKG_VERSION").into(),
+                // A plain struct of numbers and strings always serialises.
+                recipe: serde_json::to_value(cfg).unwrap_or_default(),
+                ..opts.provenance.clone()
+            }),
         };
         let inner = model.valid();
         save_model(&inner, &meta, &paths.last())?;
