@@ -23,7 +23,7 @@ WORK="${WORK:-/tmp/uop-recipe}"
 SHARED="${SHARED:-../shared/meshes}"
 SYNTH_COUNT="${SYNTH_COUNT:-1200}"
 HELDOUT_KINDS="${HELDOUT_KINDS:-bottle,chair,torus}"
-EPOCHS="${EPOCHS:-4}"
+EPOCHS="${EPOCHS:-2}"
 POINTS="${POINTS:-512}"
 K="${K:-16}"
 BATCH="${BATCH:-16}"
@@ -78,9 +78,11 @@ EOF
 }
 
 train() {
+  rev="$(git rev-parse HEAD 2>/dev/null || echo unknown)"
+  git diff --quiet HEAD 2>/dev/null || rev="$rev-dirty"
   "$UOP" train --data "$WORK/train" --out "$WORK/model" --epochs "$EPOCHS" --points "$POINTS" \
     --k "$K" --batch-size "$BATCH" --micro-batch "$BATCH" --synth-views "$SYNTH_VIEWS" \
-    --seed "$SEED" --patience "$EPOCHS"
+    --seed "$SEED" --patience "$EPOCHS" --source-revision "$rev"
 }
 
 evaluate() {

@@ -302,6 +302,10 @@ where
     } else {
         ProgressBar::hidden()
     };
+    // Without a terminal (a run in the background, logs to a file) the bar draws nothing:
+    // plain lines every tenth of an epoch show progress there instead.
+    let plain = opts.progress && bar.is_hidden();
+    let plain_every = steps_per_epoch.div_ceil(10).max(1);
 
     let mut history = Vec::new();
     let mut stopped_early = false;
@@ -336,6 +340,15 @@ where
             seen += batch.b;
             step_in_epoch += 1;
             bar.inc(1);
+            if plain && step_in_epoch % plain_every == 0 {
+                eprintln!(
+                    "epoch {}/{}: step {step_in_epoch}/{steps_per_epoch}, train loss {:.4}, {:.0} s",
+                    epoch + 1,
+                    cfg.epochs,
+                    sum / seen.max(1) as f64,
+                    started.elapsed().as_secs_f64()
+                );
+            }
         }
         let seen = seen.max(1) as f64;
         let eval = evaluate(
@@ -369,6 +382,12 @@ where
             "epoch {} loss {:.4} val {:.4} acc {:.3}",
             m.epoch, m.train_loss, m.val_loss, m.val_accuracy
         ));
+        if plain {
+            eprintln!(
+                "epoch {}/{} done: train loss {:.4}, val loss {:.4}, stable accuracy {:.3}, {:.0} s",
+                m.epoch, cfg.epochs, m.train_loss, m.val_loss, m.val_accuracy, m.epoch_s
+            );
+        }
         tracing::info!(
             epoch = m.epoch,
             train_loss = m.train_loss,
