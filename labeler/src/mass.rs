@@ -20,15 +20,20 @@ use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
+/// Which volume the mass properties were integrated over (policy steps 3-5 above).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MassSource {
+    /// The mesh's own closed, disjoint shells (exact volume integrals).
     Volume,
+    /// The union of overlapping closed shells, voxelised.
     UnionVoxels,
+    /// The solid convex hull of all vertices (some shell is open).
     Hull,
 }
 
 impl MassSource {
+    /// The name annotations store (`volume`, `union_voxels`, `hull`).
     pub fn name(&self) -> &'static str {
         match self {
             MassSource::Volume => "volume",
@@ -38,16 +43,22 @@ impl MassSource {
     }
 }
 
+/// Mass, centre of mass and inertia of a mesh at uniform density.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MassProps {
+    /// Which volume they were computed from.
     pub source: MassSource,
+    /// Volume, in the cube of the mesh's length unit.
     pub volume: f64,
+    /// Mass: density × volume.
     pub mass: f64,
+    /// Centre of mass, in the mesh's frame and units.
     pub com: DVec3,
     /// Inertia tensor about the centre of mass.
     pub inertia: DMat3,
     /// Connected shells found, and how many of them were closed.
     pub shells: usize,
+    /// How many of `shells` were closed.
     pub closed_shells: usize,
     /// Triangles whose winding had to be flipped to make their shell consistent and outward.
     pub flipped_triangles: usize,

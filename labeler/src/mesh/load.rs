@@ -18,10 +18,15 @@ pub const MAX_FILE_BYTES: u64 = 2 << 30;
 /// The mesh file formats the loader reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MeshFormat {
+    /// Wavefront OBJ (`o`/`g` groups become parts).
     Obj,
+    /// PLY, ASCII or binary.
     Ply,
+    /// STL, ASCII or binary.
     Stl,
+    /// Object File Format.
     Off,
+    /// glTF 2.0, `.gltf` with embedded buffers or binary `.glb` (primitives become parts).
     Gltf,
 }
 

@@ -8,6 +8,7 @@ pub use load::{load_mesh_bytes, load_mesh_file, MeshFormat};
 
 /// Hard limits on what a mesh may hold, so a hostile or corrupt file cannot exhaust memory.
 pub const MAX_VERTICES: usize = 5_000_000;
+/// Most triangles a mesh may have.
 pub const MAX_TRIANGLES: usize = 10_000_000;
 /// Largest accepted absolute coordinate (in source units).
 pub const MAX_COORDINATE: f64 = 1.0e7;
@@ -19,8 +20,11 @@ pub const MAX_COORDINATE: f64 = 1.0e7;
 /// mass properties: a convex decomposition stores overlapping closed parts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mesh {
+    /// Vertex positions, source units.
     pub vertices: Vec<[f64; 3]>,
+    /// Triangles as indices into `vertices` (winding as the source gave it).
     pub triangles: Vec<[u32; 3]>,
+    /// Ranges of `triangles`, one per part.
     pub parts: Vec<std::ops::Range<usize>>,
 }
 

@@ -10,6 +10,7 @@ use rapier3d::prelude::*;
 pub struct RigidModel {
     /// Hull vertices relative to the centre of mass (metres).
     pub hull: Vec<DVec3>,
+    /// Mass, kg.
     pub mass: f64,
     /// Inertia tensor about the centre of mass.
     pub inertia: DMat3,
@@ -17,16 +18,24 @@ pub struct RigidModel {
     pub size: f64,
 }
 
+/// Settings of one simulated trial.
 #[derive(Debug, Clone)]
 pub struct SimSettings {
+    /// Time step, s.
     pub dt: f64,
+    /// Gravity, m/s².
     pub gravity: DVec3,
+    /// Friction coefficient between the object and the table.
     pub friction: f64,
+    /// Solver iterations per step.
     pub solver_iterations: usize,
+    /// Steps over which the instability `U` (paper Eq. 1-2) is averaged.
     pub window: usize,
     /// Stop a trial as soon as `U < eps_rest` (drops); otherwise run all `max_steps` (tilts).
     pub stop_at_rest: bool,
+    /// The rest threshold on `U`.
     pub eps_rest: f64,
+    /// Most steps a trial runs.
     pub max_steps: usize,
     /// Height of the lowest hull point above the table at the start.
     pub gap: f64,
@@ -37,11 +46,16 @@ pub struct SimSettings {
     pub full_support_contacts: bool,
 }
 
+/// How one trial ended.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialResult {
+    /// The orientation the object started in.
     pub start: DQuat,
+    /// Whether `U` fell below the rest threshold.
     pub settled: bool,
+    /// Steps simulated.
     pub steps: usize,
+    /// Rotation from the start to the end orientation.
     pub rotation: DQuat,
     /// Centre-of-mass displacement from the start.
     pub displacement: DVec3,

@@ -9,7 +9,9 @@ pub struct PartStats {
     pub volume: f64,
     /// V - E + F over the part: 2 for a sphere-like surface, 0 for a torus.
     pub euler: i64,
+    /// Vertices of the part.
     pub vertices: usize,
+    /// Triangles of the part.
     pub triangles: usize,
 }
 

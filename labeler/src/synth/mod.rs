@@ -39,24 +39,40 @@ pub use shapes::{
 )]
 #[serde(rename_all = "snake_case")]
 pub enum ShapeKind {
+    /// A rectangular box: six stable faces.
     Box,
+    /// A right prism on a regular polygon.
     Prism,
+    /// A circular cylinder: two stable caps, rolls on its side.
     Cylinder,
+    /// A circular cone: stable on its base only.
     Cone,
+    /// A sphere: no stable plane.
     Sphere,
+    /// A half sphere: stable on its flat face.
     Hemisphere,
+    /// An open bowl with a wall thickness.
     Bowl,
+    /// A cup with a handle.
     Mug,
+    /// A bottle: body, shoulder and neck.
     Bottle,
+    /// A table top on legs.
     Table,
+    /// A chair: seat, legs and a back.
     Chair,
+    /// An L-shaped block.
     LBlock,
+    /// A torus (ring).
     Torus,
+    /// The convex hull of random points.
     ConvexPolytope,
+    /// A superquadric (rounded box to star-like shape, by its exponents).
     Superquadric,
 }
 
 impl ShapeKind {
+    /// Every kind, in the order the generator cycles through them.
     pub const ALL: [ShapeKind; 15] = [
         ShapeKind::Box,
         ShapeKind::Prism,
@@ -113,7 +129,9 @@ impl std::fmt::Display for ShapeKind {
 pub struct SynthObject {
     /// `{index:06}_{kind}`, e.g. `000042_mug`.
     pub name: String,
+    /// Its family.
     pub kind: ShapeKind,
+    /// The triangle mesh, metres.
     pub mesh: Mesh,
     /// The dimensions actually used (metres, counts, exponents), as a JSON object.
     pub params: serde_json::Value,

@@ -11,6 +11,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 pub struct BowlParams {
     /// Outer radius at the rim.
     pub rim_radius: f64,
+    /// Outer height from the foot to the rim.
     pub height: f64,
     /// Wall, floor and rim thickness.
     pub wall: f64,
@@ -90,6 +91,7 @@ pub fn bowl(p: &BowlParams) -> Mesh {
 pub struct MugParams {
     /// Outer radius of the body.
     pub radius: f64,
+    /// Height of the body.
     pub height: f64,
     /// Side wall thickness.
     pub wall: f64,
@@ -103,6 +105,7 @@ pub struct MugParams {
     pub handle_offset: f64,
     /// Height of the arc centre.
     pub handle_z: f64,
+    /// Segments around the axis.
     pub n_seg: usize,
     /// Segments along the handle arc.
     pub n_handle: usize,
@@ -142,6 +145,7 @@ pub(crate) fn mug_profile(p: &MugParams) -> Vec<[f64; 2]> {
     ]
 }
 
+/// A mug: a lathed cup whose handle, a torus segment, ends inside the wall.
 pub fn mug(p: &MugParams) -> Mesh {
     let body = lathe(&mug_profile(p), p.n_seg);
     let (a, off) = (p.handle_radius, p.handle_offset);
@@ -195,12 +199,15 @@ pub(crate) fn torus_segment(
 /// recessed base (punt) and a screw cap as a second part overlapping the neck's top.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BottleParams {
+    /// Radius of the body.
     pub body_radius: f64,
     /// Height of the straight body.
     pub body_height: f64,
     /// Height of the cosine-blended shoulder from body to neck radius.
     pub shoulder_height: f64,
+    /// Radius of the neck.
     pub neck_radius: f64,
+    /// Height of the neck.
     pub neck_height: f64,
     /// 45° chamfer at the bottom edge; 0 for a sharp edge.
     pub base_chamfer: f64,
@@ -210,7 +217,9 @@ pub struct BottleParams {
     pub punt_radius: f64,
     /// Height of the cap; 0 for no cap.
     pub cap_height: f64,
+    /// Radius of the cap.
     pub cap_radius: f64,
+    /// Segments around the axis.
     pub n_seg: usize,
     /// Segments along the shoulder.
     pub n_shoulder: usize,
@@ -285,6 +294,8 @@ pub(crate) fn bottle_profile(p: &BottleParams) -> Vec<[f64; 2]> {
     prof
 }
 
+/// A bottle: a closed surface of revolution (body, cosine shoulder, neck) with an optional
+/// cap that overlaps the neck.
 pub fn bottle(p: &BottleParams) -> Mesh {
     let body = lathe(&bottle_profile(p), p.n_seg);
     if p.cap_height <= 0.0 {
@@ -350,12 +361,17 @@ fn corner_legs(sx: f64, sy: f64, w: f64, inset: f64, height: f64) -> Vec<Mesh> {
 /// A chair: seat, four legs and a back on the -y edge, each a box part.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ChairParams {
+    /// Seat size along x.
     pub seat_x: f64,
+    /// Seat size along y.
     pub seat_y: f64,
+    /// Seat thickness.
     pub seat_thickness: f64,
     /// Height of the seat's top surface.
     pub seat_height: f64,
+    /// Side of the square legs.
     pub leg_width: f64,
+    /// How far the legs sit in from the seat's edges.
     pub leg_inset: f64,
     /// Height of the back above the seat.
     pub back_height: f64,
@@ -384,6 +400,8 @@ impl Default for ChairParams {
     }
 }
 
+/// A chair: seat, four legs and a back (a panel, or posts and a rail), as overlapping closed
+/// boxes.
 pub fn chair(p: &ChairParams) -> Mesh {
     let (sx, sy, sh) = (p.seat_x, p.seat_y, p.seat_height);
     assert!(p.seat_thickness > 0.0 && p.seat_thickness < sh);

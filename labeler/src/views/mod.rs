@@ -46,11 +46,17 @@ use thiserror::Error;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Intrinsics {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
+    /// Focal length along x, pixels.
     pub fx: f64,
+    /// Focal length along y, pixels.
     pub fy: f64,
+    /// Principal point x, pixels.
     pub cx: f64,
+    /// Principal point y, pixels.
     pub cy: f64,
 }
 
@@ -96,7 +102,9 @@ impl Intrinsics {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DepthNoise {
+    /// Depth error at depth 0, metres.
     pub sigma_m: f64,
+    /// Growth of the depth error with the square of the depth, metres per m².
     pub sigma_per_m2: f64,
 }
 
@@ -122,12 +130,14 @@ impl DepthNoise {
 pub struct ViewParams {
     /// Views per object (K). Zero is allowed and yields no views.
     pub views: usize,
+    /// The camera's pinhole model.
     pub intrinsics: Intrinsics,
     /// Camera distance from the object centre, sampled uniformly in `[min, max]`: 0.5–1.0 m is
     /// the Azure Kinect's depth working range cut to what a tabletop scene uses.
     /// A distance inside the object's bounding sphere may put the camera inside the object, and
     /// such a view comes back empty (see [`ViewScene::render`]).
     pub min_distance: f64,
+    /// Upper end of the camera distance, metres.
     pub max_distance: f64,
     /// Band of camera elevations (degrees above the object's xy-plane) from which directions
     /// are drawn uniformly by area. The default is the whole sphere, −90..90: the object can lie
@@ -135,6 +145,7 @@ pub struct ViewParams {
     /// privileged; narrow the band to model a camera that always looks down on an object in a
     /// known resting pose.
     pub min_elevation_deg: f64,
+    /// Upper end of the elevation band, degrees.
     pub max_elevation_deg: f64,
     /// Voxel edge of the downsampling grid, metres (reference: 5 mm).
     pub voxel_size: f64,
@@ -279,6 +290,7 @@ impl SupportPlane {
 /// Per-point labels: which candidate plane's support region a surface point is in.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SupportLabels {
+    /// The candidate planes, in the annotation's order.
     pub planes: Vec<SupportPlane>,
 }
 
@@ -309,10 +321,12 @@ impl SupportLabels {
 /// One rendered view.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PartialView {
+    /// The camera's pinhole model.
     pub intrinsics: Intrinsics,
     /// Camera pose in the object frame: the camera-to-object rotation (OpenCV camera axes: x
     /// right, y down, z forward) and the camera centre.
     pub rotation: DQuat,
+    /// The camera centre in the object frame.
     pub position: DVec3,
     /// Points in the object frame (normalised metres): exactly `params.points` of them, in a
     /// seeded random order (so any prefix is itself a uniform subset), or none at all when no
@@ -320,6 +334,7 @@ pub struct PartialView {
     pub points: Vec<[f32; 3]>,
     /// Per point, from the noiseless surface point of its pixel: see [`SupportLabels::label`].
     pub stable: Vec<bool>,
+    /// Per point: the plane index of [`SupportLabels::label`], −1 for none.
     pub instance: Vec<i32>,
     /// Per point: see [`SupportLabels::mask`].
     pub plane_mask: Vec<u64>,
@@ -329,22 +344,41 @@ pub struct PartialView {
     pub hits: usize,
 }
 
+/// Why views of a mesh could not be rendered.
 #[derive(Debug, Error, PartialEq)]
 pub enum ViewError {
+    /// The mesh has no triangle to hit.
     #[error("mesh has no triangles")]
     NoTriangles,
+    /// A vertex coordinate is NaN or infinite.
     #[error("mesh vertex {vertex} is not finite: {value:?}")]
-    NonFinite { vertex: usize, value: [f64; 3] },
+    NonFinite {
+        /// Index of the vertex.
+        vertex: usize,
+        /// Its coordinates.
+        value: [f64; 3],
+    },
     #[error(
         "mesh triangle {triangle} refers to vertex {index}, but there are {vertices} vertices"
     )]
+    /// A triangle refers to a vertex that does not exist.
     IndexOutOfRange {
+        /// Index of the triangle.
         triangle: usize,
+        /// The vertex index it names.
         index: u32,
+        /// Vertices the mesh has.
         vertices: usize,
     },
+    /// A support plane's normal or threshold is not usable.
     #[error("support plane {plane} is not usable: {reason}")]
-    InvalidPlane { plane: usize, reason: String },
+    InvalidPlane {
+        /// Index of the plane.
+        plane: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// parry could not build its ray-casting structure from the triangles.
     #[error("cannot build the ray-casting mesh: {0}")]
     TriMesh(String),
 }

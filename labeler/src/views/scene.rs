@@ -111,6 +111,7 @@ impl ViewScene {
         })
     }
 
+    /// The support labels the scene gives each rendered point.
     pub fn labels(&self) -> &SupportLabels {
         &self.labels
     }
