@@ -1,3 +1,5 @@
+//! What the coordinator can fail with, and why a worker's lease was found stale.
+
 use thiserror::Error;
 
 #[derive(Debug, Error)]

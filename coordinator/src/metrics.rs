@@ -7,11 +7,14 @@ use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::registry::Registry;
 use std::sync::atomic::AtomicU64;
 
+/// The `state` label of the `uop_shards` gauge.
 #[derive(Clone, Debug, Hash, PartialEq, Eq, prometheus_client::encoding::EncodeLabelSet)]
 pub struct StateLabel {
+    /// `pending`, `leased`, `done` or `quarantined`.
     pub state: String,
 }
 
+/// The run's Prometheus gauges: shards by state, objects, workers, rate and ETA.
 pub struct Metrics {
     registry: Registry,
     shards: Family<StateLabel, Gauge>,
@@ -30,6 +33,7 @@ impl Default for Metrics {
 }
 
 impl Metrics {
+    /// The gauges, registered under the `uop` prefix.
     pub fn new() -> Self {
         let mut registry = Registry::with_prefix("uop");
         let shards = Family::<StateLabel, Gauge>::default();
@@ -82,6 +86,7 @@ impl Metrics {
         }
     }
 
+    /// Sets every gauge from a status snapshot.
     pub fn update(&self, s: &Status) {
         for (state, n) in [
             ("pending", s.pending),
@@ -103,6 +108,7 @@ impl Metrics {
         self.eta.set(s.eta_secs.unwrap_or(-1.0));
     }
 
+    /// The metrics in the Prometheus text format.
     pub fn render(&self) -> String {
         let mut out = String::new();
         let _ = encode(&mut out, &self.registry);

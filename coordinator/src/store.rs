@@ -9,6 +9,8 @@ const META: TableDefinition<&str, &[u8]> = TableDefinition::new("meta");
 const SHARDS: TableDefinition<u32, &[u8]> = TableDefinition::new("shards");
 const WORKERS: TableDefinition<&str, &[u8]> = TableDefinition::new("workers");
 
+/// The coordinator's durable state: a redb database of run metadata, shard records and worker
+/// records, each a JSON value.
 pub struct Store {
     db: Database,
     path: String,
@@ -23,16 +25,19 @@ pub struct Batch {
 }
 
 impl Batch {
+    /// Sets the run-metadata record `key`.
     pub fn meta<T: Serialize>(&mut self, key: &str, v: &T) -> &mut Self {
         self.meta
             .push((key.to_string(), serde_json::to_vec(v).unwrap_or_default()));
         self
     }
+    /// Sets the record of shard `k`.
     pub fn shard<T: Serialize>(&mut self, k: u32, v: &T) -> &mut Self {
         self.shards
             .push((k, serde_json::to_vec(v).unwrap_or_default()));
         self
     }
+    /// Sets the record of worker `id`.
     pub fn worker<T: Serialize>(&mut self, id: &str, v: &T) -> &mut Self {
         self.workers
             .push((id.to_string(), serde_json::to_vec(v).unwrap_or_default()));
@@ -41,6 +46,7 @@ impl Batch {
 }
 
 impl Store {
+    /// Opens the database at `path`, creating it (and its directory) when missing.
     pub fn open(path: &Path) -> Result<Store, CoordinatorError> {
         let p = path.display().to_string();
         if let Some(parent) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -66,6 +72,7 @@ impl Store {
         Ok(Store { db, path: p })
     }
 
+    /// The database file, as errors name it.
     pub fn path(&self) -> &str {
         &self.path
     }
@@ -74,6 +81,7 @@ impl Store {
         CoordinatorError::store(&self.path, e)
     }
 
+    /// Writes every record of `batch` in one transaction: all of it lands, or none.
     pub fn commit(&self, batch: Batch) -> Result<(), CoordinatorError> {
         let tx = self.db.begin_write().map_err(|e| self.err(e))?;
         {
@@ -96,6 +104,7 @@ impl Store {
         tx.commit().map_err(|e| self.err(e))
     }
 
+    /// The run-metadata record `key`, if set.
     pub fn get_meta<T: DeserializeOwned>(&self, key: &str) -> Result<Option<T>, CoordinatorError> {
         let tx = self.db.begin_read().map_err(|e| self.err(e))?;
         let t = tx.open_table(META).map_err(|e| self.err(e))?;
@@ -109,6 +118,7 @@ impl Store {
         out
     }
 
+    /// Every shard record, by shard index.
     pub fn all_shards<T: DeserializeOwned>(&self) -> Result<Vec<(u32, T)>, CoordinatorError> {
         let tx = self.db.begin_read().map_err(|e| self.err(e))?;
         let t = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
@@ -122,6 +132,7 @@ impl Store {
         Ok(out)
     }
 
+    /// Every worker record, by worker id.
     pub fn all_workers<T: DeserializeOwned>(&self) -> Result<Vec<(String, T)>, CoordinatorError> {
         let tx = self.db.begin_read().map_err(|e| self.err(e))?;
         let t = tx.open_table(WORKERS).map_err(|e| self.err(e))?;
