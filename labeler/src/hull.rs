@@ -9,6 +9,7 @@ use rapier3d::parry::math::Vector as PVec;
 use rapier3d::parry::transformation::try_convex_hull;
 use thiserror::Error;
 
+/// The hull of a point set could not be built (too few or degenerate points).
 #[derive(Debug, Error)]
 #[error("convex hull failed: {0}")]
 pub struct HullError(pub String);
@@ -20,13 +21,18 @@ pub struct Facet {
     pub normal: DVec3,
     /// Plane offset: `normal · x = offset` on the facet.
     pub offset: f64,
+    /// Area of the facet.
     pub area: f64,
 }
 
+/// The convex hull of an object, with its triangles merged into planar facets.
 #[derive(Debug, Clone)]
 pub struct ConvexHull {
+    /// Hull vertices.
     pub vertices: Vec<DVec3>,
+    /// Hull triangles, as indices into `vertices`, wound outward.
     pub triangles: Vec<[u32; 3]>,
+    /// The planar facets, merged from `triangles`.
     pub facets: Vec<Facet>,
 }
 
@@ -34,6 +40,7 @@ pub struct ConvexHull {
 const FACET_ANGLE: f64 = 1e-3;
 
 impl ConvexHull {
+    /// The hull of `points`, or an error when they span no volume.
     pub fn new(points: &[DVec3]) -> Result<Self, HullError> {
         let pts: Vec<PVec> = points.iter().map(|p| p.as_vec3()).collect();
         let (hv, ht) = try_convex_hull(&pts).map_err(|e| HullError(format!("{e:?}")))?;

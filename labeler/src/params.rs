@@ -18,6 +18,8 @@ pub enum OrientationSampling {
     Sphere,
 }
 
+/// Every parameter of labelling one mesh; the defaults are the reference's (see the README's
+/// parameter table).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Params {
@@ -27,6 +29,7 @@ pub struct Params {
     /// Uniform density in kg/m³ (reference: 500).
     pub density: f64,
 
+    /// How the drop orientations are chosen.
     pub orientation_sampling: OrientationSampling,
     /// Number of drops for `Sphere` sampling (the Euler grid always has 512).
     pub drops: usize,
@@ -130,10 +133,18 @@ impl Default for Params {
     }
 }
 
+/// Why a parameter set was refused.
 #[derive(Debug, Error)]
 pub enum ParamsError {
+    /// A parameter is out of its range.
     #[error("invalid parameter `{name}`: {reason}")]
-    Invalid { name: &'static str, reason: String },
+    Invalid {
+        /// The parameter, as the TOML key names it.
+        name: &'static str,
+        /// Its range, and what was given.
+        reason: String,
+    },
+    /// The TOML document could not be parsed (or had an unknown key).
     #[error("cannot parse parameters: {0}")]
     Parse(#[from] toml::de::Error),
 }
@@ -157,6 +168,7 @@ impl Params {
         Ok(p)
     }
 
+    /// Checks every parameter's range; labelling refuses a set that fails.
     pub fn validate(&self) -> Result<(), ParamsError> {
         let pos = |x: f64| x.is_finite() && x > 0.0;
         if let Some(s) = self.target_size {

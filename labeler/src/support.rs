@@ -8,8 +8,11 @@ use rand_chacha::ChaCha8Rng;
 /// Points sampled on the mesh surface, area-weighted, with the triangle each came from.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct SurfaceSample {
+    /// Sampled points on the surface.
     pub points: Vec<DVec3>,
+    /// Outward unit normal at each point.
     pub normals: Vec<DVec3>,
+    /// Index of the triangle each point lies on.
     pub triangles: Vec<u32>,
 }
 

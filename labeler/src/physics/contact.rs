@@ -17,7 +17,10 @@ use rapier3d::geometry::{ColliderHandle, SolverContact, NEW_CONTACT_BIT};
 use rapier3d::math::Vector;
 use rapier3d::pipeline::{ContactModificationContext, PhysicsHooks};
 
+/// rapier's contact hook that puts the object's contacts on the hull vertices of its support
+/// polygon (see the module documentation).
 pub struct SupportContacts {
+    /// The table's collider: only its contacts are modified.
     pub table: ColliderHandle,
     /// Hull vertices in the collider's frame.
     pub hull: Vec<Vector>,
@@ -25,6 +28,7 @@ pub struct SupportContacts {
     /// be tiny (≈ 0.05 mm at 0.2 m): a wide band places contacts on vertices that are not
     /// touching, which props the object up on a lever and lets it slide.
     pub band: f32,
+    /// The simulation's time step, s.
     pub dt: f32,
 }
 

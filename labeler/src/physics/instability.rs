@@ -23,6 +23,7 @@ pub struct InstabilityTracker {
 }
 
 impl InstabilityTracker {
+    /// A tracker averaging over `window` steps.
     pub fn new(window: usize) -> Self {
         Self {
             window,

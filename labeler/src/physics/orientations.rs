@@ -43,6 +43,8 @@ pub fn sphere(n: usize, seed: u64) -> Vec<DQuat> {
         .collect()
 }
 
+/// The drop orientations `params` ask for: the 512 Euler-grid rotations, or `drops` sphere
+/// samples.
 pub fn sample(params: &Params) -> Vec<DQuat> {
     match params.orientation_sampling {
         OrientationSampling::EulerGrid => euler_grid(),
