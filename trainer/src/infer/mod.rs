@@ -182,6 +182,18 @@ impl Predictor {
         })
     }
 
+    /// Loads checkpoint bytes (the model shipped in the binary, see [`crate::shipped`]) on CPU;
+    /// `label` names them in errors.
+    pub fn from_bytes(bytes: Vec<u8>, label: &Path) -> Result<Predictor, TrainerError> {
+        let device = Default::default();
+        let (net, meta) = crate::checkpoint::load_model_bytes::<CpuBackend>(bytes, label, &device)?;
+        Ok(Predictor {
+            model: net,
+            params: meta.infer,
+            device,
+        })
+    }
+
     /// A predictor for a model already in memory (tests, benchmarks, evaluation after training).
     pub fn from_model(model: UopNet<CpuBackend>, params: InferParams) -> Self {
         Predictor {
