@@ -19,7 +19,7 @@ pub enum Method {
     Bbf,
     /// RANSAC plane fitting: the plane with the most inliers.
     Rpf,
-    /// UOP-Net through the trainer's inference (needs --model).
+    /// UOP-Net through the trainer's inference (--model, or the model shipped in the binary).
     Uop,
 }
 
@@ -61,7 +61,7 @@ pub struct EvalArgs {
     /// `uop farm local` puts generated meshes].
     #[arg(long, value_name = "DIR")]
     pub meshes: Option<PathBuf>,
-    /// UOP-Net checkpoint; needed only when `uop` is among the methods.
+    /// UOP-Net checkpoint for the `uop` method [default: the model shipped in this binary].
     #[arg(long, value_name = "M")]
     pub model: Option<PathBuf>,
     /// Methods, comma-separated [default: chsa,bbf,rpf, and uop when --model is given].
@@ -100,8 +100,20 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
-/// UOP-Net as a placement method, from the checkpoint `model`.
-fn uop_method(model: &Path) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
+/// UOP-Net as a placement method: the checkpoint `model`, or the shipped one.
+fn uop_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
+    let Some(model) = model else {
+        let predictor = uop_trainer::shipped::predictor()
+            .context("loading the UOP-Net shipped in this binary")?;
+        return Ok(Box::new(UopNet {
+            predictor,
+            checkpoint: format!(
+                "{} with SHA-256 {}",
+                uop_trainer::shipped::NAME,
+                uop_trainer::shipped::sha256()
+            ),
+        }));
+    };
     let predictor = uop_trainer::infer::Predictor::load(model)
         .with_context(|| format!("cannot load the UOP-Net model {}", model.display()))?;
     // The tables name the checkpoint by its bytes, so two tables of "uop" can be told apart.
@@ -196,13 +208,7 @@ pub fn run(a: EvalArgs) -> Result<ExitCode> {
             Method::Chsa => Box::new(Chsa),
             Method::Bbf => Box::new(Bbf),
             Method::Rpf => Box::new(Rpf::with_seed(a.seed)),
-            Method::Uop => {
-                let model = a
-                    .model
-                    .as_deref()
-                    .context("the uop method needs --model (a trained checkpoint)")?;
-                uop_method(model)?
-            }
+            Method::Uop => uop_method(a.model.as_deref())?,
         });
     }
     anyhow::ensure!(

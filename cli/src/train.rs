@@ -119,9 +119,10 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
 
 #[derive(Args)]
 pub struct PredictArgs {
-    /// A checkpoint written by `uop train` (best.safetensors).
+    /// A checkpoint written by `uop train` (best.safetensors) [default: the UOP-Net shipped in
+    /// this binary, see `trainer/model/README.md`].
     #[arg(long)]
-    pub model: PathBuf,
+    pub model: Option<PathBuf>,
     /// .ply, .pcd (ascii or binary) or .mcap (every partial view of the shard, or --object/--view).
     #[arg(long)]
     pub cloud: PathBuf,
@@ -263,8 +264,13 @@ fn table(input: &Input, p: &Prediction) -> String {
 }
 
 pub fn run_predict(a: PredictArgs) -> Result<ExitCode> {
-    let predictor = Predictor::load(&a.model)
-        .with_context(|| format!("loading the model {}", a.model.display()))?;
+    let predictor = match &a.model {
+        Some(m) => {
+            Predictor::load(m).with_context(|| format!("loading the model {}", m.display()))?
+        }
+        None => uop_trainer::shipped::predictor()
+            .context("loading the UOP-Net shipped in this binary")?,
+    };
     let is_mcap = a
         .cloud
         .extension()

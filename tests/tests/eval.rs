@@ -120,9 +120,6 @@ fn eval_explains_bad_arguments() {
         String::from_utf8_lossy(&o.stderr).into_owned()
     };
     assert!(
-        err(&["eval", "--data", data, "--out", out, "--methods", "uop"]).contains("needs --model")
-    );
-    assert!(
         err(&["eval", "--data", data, "--out", out, "--model", "m.ckpt"])
             .contains("cannot load the UOP-Net model m.ckpt")
     );
@@ -235,5 +232,105 @@ fn eval_runs_a_trained_uop_net_beside_the_baselines() {
     assert!(
         hash.len() == 64 && hash.bytes().all(|b| b.is_ascii_hexdigit()),
         "no checkpoint SHA-256 in:\n{md}"
+    );
+}
+
+/// What `trainer/model/check.json` records: the held-out set the shipped model is checked on,
+/// the success rate it scored there when it was shipped, and the tolerance.
+#[derive(serde::Deserialize)]
+struct ShippedCheck {
+    synth_count: usize,
+    synth_seed: u64,
+    kinds: Vec<String>,
+    params_toml: String,
+    duration_s: f64,
+    trials: usize,
+    success_rate_pct: f64,
+    tolerance_pct: f64,
+}
+
+/// The model shipped in the binary (no `--model`) places generated objects of kinds it never
+/// saw in training as well as it did when it was shipped.
+#[test]
+fn shipped_model_scores_as_recorded() {
+    let check_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/model/check.json");
+    let check: ShippedCheck =
+        serde_json::from_str(&std::fs::read_to_string(&check_path).unwrap()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let all = dir.path().join("all");
+    ok(&uop(&[
+        "synth",
+        "--out",
+        all.to_str().unwrap(),
+        "--count",
+        &check.synth_count.to_string(),
+        "--seed",
+        &check.synth_seed.to_string(),
+    ]));
+    // Only the held-out kinds, with a synth.json of their own so that eval knows their kinds.
+    let meshes = dir.path().join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    let mut manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(all.join("synth.json")).unwrap()).unwrap();
+    let objects: Vec<serde_json::Value> = manifest["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| check.kinds.iter().any(|k| o["kind"] == k.as_str()))
+        .cloned()
+        .collect();
+    for o in &objects {
+        let file = o["file"].as_str().unwrap();
+        std::fs::copy(all.join(file), meshes.join(file)).unwrap();
+    }
+    manifest["count"] = objects.len().into();
+    manifest["objects"] = objects.into();
+    std::fs::write(meshes.join("synth.json"), manifest.to_string()).unwrap();
+    let params = dir.path().join("params.toml");
+    std::fs::write(&params, &check.params_toml).unwrap();
+    let shard = dir.path().join("shard-00000.mcap");
+    ok(&uop(&[
+        "label",
+        meshes.to_str().unwrap(),
+        "--out",
+        shard.to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+    ]));
+    let out = dir.path().join("eval");
+    ok(&uop(&[
+        "eval",
+        "--data",
+        shard.to_str().unwrap(),
+        "--meshes",
+        meshes.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--methods",
+        "uop",
+        "--views",
+        "partial",
+        "--duration",
+        &check.duration_s.to_string(),
+    ]));
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut rows = csv::Reader::from_reader(trials.as_bytes());
+    let header = rows.headers().unwrap().clone();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (method, success) = (col("method"), col("success"));
+    let records: Vec<csv::StringRecord> = rows.records().map(|r| r.unwrap()).collect();
+    assert!(records.iter().all(|r| &r[method] == "uop"));
+    let won = records.iter().filter(|r| &r[success] == "true").count();
+    let rate = 100.0 * won as f64 / records.len().max(1) as f64;
+    eprintln!(
+        "shipped UOP-Net: {won} of {} partial-view placements succeeded ({rate:.1} %)",
+        records.len()
+    );
+    assert_eq!(records.len(), check.trials, "the held-out set changed");
+    assert!(
+        (rate - check.success_rate_pct).abs() <= check.tolerance_pct,
+        "success rate {rate:.1} %, recorded {:.1} % ± {:.1}",
+        check.success_rate_pct,
+        check.tolerance_pct
     );
 }

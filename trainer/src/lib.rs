@@ -10,6 +10,7 @@ pub mod infer;
 pub mod loss;
 pub mod model;
 pub mod run;
+pub mod shipped;
 pub mod train;
 
 pub use error::TrainerError;
