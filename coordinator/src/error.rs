@@ -26,6 +26,15 @@ pub enum CoordinatorError {
         attempt: u32,
         reason: StaleReason,
     },
+    /// A completion that does not describe the object stored (missing, other size or checksum,
+    /// another location): the shard is not marked done.
+    #[error("shard {shard} not committed: {reason}")]
+    NotCommitted {
+        /// The shard.
+        shard: u32,
+        /// What does not match.
+        reason: String,
+    },
     #[error("invalid job: {0}")]
     InvalidJob(String),
 }

@@ -4,6 +4,7 @@
 //! machine is testable and a restarted coordinator keeps the deadlines it promised.
 
 use crate::catalog::{Catalog, CatalogEntry};
+use crate::commit::CommittedShard;
 use crate::error::{CoordinatorError, StaleReason};
 use crate::plan::ShardPlan;
 use crate::store::{Batch, Store};
@@ -65,6 +66,12 @@ pub struct Completion {
     pub views: u32,
     /// The shard's objects that could not be labelled.
     pub failures: Vec<ObjectFailure>,
+    /// The object store's ETag of the shard (empty for a directory output).
+    #[serde(default)]
+    pub etag: String,
+    /// Version of the labeler that wrote the shard.
+    #[serde(default)]
+    pub generator_version: String,
 }
 
 /// The completion a shard was committed with: which attempt of which worker, and when.
@@ -176,7 +183,15 @@ pub struct Coordinator {
     workers: BTreeMap<String, WorkerInfo>,
     /// When this coordinator opened the job: the start of the window its rate is measured over.
     opened_ms: u64,
+    /// How long each shard committed since then took, lease to commit: what a straggler is
+    /// measured against.
+    shard_ms: Vec<u64>,
 }
+
+/// A shard is duplicated onto an idle worker only once its lease is this many times older than
+/// the median shard time: earlier, the duplicate would mostly burn a core on work that is about
+/// to arrive.
+pub const SPECULATE_AFTER_MEDIAN: f64 = 1.5;
 
 impl Coordinator {
     /// Opens the job state at `state`, creating the job if the store is new. A store that holds
@@ -220,6 +235,20 @@ impl Coordinator {
                         *slot = rec;
                     }
                 }
+                // Workers could not renew while this coordinator was down: every live lease
+                // gets a fresh deadline, so the downtime costs no attempt. A worker that did
+                // die meanwhile is noticed one lease later.
+                let mut b = Batch::default();
+                for (k, s) in shards.iter_mut().enumerate() {
+                    if s.active.is_empty() {
+                        continue;
+                    }
+                    for l in &mut s.active {
+                        l.deadline_ms = l.deadline_ms.max(now_ms + spec.lease_ms);
+                    }
+                    b.shard(k as u32, &*s);
+                }
+                store.commit(b)?;
                 let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
                 tracing::info!(
                     shards = plan.shards,
@@ -255,6 +284,7 @@ impl Coordinator {
             shards,
             workers,
             opened_ms: now_ms,
+            shard_ms: Vec::new(),
         })
     }
 
@@ -352,7 +382,9 @@ impl Coordinator {
                 if !self.spec.speculate {
                     return None;
                 }
-                // The straggler: the single-leased shard whose lease began first.
+                // The straggler: the single-leased shard whose lease began first, once it is
+                // clearly late against the shards seen so far.
+                let late_after = self.median_shard_ms()? as f64 * SPECULATE_AFTER_MEDIAN;
                 self.shards
                     .iter()
                     .enumerate()
@@ -360,6 +392,7 @@ impl Coordinator {
                         s.state == ShardState::Leased
                             && s.active.len() == 1
                             && s.active.iter().all(|l| l.worker != worker)
+                            && now_ms.saturating_sub(s.active[0].started_ms) as f64 > late_after
                     })
                     .min_by_key(|(k, s)| (s.active[0].started_ms, *k))
                     .map(|(k, _)| (k, true))
@@ -391,6 +424,48 @@ impl Coordinator {
         touched.dedup();
         self.persist(&touched, Some(worker))?;
         Ok(outcome)
+    }
+
+    /// The median time from lease to commit of the shards committed since this coordinator
+    /// opened the job; `None` before the first.
+    fn median_shard_ms(&self) -> Option<u64> {
+        let mut v = self.shard_ms.clone();
+        v.sort_unstable();
+        v.get(v.len() / 2).copied()
+    }
+
+    /// Whether `attempt` of `worker` still holds a current lease on `shard`: checked before
+    /// the (slow) look at the stored object, and again when the completion is recorded.
+    pub fn check_current(
+        &self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        let s = self
+            .shards
+            .get(shard as usize)
+            .ok_or(CoordinatorError::UnknownShard(shard))?;
+        if !self.workers.contains_key(worker) {
+            return Err(CoordinatorError::UnknownWorker(worker.to_string()));
+        }
+        let live = s
+            .active
+            .iter()
+            .any(|l| l.attempt == attempt && l.worker == worker && l.deadline_ms > now_ms);
+        if live {
+            return Ok(());
+        }
+        Err(CoordinatorError::StaleLease {
+            shard,
+            attempt,
+            reason: match s.state {
+                ShardState::Done => StaleReason::Done,
+                ShardState::Quarantined => StaleReason::Quarantined,
+                ShardState::Pending | ShardState::Leased => StaleReason::Superseded,
+            },
+        })
     }
 
     fn active_mut(
@@ -454,7 +529,8 @@ impl Coordinator {
     ) -> Result<(), CoordinatorError> {
         self.touch(worker, now_ms)?;
         let mut touched = self.expire(now_ms);
-        self.active_mut(shard, attempt, worker)?;
+        let started_ms = self.active_mut(shard, attempt, worker)?.started_ms;
+        self.shard_ms.push(now_ms.saturating_sub(started_ms));
         let s = &mut self.shards[shard as usize];
         s.state = ShardState::Done;
         s.active.clear();
@@ -538,6 +614,39 @@ impl Coordinator {
                 s.completion
                     .as_ref()
                     .map(|c| (k as u32, c.completion.clone()))
+            })
+            .collect()
+    }
+
+    /// Every committed shard with what the manifest lists: file name, checksums and counts as
+    /// checked at commit, and the objects in the order the worker writes them (the shard's
+    /// objects less its failures).
+    pub fn committed(&self, file_name: impl Fn(u32) -> String) -> Vec<CommittedShard> {
+        self.shards
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| {
+                let c = s.completion.as_ref()?;
+                let failed: std::collections::HashSet<&str> = c
+                    .completion
+                    .failures
+                    .iter()
+                    .map(|f| f.object_id.as_str())
+                    .collect();
+                let k = k as u32;
+                Some(CommittedShard {
+                    shard: k,
+                    file: file_name(k),
+                    completion: c.completion.clone(),
+                    object_ids: self
+                        .plan
+                        .objects(&self.catalog, k)
+                        .iter()
+                        .filter(|e| !failed.contains(e.object_id.as_str()))
+                        .map(|e| e.object_id.clone())
+                        .collect(),
+                    params_sha256: self.spec.params_sha256.clone(),
+                })
             })
             .collect()
     }
@@ -656,6 +765,8 @@ mod tests {
             objects: 4,
             views: 0,
             failures: vec![],
+            etag: String::new(),
+            generator_version: String::new(),
         }
     }
 
@@ -772,19 +883,88 @@ mod tests {
             speculate: true,
             ..spec()
         };
-        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec, catalog(4), 0).unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec, catalog(8), 0).unwrap();
         let a = c.register("a", 1, 0).unwrap();
         let b = c.register("b", 1, 0).unwrap();
         for _ in 0..5 {
             let l = lease(&mut c, &a, 0);
             c.release(&a, l.shard, l.attempt, 0).unwrap();
         }
-        let l = lease(&mut c, &a, 0);
-        let dup = lease(&mut c, &b, 10);
-        assert!(dup.duplicate && dup.shard == l.shard && dup.attempt != l.attempt);
-        assert_eq!(c.lease(&b, 20).unwrap(), LeaseOutcome::Wait);
-        c.complete(&b, dup.shard, dup.attempt, done(), 30).unwrap();
-        assert!(c.complete(&a, l.shard, l.attempt, done(), 40).is_err());
+        // Shard 0 takes 100 ms: the median. No shard is duplicated before one is known.
+        let l0 = lease(&mut c, &a, 0);
+        let l1 = lease(&mut c, &b, 0);
+        assert_eq!(c.lease(&a, 50).unwrap(), LeaseOutcome::Wait);
+        c.complete(&a, l0.shard, l0.attempt, done(), 100).unwrap();
+        // b's shard, 150 ms old, is not yet 1.5 × the median; at 160 ms it is.
+        assert_eq!(c.lease(&a, 150).unwrap(), LeaseOutcome::Wait);
+        let dup = lease(&mut c, &a, 161);
+        assert!(dup.duplicate && dup.shard == l1.shard && dup.attempt != l1.attempt);
+        assert_eq!(c.lease(&a, 170).unwrap(), LeaseOutcome::Wait);
+        c.complete(&a, dup.shard, dup.attempt, done(), 180).unwrap();
+        assert!(matches!(
+            c.complete(&b, l1.shard, l1.attempt, done(), 190),
+            Err(CoordinatorError::StaleLease {
+                reason: StaleReason::Done,
+                ..
+            })
+        ));
         assert!(c.finished());
+        assert_eq!(c.status(200).quarantined, 0);
+    }
+
+    #[test]
+    fn a_coordinator_down_for_several_leases_counts_no_attempt() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.redb");
+        let one_try = JobSpec {
+            max_attempts: 1,
+            ..spec()
+        };
+        let (a, l) = {
+            let mut c = Coordinator::open(&path, one_try.clone(), catalog(4), 0).unwrap();
+            let a = c.register("a", 1, 0).unwrap();
+            (a.clone(), lease(&mut c, &a, 0))
+        };
+        // Down from 0 to 3.5 leases: the live lease gets a fresh deadline, nothing expires.
+        let mut c = Coordinator::open(&path, one_try, catalog(4), 3500).unwrap();
+        let b = c.register("b", 1, 3500).unwrap();
+        assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
+        c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
+        c.renew(&a, l.shard, l.attempt, 4000).unwrap();
+        c.complete(&a, l.shard, l.attempt, done(), 4100).unwrap();
+        let s = c.status(4100);
+        assert_eq!((s.done, s.quarantined), (1, 0));
+        // A lease that then lapses is checked as stale before its completion is looked at.
+        assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
+    }
+
+    #[test]
+    fn committed_records_list_the_objects_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        let bad = l.objects[1].clone();
+        let with_failure = Completion {
+            failures: vec![ObjectFailure {
+                object_id: bad.object_id.clone(),
+                rel_path: bad.rel_path.clone(),
+                reason: "no faces".into(),
+            }],
+            objects: 3,
+            ..done()
+        };
+        c.complete(&a, l.shard, l.attempt, with_failure, 10)
+            .unwrap();
+        let committed = c.committed(|k| format!("shard-{k}"));
+        assert_eq!(committed.len(), 1);
+        let want: Vec<String> = l
+            .objects
+            .iter()
+            .filter(|e| e.object_id != bad.object_id)
+            .map(|e| e.object_id.clone())
+            .collect();
+        assert_eq!(committed[0].object_ids, want);
+        assert_eq!(committed[0].file, format!("shard-{}", l.shard));
     }
 }

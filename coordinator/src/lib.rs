@@ -2,12 +2,14 @@
 //! a labelling run. The gRPC service in `service` is a thin layer over [`Coordinator`].
 
 pub mod catalog;
+pub mod commit;
 pub mod error;
 pub mod jobs;
 pub mod plan;
 pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
+pub use commit::{CommitStore, CommittedShard, StoredObject};
 pub use error::{CoordinatorError, StaleReason};
 pub use jobs::{Completion, Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
 pub use plan::ShardPlan;

@@ -1,5 +1,6 @@
 //! Running the coordinator: gRPC (farm, health, reflection) and the metrics endpoint.
 
+use crate::commit::CommitStore;
 use crate::jobs::Coordinator;
 use crate::metrics::Metrics;
 use crate::service::{check_token, now_ms, FarmService};
@@ -27,6 +28,17 @@ pub enum ServeError {
     Reflection(String),
     #[error("TLS: {0}")]
     Tls(String),
+    /// An open listener nobody asked for: anyone who reaches it could lease, complete and read
+    /// meshes.
+    #[error(
+        "refusing to listen on {addr} without a token or client certificates: give --token \
+         (or UOP_TOKEN), --tls-client-ca, a loopback address, or --insecure to accept an \
+         unauthenticated farm on the network"
+    )]
+    Insecure {
+        /// The address asked for.
+        addr: SocketAddr,
+    },
 }
 
 pub struct ServeConfig {
@@ -40,6 +52,31 @@ pub struct ServeConfig {
     /// A plain-text listener that serves only `grpc.health.v1`: Kubernetes' native gRPC
     /// probes cannot speak TLS, and it reveals nothing but SERVING / NOT_SERVING.
     pub health_listen: Option<SocketAddr>,
+    /// Whether `tls` requires client certificates (which authenticate workers as a token does).
+    pub client_auth: bool,
+    /// Serve a non-loopback address without a token or client certificates anyway.
+    pub insecure: bool,
+    /// The output: completions are checked against it, and the manifest is written to it.
+    pub commits: Arc<dyn CommitStore>,
+}
+
+impl ServeConfig {
+    /// Refuses an unauthenticated listener on a non-loopback address unless `insecure` says
+    /// it is meant.
+    pub fn check_exposure(&self) -> Result<(), ServeError> {
+        let token = self.token.as_deref().is_some_and(|t| !t.is_empty());
+        if self.listen.ip().is_loopback() || token || self.client_auth {
+            return Ok(());
+        }
+        if self.insecure {
+            tracing::warn!(
+                "listening on {} without a token or client certificates (--insecure)",
+                self.listen
+            );
+            return Ok(());
+        }
+        Err(ServeError::Insecure { addr: self.listen })
+    }
 }
 
 /// Where the servers ended up listening (port 0 picks a free one).
@@ -58,6 +95,7 @@ pub async fn serve(
     on_bound: impl FnOnce(Bound),
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
+    cfg.check_exposure()?;
     let metrics = Arc::new(Metrics::new());
     metrics.update(&coordinator.status(now_ms()));
     let inner = Arc::new(Mutex::new(coordinator));
@@ -88,9 +126,18 @@ pub async fn serve(
         .build_v1()
         .map_err(|e| ServeError::Reflection(e.to_string()))?;
 
-    let token: Option<Arc<str>> = cfg.token.map(Arc::from);
+    let token: Option<Arc<str>> = cfg.token.filter(|t| !t.is_empty()).map(Arc::from);
+    let service = Arc::new(FarmService::new(
+        inner.clone(),
+        metrics.clone(),
+        cfg.commits,
+    ));
+    // A job that finished before this start (or whose manifest write failed) gets its manifest.
+    if service.finished() {
+        service.write_manifest().await;
+    }
     let farm = tonic::service::interceptor::InterceptedService::new(
-        FarmServer::new(FarmService::new(inner.clone(), metrics.clone()))
+        FarmServer::from_arc(service)
             .max_decoding_message_size(cfg.max_message_bytes)
             .max_encoding_message_size(cfg.max_message_bytes),
         check_token(token),

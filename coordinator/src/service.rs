@@ -1,6 +1,7 @@
 //! The gRPC face of the coordinator: the `uop.farm.v1.Farm` service, auth, health, metrics.
 
 use crate::catalog::CatalogEntry;
+use crate::commit::{self, CommitStore};
 use crate::error::CoordinatorError;
 use crate::jobs::{Completion, Coordinator, LeaseOutcome};
 use crate::metrics::Metrics;
@@ -27,10 +28,17 @@ pub struct FarmService {
     pub(crate) inner: Arc<Mutex<Coordinator>>,
     pub(crate) metrics: Arc<Metrics>,
     by_id: HashMap<String, CatalogEntry>,
+    /// The output, to check completions against and to write the manifest to.
+    commits: Arc<dyn CommitStore>,
 }
 
 impl FarmService {
-    pub fn new(inner: Arc<Mutex<Coordinator>>, metrics: Arc<Metrics>) -> Self {
+    /// The service over a job; `commits` reaches the output the job writes to.
+    pub fn new(
+        inner: Arc<Mutex<Coordinator>>,
+        metrics: Arc<Metrics>,
+        commits: Arc<dyn CommitStore>,
+    ) -> Self {
         let by_id = match inner.lock() {
             Ok(c) => c
                 .catalog()
@@ -44,7 +52,61 @@ impl FarmService {
             inner,
             metrics,
             by_id,
+            commits,
         }
+    }
+
+    /// Writes the manifest from the committed records (once the run is finished); a failure is
+    /// logged, and the next start of a finished job tries again.
+    pub async fn write_manifest(&self) {
+        let commits = self.commits.clone();
+        let shards = match self.with(|c| Ok(c.committed(|k| commits.shard_name(k)))) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::error!("manifest not written: {}", e.message());
+                return;
+            }
+        };
+        let n = shards.len();
+        match self.commits.write_manifest(shards).await {
+            Ok(at) => tracing::info!(
+                shards = n,
+                "manifest of the committed shards written to {at}"
+            ),
+            Err(e) => tracing::error!("manifest not written: {e}"),
+        }
+    }
+
+    /// Whether every shard is done or quarantined.
+    pub fn finished(&self) -> bool {
+        self.inner.lock().map(|c| c.finished()).unwrap_or(false)
+    }
+
+    /// Checks a completion against the stored object, then records it. Returns whether the
+    /// run is now finished.
+    async fn commit(
+        &self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        completion: Completion,
+    ) -> Result<bool, Status> {
+        // A stale attempt is refused before its object is read (a hash of a large shard).
+        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        let name = self.commits.shard_name(shard);
+        let not_committed =
+            |reason: String| to_status(CoordinatorError::NotCommitted { shard, reason });
+        let stored = self
+            .commits
+            .stat(&name)
+            .await
+            .map_err(|e| not_committed(format!("the stored shard cannot be read: {e}")))?;
+        commit::check(&completion, &self.commits.location(&name), &stored)
+            .map_err(not_committed)?;
+        self.with(|c| {
+            c.complete(worker, shard, attempt, completion, now_ms())?;
+            Ok(c.finished())
+        })
     }
 
     fn with<T>(
@@ -63,7 +125,9 @@ impl FarmService {
 
 fn to_status(e: CoordinatorError) -> Status {
     match &e {
-        CoordinatorError::StaleLease { .. } => Status::failed_precondition(e.to_string()),
+        CoordinatorError::StaleLease { .. } | CoordinatorError::NotCommitted { .. } => {
+            Status::failed_precondition(e.to_string())
+        }
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
         CoordinatorError::UnknownShard(_) => Status::invalid_argument(e.to_string()),
         _ => Status::internal(e.to_string()),
@@ -82,7 +146,7 @@ pub fn check_token(token: Option<Arc<str>>) -> impl tonic::service::Interceptor 
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
         match given {
-            Some(t) if constant_time_eq(t.as_bytes(), expected.as_bytes()) => Ok(req),
+            Some(t) if same_token(t, expected) => Ok(req),
             Some(_) => Err(Status::unauthenticated("wrong token")),
             None => Err(Status::unauthenticated(
                 "this coordinator requires a token (authorization: Bearer …)",
@@ -91,8 +155,13 @@ pub fn check_token(token: Option<Arc<str>>) -> impl tonic::service::Interceptor 
     }
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// Compares tokens in constant time: both are hashed first, so neither the position of the
+/// first wrong byte nor the token's length shows in the time taken.
+fn same_token(given: &str, expected: &str) -> bool {
+    use sha2::{Digest, Sha256};
+    use subtle::ConstantTimeEq;
+    let (a, b) = (Sha256::digest(given), Sha256::digest(expected));
+    a.as_slice().ct_eq(b.as_slice()).into()
 }
 
 type MeshStream = Pin<Box<dyn Stream<Item = Result<pb::MeshChunk, Status>> + Send>>;
@@ -191,10 +260,20 @@ impl Farm for FarmService {
             objects: r.objects,
             views: r.views,
             failures: r.failures,
+            etag: r.etag,
+            generator_version: r.generator_version,
         };
         let failed = completion.failures.len();
-        self.with(|c| c.complete(&r.worker_id, r.shard, r.attempt, completion, now_ms()))?;
+        let finished = self
+            .commit(&r.worker_id, r.shard, r.attempt, completion)
+            .await
+            .inspect_err(|s| {
+                tracing::warn!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, "completion refused: {}", s.message())
+            })?;
         tracing::info!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, failed, "shard committed");
+        if finished {
+            self.write_manifest().await;
+        }
         Ok(Response::new(pb::CompleteResponse {}))
     }
 

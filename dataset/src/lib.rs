@@ -37,7 +37,7 @@ pub use reader::{
 pub use record::{check_record, ObjectRecord, ShardMetadata};
 pub use split::{split, split_fraction, Split, SplitConfig, SPLIT_FILE};
 pub use verify::{verify, verify_dir, verify_shard, Problem};
-pub use writer::{shard_file_name, ShardInfo, ShardMeta, ShardWriter};
+pub use writer::{sha256_file, shard_file_name, ShardInfo, ShardMeta, ShardWriter};
 
 pub use uop_proto;
 pub use uop_proto::dataset::v1::{

@@ -323,8 +323,9 @@ fn finished(path: &Path) -> DatasetError {
     }
 }
 
-/// SHA-256 (hex) and length of a file.
-pub(crate) fn sha256_file(path: &Path) -> Result<(String, u64)> {
+/// SHA-256 (hex) and size of a file, read in 1 MiB blocks: how shards are checksummed
+/// everywhere (manifest, verification, the coordinator's check of a committed shard).
+pub fn sha256_file(path: &Path) -> Result<(String, u64)> {
     let mut f = File::open(path).map_err(|e| DatasetError::io(path, e))?;
     let mut h = Sha256::new();
     let mut buf = vec![0u8; 1 << 20];

@@ -2,9 +2,11 @@
 //!
 //! [`run`] is the worker's life (register, lease, label, commit); [`shard`] the one path from
 //! meshes to a shard file, which `uop label --out FILE.mcap` takes too; [`transport`] the link
-//! to the coordinator; [`output`] where shards are published.
+//! to the coordinator; [`output`] where shards are published; [`lease`] a lease's deadline as
+//! the worker keeps it.
 
 pub mod error;
+pub mod lease;
 pub mod output;
 pub mod run;
 pub mod shard;

@@ -2,7 +2,8 @@
 
 use object_store::aws::AmazonS3Builder;
 use object_store::path::Path as StorePath;
-use object_store::{ObjectStore, ObjectStoreExt, PutPayload};
+use object_store::{ObjectStore, ObjectStoreExt, PutMode, PutPayload};
+use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use thiserror::Error;
@@ -27,6 +28,14 @@ pub enum OutputError {
         #[source]
         source: std::io::Error,
     },
+    /// The shard's name already holds other bytes: a committed shard is never replaced.
+    #[error("{location} already holds a different shard (SHA-256 {sha256}); not replacing it")]
+    Exists {
+        /// The object concerned.
+        location: String,
+        /// The checksum of what is there.
+        sha256: String,
+    },
     /// The object store refused or failed a request.
     #[error("output {location}: {source}")]
     Store {
@@ -38,12 +47,60 @@ pub enum OutputError {
     },
 }
 
+/// A shard in its final place.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Published {
+    /// Where it is (a path or an object-store URL).
+    pub location: String,
+    /// The object store's ETag of it (`None` in a directory).
+    pub etag: Option<String>,
+}
+
+/// What an output holds under a name, as far as can be told without reading it whole.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stored {
+    /// Its size.
+    pub bytes: u64,
+    /// SHA-256 (hex) of its bytes, where reading them is cheap (a directory).
+    pub sha256: Option<String>,
+    /// The object store's ETag.
+    pub etag: Option<String>,
+}
+
+/// SHA-256 (hex) of bytes in memory.
+fn sha256_hex(bytes: &[u8]) -> String {
+    hex::encode(Sha256::digest(bytes))
+}
+
+/// `s` with anything but ASCII letters, digits, `-` and `_` replaced, for a file name.
+fn file_safe(s: &str) -> String {
+    s.chars()
+        .take(96)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// A name part no other writer uses at the same time: process id and clock.
+fn unique() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos())
+        .unwrap_or(0);
+    format!("{}-{nanos}", std::process::id())
+}
+
 /// Where a run's shards are published.
 #[derive(Clone)]
 pub enum Output {
-    /// A local (or mounted) directory: shards are renamed (or copied and renamed) into place.
+    /// A local (or mounted) directory: shards are hard-linked (or copied and linked) into place.
     Dir(PathBuf),
-    /// An object store: one put per shard, so a shard is whole or absent.
+    /// An object store: one conditional put per shard, so a shard is whole or absent.
     Store {
         /// The store (S3 or S3-compatible).
         store: Arc<dyn ObjectStore>,
@@ -120,10 +177,23 @@ impl Output {
         }
     }
 
-    /// Publishes a finished local file under `name`. A directory output renames it into place
-    /// (same filesystem: atomic, never half-visible; across filesystems it is copied to a
-    /// temporary name first); an object store uploads it in one put, which is atomic there.
-    pub async fn publish(&self, local: &Path, name: &str) -> Result<String, OutputError> {
+    /// Publishes a finished local file under `name`, never replacing what is there: a late or
+    /// duplicate writer cannot overwrite a committed shard. `attempt` (unique per lease, e.g.
+    /// the worker id and attempt number) names the temporary file of a copy, so two writers of
+    /// one shard never share one. `sha256` is the local file's checksum: when `name` already
+    /// holds the very same bytes (an earlier attempt published them and then lost its lease),
+    /// that object stands for this one; different bytes are [`OutputError::Exists`].
+    ///
+    /// A directory output hard-links the file into place (atomic and no-replace; across
+    /// filesystems it is first copied and fsynced under the temporary name); an object store
+    /// gets one conditional put (`If-None-Match: *`).
+    pub async fn publish(
+        &self,
+        local: &Path,
+        name: &str,
+        attempt: &str,
+        sha256: &str,
+    ) -> Result<Published, OutputError> {
         let location = self.location(name);
         let io = |source| OutputError::Io {
             location: location.clone(),
@@ -133,20 +203,145 @@ impl Output {
             Output::Dir(dir) => {
                 tokio::fs::create_dir_all(dir).await.map_err(io)?;
                 let dest = dir.join(name);
-                if tokio::fs::rename(local, &dest).await.is_err() {
-                    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-                    tokio::fs::copy(local, &tmp).await.map_err(io)?;
-                    let f = tokio::fs::File::open(&tmp).await.map_err(io)?;
-                    f.sync_all().await.map_err(io)?;
-                    tokio::fs::rename(&tmp, &dest).await.map_err(io)?;
-                    let _ = tokio::fs::remove_file(local).await;
+                match tokio::fs::hard_link(local, &dest).await {
+                    Ok(()) => {}
+                    Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                        self.same_as_published(name, sha256).await?;
+                    }
+                    // Another filesystem (or one without links from there): copy it over first.
+                    Err(_) => {
+                        let tmp = dir.join(format!(".{name}.{}.tmp", file_safe(attempt)));
+                        let linked = async {
+                            tokio::fs::copy(local, &tmp).await?;
+                            tokio::fs::File::open(&tmp).await?.sync_all().await?;
+                            tokio::fs::hard_link(&tmp, &dest).await
+                        }
+                        .await;
+                        let _ = tokio::fs::remove_file(&tmp).await;
+                        match linked {
+                            Ok(()) => {}
+                            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                                self.same_as_published(name, sha256).await?;
+                            }
+                            Err(e) => return Err(io(e)),
+                        }
+                    }
                 }
+                let _ = tokio::fs::remove_file(local).await;
                 if let Ok(d) = tokio::fs::File::open(dir).await {
                     let _ = d.sync_all().await;
                 }
+                Ok(Published {
+                    location,
+                    etag: None,
+                })
             }
             Output::Store { store, prefix, .. } => {
                 let bytes = tokio::fs::read(local).await.map_err(io)?;
+                let key = Self::key(prefix, name);
+                let put = store
+                    .put_opts(&key, PutPayload::from(bytes), PutMode::Create.into())
+                    .await;
+                let etag = match put {
+                    Ok(r) => r.e_tag,
+                    Err(object_store::Error::AlreadyExists { .. }) => {
+                        self.same_as_published(name, sha256).await?;
+                        self.stat(name).await?.etag
+                    }
+                    Err(source) => {
+                        return Err(OutputError::Store {
+                            location: location.clone(),
+                            source,
+                        })
+                    }
+                };
+                let _ = tokio::fs::remove_file(local).await;
+                Ok(Published { location, etag })
+            }
+        }
+    }
+
+    /// Ok when `name` already holds bytes with this checksum; [`OutputError::Exists`] otherwise.
+    async fn same_as_published(&self, name: &str, sha256: &str) -> Result<(), OutputError> {
+        let there = sha256_hex(&self.read(name).await?);
+        if there == sha256 {
+            tracing::info!("{} already holds these bytes", self.location(name));
+            Ok(())
+        } else {
+            Err(OutputError::Exists {
+                location: self.location(name),
+                sha256: there,
+            })
+        }
+    }
+
+    /// What is stored under `name`: its size, and its SHA-256 (a directory) or its ETag (an
+    /// object store, from a HEAD request: the coordinator does not download shards to check
+    /// them).
+    pub async fn stat(&self, name: &str) -> Result<Stored, OutputError> {
+        let location = self.location(name);
+        match self {
+            Output::Dir(dir) => {
+                let path = dir.join(name);
+                let (sha256, bytes) =
+                    tokio::task::spawn_blocking(move || uop_dataset::sha256_file(&path))
+                        .await
+                        .map_err(|e| OutputError::Io {
+                            location: location.clone(),
+                            source: std::io::Error::other(e),
+                        })?
+                        .map_err(|e| OutputError::Io {
+                            location: location.clone(),
+                            source: match e {
+                                uop_dataset::DatasetError::Io { source, .. } => source,
+                                other => std::io::Error::other(other.to_string()),
+                            },
+                        })?;
+                Ok(Stored {
+                    bytes,
+                    sha256: Some(sha256),
+                    etag: None,
+                })
+            }
+            Output::Store { store, prefix, .. } => {
+                let meta = store
+                    .head(&Self::key(prefix, name))
+                    .await
+                    .map_err(|source| OutputError::Store { location, source })?;
+                Ok(Stored {
+                    bytes: meta.size,
+                    sha256: None,
+                    etag: meta.e_tag,
+                })
+            }
+        }
+    }
+
+    /// Writes `name` whole, replacing it: for files that are rewritten on purpose (the
+    /// manifest), never for shards.
+    pub async fn write(&self, name: &str, bytes: Vec<u8>) -> Result<String, OutputError> {
+        let location = self.location(name);
+        match self {
+            Output::Dir(dir) => {
+                let (dir, name) = (dir.clone(), name.to_string());
+                let written = tokio::task::spawn_blocking(move || {
+                    std::fs::create_dir_all(&dir)?;
+                    let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
+                    std::fs::write(&tmp, &bytes)?;
+                    std::fs::File::open(&tmp)?.sync_all()?;
+                    std::fs::rename(&tmp, dir.join(&name)).inspect_err(|_| {
+                        let _ = std::fs::remove_file(&tmp);
+                    })
+                })
+                .await
+                .map_err(std::io::Error::other)
+                .and_then(|r| r);
+                written.map_err(|source| OutputError::Io {
+                    location: location.clone(),
+                    source,
+                })?;
+            }
+            Output::Store { store, prefix, .. } => {
                 store
                     .put(&Self::key(prefix, name), PutPayload::from(bytes))
                     .await
@@ -154,7 +349,6 @@ impl Output {
                         location: location.clone(),
                         source,
                     })?;
-                let _ = tokio::fs::remove_file(local).await;
             }
         }
         Ok(location)
@@ -202,14 +396,63 @@ mod tests {
     }
 
     #[tokio::test]
-    async fn dir_publish_is_a_rename() {
+    async fn dir_publish_links_and_never_replaces() {
         let d = tempfile::tempdir().unwrap();
-        let local = d.path().join("work.tmp");
-        std::fs::write(&local, b"shard").unwrap();
+        let shard = |bytes: &[u8]| {
+            let local = d.path().join("work.tmp");
+            std::fs::write(&local, bytes).unwrap();
+            (local, sha256_hex(bytes))
+        };
         let out = Output::parse(d.path().join("out").to_str().unwrap()).unwrap();
-        let loc = out.publish(&local, "shard-00000.mcap").await.unwrap();
-        assert!(loc.ends_with("shard-00000.mcap"));
+        let (local, sum) = shard(b"shard");
+        let p = out
+            .publish(&local, "shard-00000.mcap", "w-1-a1", &sum)
+            .await
+            .unwrap();
+        assert!(p.location.ends_with("shard-00000.mcap") && p.etag.is_none());
         assert_eq!(out.read("shard-00000.mcap").await.unwrap(), b"shard");
         assert!(!local.exists());
+        let stored = out.stat("shard-00000.mcap").await.unwrap();
+        assert_eq!((stored.bytes, stored.sha256.as_deref()), (5, Some(&*sum)));
+
+        use std::os::unix::fs::MetadataExt;
+        let ino = || {
+            std::fs::metadata(d.path().join("out/shard-00000.mcap"))
+                .unwrap()
+                .ino()
+        };
+        let first = ino();
+        // The same bytes again (a second attempt): accepted, and the first file stays.
+        let (local, sum) = shard(b"shard");
+        out.publish(&local, "shard-00000.mcap", "w-2-a2", &sum)
+            .await
+            .unwrap();
+        assert_eq!(ino(), first);
+        // Other bytes: refused, and the committed file is untouched.
+        let (local, sum) = shard(b"other");
+        let e = out
+            .publish(&local, "shard-00000.mcap", "w-3-a3", &sum)
+            .await
+            .unwrap_err();
+        assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+        assert_eq!(ino(), first);
+        assert_eq!(out.read("shard-00000.mcap").await.unwrap(), b"shard");
+        // No temporary file is left behind.
+        let names: Vec<_> = std::fs::read_dir(d.path().join("out"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["shard-00000.mcap"]);
+    }
+
+    #[tokio::test]
+    async fn stat_of_a_missing_object_is_an_error() {
+        let d = tempfile::tempdir().unwrap();
+        let out = Output::parse(d.path().to_str().unwrap()).unwrap();
+        assert!(out.stat("shard-00009.mcap").await.is_err());
+        let loc = out.write("manifest.json", b"{}".to_vec()).await.unwrap();
+        assert_eq!(std::fs::read(loc).unwrap(), b"{}");
+        out.write("manifest.json", b"[]".to_vec()).await.unwrap();
+        assert_eq!(out.read("manifest.json").await.unwrap(), b"[]");
     }
 }

@@ -1,13 +1,14 @@
 //! The worker's life: connect (with backoff), register, lease, label, commit, repeat.
 
 use crate::error::WorkerError;
+use crate::lease::LeaseClock;
 use crate::output::Output;
 use crate::shard::{label_shard, shard_meta, Input, Mesh};
 use crate::transport::{client, with_retry, Client, Link};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use tonic::transport::ClientTlsConfig;
 use tonic::Code;
@@ -97,7 +98,9 @@ pub async fn run(
         if *shutdown.borrow() {
             return Ok(Exit::Stopped);
         }
+        let mut sent = Instant::now();
         let lease = with_retry(&link, "lease", || {
+            sent = Instant::now();
             let mut c = c.clone();
             let req = pb::LeaseRequest {
                 worker_id: worker_id.clone(),
@@ -126,23 +129,38 @@ pub async fn run(
             "working on shard"
         );
 
-        // Heartbeats: renew at a third of the lease; a refusal means the shard was lost.
+        // Heartbeats: renew at a third of the lease; a refusal means the shard was lost, and so
+        // does a deadline passed without a renewal (a partition, a frozen process).
         let cancel = Arc::new(AtomicBool::new(false));
+        let clock = Arc::new(LeaseClock::new(sent, Duration::from_millis(job.lease_ms)));
         let renew_every = Duration::from_millis((job.lease_ms / 3).max(50));
         let hb = {
             let mut c = c.clone();
             let cancel = cancel.clone();
+            let clock = clock.clone();
             let worker_id = worker_id.clone();
             tokio::spawn(async move {
                 loop {
-                    tokio::time::sleep(renew_every).await;
+                    tokio::time::sleep(renew_every.min(clock.remaining())).await;
+                    if clock.lapsed() {
+                        tracing::warn!(shard, "lease deadline passed without a renewal");
+                        cancel.store(true, Ordering::Relaxed);
+                        return;
+                    }
                     let req = pb::RenewRequest {
                         worker_id: worker_id.clone(),
                         shard,
                         attempt,
                     };
-                    match c.renew(req).await {
-                        Ok(_) => {}
+                    let sent = Instant::now();
+                    // A renewal that hangs (a partition) must not hold up the next one.
+                    let answer = tokio::time::timeout(renew_every, c.renew(req))
+                        .await
+                        .unwrap_or_else(|_| {
+                            Err(tonic::Status::deadline_exceeded("no answer to the renewal"))
+                        });
+                    match answer {
+                        Ok(_) => clock.renewed(sent),
                         Err(s)
                             if s.code() == Code::FailedPrecondition
                                 || s.code() == Code::NotFound =>
@@ -172,7 +190,7 @@ pub async fn run(
         };
 
         let result = work_on(
-            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, &output, &lease, &cancel,
+            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, &output, &lease, &cancel, &clock,
         )
         .await;
         hb.abort();
@@ -206,6 +224,26 @@ pub async fn run(
                 tracing::info!(shard, "released on shutdown");
                 return Ok(Exit::Stopped);
             }
+            Ok(None) if clock.lapsed() => {
+                tracing::warn!(shard, "dropped, not published: the lease lapsed");
+                // Given back rather than left to expire: a coordinator that was down meanwhile
+                // has renewed it, and an expiry would count an attempt against the shard.
+                let r = with_retry(&link, "release", || {
+                    let mut c = c.clone();
+                    let req = pb::ReleaseRequest {
+                        worker_id: worker_id.clone(),
+                        shard,
+                        attempt,
+                    };
+                    async move { c.release(req).await }
+                })
+                .await;
+                match r {
+                    Ok(_) => tracing::info!(shard, "lapsed lease released"),
+                    Err(WorkerError::Refused(e)) => tracing::info!(shard, "release refused: {e}"),
+                    Err(e) => return Err(e),
+                }
+            }
             Ok(None) => tracing::warn!(shard, "dropped: lease lost"),
             Err(e) => {
                 tracing::error!(shard, "shard failed: {e}");
@@ -237,6 +275,7 @@ async fn work_on(
     output: &Output,
     lease: &pb::LeaseResponse,
     cancel: &Arc<AtomicBool>,
+    clock: &LeaseClock,
 ) -> Result<Option<pb::CompleteRequest>, WorkerError> {
     let mut inputs = Vec::with_capacity(lease.objects.len());
     for o in &lease.objects {
@@ -276,16 +315,22 @@ async fn work_on(
         return Ok(None);
     };
     let info = written.info;
-    if cancel.load(Ordering::Relaxed) {
+    // Past the deadline the shard may be someone else's: publishing now could only race them.
+    if cancel.load(Ordering::Relaxed) || clock.lapsed() {
         let _ = std::fs::remove_file(&info.path);
         return Ok(None);
     }
-    let location = output.publish(&info.path, &name).await?;
+    let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
+    let published = output
+        .publish(&info.path, &name, &attempt_tag, &info.sha256)
+        .await?;
     Ok(Some(pb::CompleteRequest {
         worker_id: worker_id.to_string(),
         shard,
         attempt: lease.attempt,
-        location,
+        location: published.location,
+        etag: published.etag.unwrap_or_default(),
+        generator_version: info.generator_version,
         sha256: info.sha256,
         bytes: info.bytes,
         objects: info.objects as u32,

@@ -10,6 +10,10 @@ use tonic::{Code, Request, Status};
 use uop_proto::farm::v1::farm_client::FarmClient;
 use uop_proto::rpc::{status_chain, MAX_MESSAGE_BYTES};
 
+/// How long any call to the coordinator may take before it counts as unanswered (and is
+/// retried like an unreachable coordinator).
+pub const RPC_TIMEOUT: Duration = Duration::from_secs(30);
+
 /// Where the coordinator is and how to reach it.
 #[derive(Debug, Clone)]
 pub struct Link {
@@ -153,6 +157,9 @@ pub fn endpoint(url: &str, tls: Option<&ClientTlsConfig>) -> Result<Endpoint, Wo
     let mut endpoint = Endpoint::from_shared(url.to_string())
         .map_err(|_| WorkerError::Url(url.to_string()))?
         .connect_timeout(Duration::from_secs(5))
+        // Every call has a deadline: a partitioned coordinator must not hang a worker forever
+        // (a streamed reply is bounded up to its first message; renewals have a shorter one).
+        .timeout(RPC_TIMEOUT)
         .tcp_nodelay(true)
         .tcp_keepalive(Some(Duration::from_secs(30)));
     let https = endpoint.uri().scheme_str() == Some("https");

@@ -1,10 +1,11 @@
 //! Shards published to a real local S3 server (moto, from PyPI; `.ci/run` installs it).
 
+use sha2::Digest;
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use uop_worker::output::Output;
+use uop_worker::output::{Output, OutputError};
 
 struct Moto(Child, u16);
 
@@ -80,8 +81,35 @@ async fn publish_and_read_back_through_s3() {
     let dir = tempfile::tempdir().unwrap();
     let local = dir.path().join("x");
     std::fs::write(&local, b"mcap bytes").unwrap();
-    let loc = out.publish(&local, "shard-00003.mcap").await.unwrap();
-    assert_eq!(loc, "s3://shards/run-1/shard-00003.mcap");
+    let sha = |b: &[u8]| hex::encode(sha2::Sha256::digest(b));
+    let p = out
+        .publish(&local, "shard-00003.mcap", "w-1-a1", &sha(b"mcap bytes"))
+        .await
+        .unwrap();
+    assert_eq!(p.location, "s3://shards/run-1/shard-00003.mcap");
     assert_eq!(out.read("shard-00003.mcap").await.unwrap(), b"mcap bytes");
     assert!(out.read("shard-00004.mcap").await.is_err());
+    // What the coordinator checks: size and ETag by a HEAD.
+    let stored = out.stat("shard-00003.mcap").await.unwrap();
+    assert_eq!(stored.bytes, 10);
+    assert!(
+        stored.etag.is_some() && stored.etag == p.etag,
+        "{stored:?} {p:?}"
+    );
+    assert!(out.stat("shard-00004.mcap").await.is_err());
+    // A second writer with other bytes is refused by the conditional put; the first stays.
+    std::fs::write(&local, b"late bytes").unwrap();
+    let e = out
+        .publish(&local, "shard-00003.mcap", "w-2-a2", &sha(b"late bytes"))
+        .await
+        .unwrap_err();
+    assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+    assert_eq!(out.read("shard-00003.mcap").await.unwrap(), b"mcap bytes");
+    // The same bytes again are accepted as already published.
+    std::fs::write(&local, b"mcap bytes").unwrap();
+    let again = out
+        .publish(&local, "shard-00003.mcap", "w-3-a3", &sha(b"mcap bytes"))
+        .await
+        .unwrap();
+    assert_eq!(again.etag, p.etag);
 }

@@ -1,6 +1,7 @@
 //! `uop coordinator`: the catalog, the shard plan, leases and durable job state, served over
 //! gRPC with metrics.
 
+use super::commits::OutputCommits;
 use super::runtime::{rt, shutdown_signal};
 use crate::params_args::ParamArgs;
 use crate::tls_args::ServerTlsArgs;
@@ -9,6 +10,7 @@ use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use uop_coordinator::server::{serve, ServeConfig};
 use uop_coordinator::{Catalog, Coordinator, JobSpec};
 use uop_worker::output::Output;
@@ -54,6 +56,10 @@ pub struct CoordinatorArgs {
     /// Shared token every worker must present (also from UOP_TOKEN).
     #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// Listen on a non-loopback address without a token or client certificates (anyone who
+    /// reaches the port can then take part in the run).
+    #[arg(long)]
+    pub insecure: bool,
     #[command(flatten)]
     pub tls: ServerTlsArgs,
     #[command(flatten)]
@@ -118,6 +124,9 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
         tls,
         health_listen: a.health_listen,
+        client_auth: a.tls.tls_client_ca.is_some(),
+        insecure: a.insecure,
+        commits: Arc::new(OutputCommits(Output::parse(&a.out)?)),
     };
     rt()?.block_on(async move {
         serve(

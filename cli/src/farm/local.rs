@@ -1,5 +1,6 @@
 //! `uop farm local`: a coordinator and N worker processes on this machine.
 
+use super::commits::OutputCommits;
 use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
 use super::status::{progress_bar, status_of};
 use crate::params_args::ParamArgs;
@@ -7,8 +8,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use uop_coordinator::server::{serve, ServeConfig};
+use uop_worker::output::Output;
 
 /// Flags of `uop farm local`.
 #[derive(Args)]
@@ -81,11 +84,13 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         max_attempts: 3,
         no_speculate: false,
         token: None,
+        insecure: false,
         health_listen: None,
         tls: Default::default(),
         params: a.params.clone(),
     };
     let coordinator = build_coordinator(&cargs)?;
+    let out_dir = a.out.clone();
     let total = coordinator.catalog().entries.len() as u64;
 
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -104,6 +109,9 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
                 tls: None,
                 health_listen: None,
+                client_auth: false,
+                insecure: false,
+                commits: Arc::new(OutputCommits(Output::Dir(out_dir))),
             },
             move |b| {
                 let _ = bound_tx.send(b);
@@ -208,8 +216,9 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             eprintln!("failed object {}: {}", f.rel_path, f.reason);
         }
     }
-    let manifest = uop_dataset::Manifest::scan(&a.out)?;
-    let manifest_path = manifest.write(&a.out)?;
+    // The coordinator wrote the manifest from its committed records when the last shard was
+    // committed; verification then holds the shards on disk against it.
+    let manifest_path = a.out.join(uop_dataset::MANIFEST_FILE);
     let problems = uop_dataset::verify_dir(&a.out)?;
     eprintln!(
         "labelled {} objects ({} failed) into {} shards in {:.1} s; manifest {}",
@@ -222,13 +231,20 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     for q in &final_status.quarantine {
         eprintln!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }
-    if problems.is_empty() {
+    for p in &problems {
+        eprintln!("verify: {p}");
+    }
+    let missing = final_status.shards_total.saturating_sub(final_status.done);
+    if !problems.is_empty() {
+        Ok(ExitCode::FAILURE)
+    } else if missing > 0 {
+        eprintln!(
+            "incomplete: {missing} of {} shards not committed ({} quarantined)",
+            final_status.shards_total, final_status.quarantined
+        );
+        Ok(ExitCode::FAILURE)
+    } else {
         eprintln!("verified: dataset in {} is complete", a.out.display());
         Ok(ExitCode::SUCCESS)
-    } else {
-        for p in &problems {
-            eprintln!("verify: {p}");
-        }
-        Ok(ExitCode::FAILURE)
     }
 }

@@ -1,5 +1,6 @@
 //! The farm's commands: `uop coordinator`, `uop worker`, and `uop farm status|local`.
 
+mod commits;
 mod coordinator;
 mod local;
 mod runtime;

@@ -1,0 +1,131 @@
+//! Verified commits: a completion is checked against the object actually stored before the
+//! shard is marked done, and the manifest is written from the committed records.
+//!
+//! The coordinator does not know how to reach the output (a directory, an object store); the
+//! program that runs it supplies a [`CommitStore`] that does.
+
+use crate::jobs::Completion;
+
+/// What the output holds under a shard's name, as cheaply as it can be told.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredObject {
+    /// Its size in bytes.
+    pub bytes: u64,
+    /// SHA-256 (hex) of its bytes, where the store can compute it cheaply (a directory).
+    pub sha256: Option<String>,
+    /// The object store's ETag, from a HEAD request.
+    pub etag: Option<String>,
+}
+
+/// One committed shard as the manifest lists it: the coordinator's record, not a scan.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CommittedShard {
+    /// The shard's index.
+    pub shard: u32,
+    /// Its file name in the output.
+    pub file: String,
+    /// The completion it was committed with (checked against the stored object).
+    pub completion: Completion,
+    /// The ids of the objects it holds, in the order they were written.
+    pub object_ids: Vec<String>,
+    /// Hash of the job's labelling parameters.
+    pub params_sha256: String,
+}
+
+/// The output as the coordinator sees it.
+#[tonic::async_trait]
+pub trait CommitStore: Send + Sync {
+    /// The file name of shard `shard` in the output.
+    fn shard_name(&self, shard: u32) -> String;
+    /// Where `name` is, as workers report it (a path or an object-store URL).
+    fn location(&self, name: &str) -> String;
+    /// What is stored under `name`; an error (the object is missing or unreadable) in words.
+    async fn stat(&self, name: &str) -> Result<StoredObject, String>;
+    /// Writes the run's manifest from the committed shards; returns where it went.
+    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, String>;
+}
+
+/// Why a completion does not describe what is stored, or `Ok` when it does: the location is
+/// the shard's own, the sizes agree, and the SHA-256 (a directory) or ETag (an object store)
+/// matches. A store that can give neither checksum is refused rather than trusted.
+pub fn check(
+    completion: &Completion,
+    expected_location: &str,
+    stored: &StoredObject,
+) -> Result<(), String> {
+    if completion.location != expected_location {
+        return Err(format!(
+            "reported location {:?} is not the shard's ({expected_location})",
+            completion.location
+        ));
+    }
+    if stored.bytes != completion.bytes {
+        return Err(format!(
+            "{expected_location} holds {} bytes, the completion says {}",
+            stored.bytes, completion.bytes
+        ));
+    }
+    match (&stored.sha256, &stored.etag) {
+        (Some(sha), _) if *sha != completion.sha256 => Err(format!(
+            "{expected_location} has SHA-256 {sha}, the completion says {}",
+            completion.sha256
+        )),
+        (Some(_), _) => Ok(()),
+        (None, Some(etag)) if *etag != completion.etag => Err(format!(
+            "{expected_location} has ETag {etag}, the completion says {:?}",
+            completion.etag
+        )),
+        (None, Some(_)) => Ok(()),
+        (None, None) => Err(format!(
+            "{expected_location}: the store gives neither a checksum nor an ETag"
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn completion() -> Completion {
+        Completion {
+            location: "/out/shard-00001.mcap".into(),
+            sha256: "ab".into(),
+            bytes: 10,
+            objects: 2,
+            views: 0,
+            failures: vec![],
+            etag: String::new(),
+            generator_version: "g".into(),
+        }
+    }
+
+    #[test]
+    fn completions_must_match_the_stored_object() {
+        let loc = "/out/shard-00001.mcap";
+        let dir = |bytes, sha: &str| StoredObject {
+            bytes,
+            sha256: Some(sha.into()),
+            etag: None,
+        };
+        check(&completion(), loc, &dir(10, "ab")).unwrap();
+        assert!(check(&completion(), loc, &dir(11, "ab"))
+            .unwrap_err()
+            .contains("11 bytes"));
+        assert!(check(&completion(), loc, &dir(10, "cd"))
+            .unwrap_err()
+            .contains("SHA-256 cd"));
+        assert!(check(&completion(), "/out/shard-00002.mcap", &dir(10, "ab")).is_err());
+        let s3 = |etag: Option<&str>| StoredObject {
+            bytes: 10,
+            sha256: None,
+            etag: etag.map(String::from),
+        };
+        let with_etag = Completion {
+            etag: "\"e1\"".into(),
+            ..completion()
+        };
+        check(&with_etag, loc, &s3(Some("\"e1\""))).unwrap();
+        assert!(check(&with_etag, loc, &s3(Some("\"e2\""))).is_err());
+        assert!(check(&with_etag, loc, &s3(None)).is_err());
+    }
+}
