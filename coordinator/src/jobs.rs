@@ -188,6 +188,11 @@ pub struct Coordinator {
     shard_ms: Vec<u64>,
 }
 
+/// Added to the fresh deadline a restarted coordinator gives live leases: longer than a
+/// worker's longest backoff between retries (10 s), so a worker that lost its lease during the
+/// downtime reaches the coordinator to release it before it expires.
+pub const RESTART_GRACE_MS: u64 = 15_000;
+
 /// A shard is duplicated onto an idle worker only once its lease is this many times older than
 /// the median shard time: earlier, the duplicate would mostly burn a core on work that is about
 /// to arrive.
@@ -236,15 +241,17 @@ impl Coordinator {
                     }
                 }
                 // Workers could not renew while this coordinator was down: every live lease
-                // gets a fresh deadline, so the downtime costs no attempt. A worker that did
-                // die meanwhile is noticed one lease later.
+                // gets a fresh deadline, so the downtime costs no attempt. The grace covers a
+                // worker's reconnection backoff (its lapsed lease is then released, not left
+                // to expire); a worker that died meanwhile is noticed that much later.
                 let mut b = Batch::default();
                 for (k, s) in shards.iter_mut().enumerate() {
                     if s.active.is_empty() {
                         continue;
                     }
                     for l in &mut s.active {
-                        l.deadline_ms = l.deadline_ms.max(now_ms + spec.lease_ms);
+                        l.deadline_ms =
+                            l.deadline_ms.max(now_ms + spec.lease_ms + RESTART_GRACE_MS);
                     }
                     b.shard(k as u32, &*s);
                 }
@@ -934,7 +941,7 @@ mod tests {
         c.complete(&a, l.shard, l.attempt, done(), 4100).unwrap();
         let s = c.status(4100);
         assert_eq!((s.done, s.quarantined), (1, 0));
-        // A lease that then lapses is checked as stale before its completion is looked at.
+        // A committed shard's attempt is no longer current.
         assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
     }
 

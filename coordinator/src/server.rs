@@ -227,3 +227,62 @@ async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError>
     let bound = l.local_addr().map_err(err)?;
     Ok((l, bound))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::commit::{CommittedShard, StoredObject};
+
+    struct Nowhere;
+
+    #[tonic::async_trait]
+    impl CommitStore for Nowhere {
+        fn shard_name(&self, shard: u32) -> String {
+            format!("shard-{shard}")
+        }
+        fn location(&self, name: &str) -> String {
+            name.to_string()
+        }
+        async fn stat(&self, name: &str) -> Result<StoredObject, String> {
+            Err(format!("{name}: not here"))
+        }
+        async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, String> {
+            Err("not here".into())
+        }
+    }
+
+    fn cfg(listen: &str, token: Option<&str>, client_auth: bool, insecure: bool) -> ServeConfig {
+        ServeConfig {
+            listen: listen.parse().unwrap(),
+            metrics_listen: None,
+            token: token.map(String::from),
+            max_message_bytes: 1 << 20,
+            tls: None,
+            health_listen: None,
+            client_auth,
+            insecure,
+            commits: Arc::new(Nowhere),
+        }
+    }
+
+    #[test]
+    fn an_open_listener_needs_a_token_client_certificates_or_insecure() {
+        assert!(cfg("127.0.0.1:0", None, false, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("[::1]:0", None, false, false).check_exposure().is_ok());
+        let open = cfg("0.0.0.0:50051", None, false, false).check_exposure();
+        assert!(matches!(open, Err(ServeError::Insecure { .. })));
+        // An empty token is no token.
+        assert!(cfg("0.0.0.0:0", Some(""), false, false)
+            .check_exposure()
+            .is_err());
+        assert!(cfg("0.0.0.0:0", Some("t"), false, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("10.0.0.1:0", None, true, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("0.0.0.0:0", None, false, true).check_exposure().is_ok());
+    }
+}

@@ -118,7 +118,8 @@ spec:
                   key: token
             - name: RUST_LOG
               value: info
-            # The coordinator checks the output URL at start; the workers write to it.
+            # The workers write to the bucket; the coordinator checks each committed shard
+            # there (a HEAD: size and ETag) and writes the manifest.
             - name: AWS_REGION
               valueFrom:
                 configMapKeyRef:
@@ -129,6 +130,10 @@ spec:
                 configMapKeyRef:
                   name: uop-config
                   key: AWS_ENDPOINT_URL
+          envFrom:
+            # AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY
+            - secretRef:
+                name: uop-s3
           ports:
             - name: grpc
               containerPort: 50051

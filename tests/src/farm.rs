@@ -240,3 +240,28 @@ pub fn shard_files(dir: &Path) -> Vec<PathBuf> {
     v.sort();
     v
 }
+
+/// Object id → the shard files (names) that hold it, read shard by shard with
+/// `uop dataset cat`: an object labelled twice shows as two holders.
+pub fn holders(dir: &Path) -> std::collections::BTreeMap<String, Vec<String>> {
+    let mut m: std::collections::BTreeMap<String, Vec<String>> = Default::default();
+    for shard in shard_files(dir) {
+        let name = shard.file_name().unwrap().to_string_lossy().into_owned();
+        for id in object_ids(&shard) {
+            m.entry(id).or_default().push(name.clone());
+        }
+    }
+    m
+}
+
+/// What tells one file from another with the same bytes: inode, modification time, bytes. A
+/// file replaced by a rename or a rewrite changes at least one of them.
+pub fn identity(path: &Path) -> (u64, std::time::SystemTime, Vec<u8>) {
+    use std::os::unix::fs::MetadataExt;
+    let meta = std::fs::metadata(path).unwrap();
+    (
+        meta.ino(),
+        meta.modified().unwrap(),
+        std::fs::read(path).unwrap(),
+    )
+}

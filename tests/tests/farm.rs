@@ -50,11 +50,13 @@ fn two_workers_label_everything_once_and_match_one_worker_byte_for_byte() {
     assert!(log.contains("verified"), "{log}");
     run_local(&meshes, &one, "1");
 
-    let mut ids = object_ids(&two);
-    assert_eq!(ids.len(), 10, "every object once");
-    ids.sort();
-    ids.dedup();
-    assert_eq!(ids.len(), 10, "no object twice");
+    // Each mesh in exactly one shard, the same shard whatever the worker count.
+    let (held_two, held_one) = (holders(&two), holders(&one));
+    assert_eq!(held_two.len(), 10, "every object");
+    for (id, shards) in &held_two {
+        assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
+    }
+    assert_eq!(held_two, held_one);
     assert!(verify(&two) && verify(&one));
     let (a, b) = (shard_files(&two), shard_files(&one));
     assert_eq!(a.len(), 4);
@@ -106,15 +108,12 @@ fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec
     v
 }
 
+/// Speculation stays on here: a fault test with duplicates allowed.
 #[test]
 fn a_killed_worker_loses_nothing() {
     let (work, meshes, out) = setup(8);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
-    let (_c, url) = coordinator(
-        work.path(),
-        "c",
-        &coordinator_args(m, o, &["--no-speculate"]),
-    );
+    let (_c, url) = coordinator(work.path(), "c", &coordinator_args(m, o, &[]));
     let a = worker(work.path(), "a", &url, &[]);
     wait_for(&url, Duration::from_secs(60), "a lease", |s| {
         s["shards"]["leased"] == 1
@@ -127,12 +126,15 @@ fn a_killed_worker_loses_nothing() {
         s["finished"] == true
     });
     assert_eq!(s["shards"]["done"], 4);
-    manifest(&out);
-    let mut ids = object_ids(&out);
-    ids.sort();
-    ids.dedup();
-    assert_eq!(ids.len(), 8);
+    // The coordinator wrote the manifest from its committed records; verify holds the shards
+    // on disk against it.
+    assert!(out.join("manifest.json").exists());
     assert!(verify(&out));
+    let held = holders(&out);
+    assert_eq!(held.len(), 8);
+    for (id, shards) in &held {
+        assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
+    }
 }
 
 #[test]
@@ -163,7 +165,7 @@ fn a_restarted_coordinator_keeps_commits_and_redoes_none() {
     let log = w.log_text();
     let commits = log.matches("committed").count();
     assert_eq!(commits, 5, "each of the 5 shards committed once:\n{log}");
-    manifest(&out);
+    // Verified against the manifest the restarted coordinator wrote from its records.
     assert_eq!(object_ids(&out).len(), 10);
     assert!(verify(&out));
 }
@@ -194,12 +196,20 @@ fn a_paused_worker_past_its_lease_is_refused_and_the_shard_is_done_once() {
         "b to finish the shard",
         |s| s["finished"] == true,
     );
+    let committed = out.join("shard-00000.mcap");
+    let before = identity(&committed);
     a.signal("-CONT");
     std::thread::sleep(Duration::from_millis(3000));
     let log = a.log_text();
+    // Thawed past its deadline, it drops the shard without publishing it.
     assert!(
-        log.contains("lease lost") || log.contains("completion refused"),
-        "the paused worker was not refused:\n{log}"
+        log.contains("lease deadline passed") || log.contains("lease lost"),
+        "the paused worker did not drop its lease:\n{log}"
+    );
+    assert!(!log.contains("committed"), "{log}");
+    assert!(
+        identity(&committed) == before,
+        "the committed shard was replaced"
     );
     let s = status(&url, &[]).unwrap();
     assert_eq!(s["shards"]["done"], 1);
@@ -311,8 +321,6 @@ fn the_farm_writes_to_a_local_s3_server() {
     synth(&meshes, 4);
     let m = meshes.to_str().unwrap();
     let state = work.path().join("job.redb");
-    let args = coordinator_args(m, "s3://uop/run-1", &["--state", state.to_str().unwrap()]);
-    let (_c, url) = coordinator(work.path(), "c", &args);
     let endpoint = format!("http://127.0.0.1:{port}");
     let env = [
         ("AWS_ENDPOINT_URL", endpoint.as_str()),
@@ -321,6 +329,13 @@ fn the_farm_writes_to_a_local_s3_server() {
         ("AWS_SECRET_ACCESS_KEY", "test"),
         ("AWS_REGION", "us-east-1"),
     ];
+    // The coordinator reaches the bucket too: it checks each shard by a HEAD and writes the
+    // manifest there.
+    for (k, v) in env {
+        std::env::set_var(k, v);
+    }
+    let args = coordinator_args(m, "s3://uop/run-1", &["--state", state.to_str().unwrap()]);
+    let (_c, url) = coordinator(work.path(), "c", &args);
     let log = work.path().join("worker-s3.log");
     let mut w = Proc {
         child: uop()
@@ -341,19 +356,15 @@ fn the_farm_writes_to_a_local_s3_server() {
     let s = status(&url, &[]).unwrap();
     assert_eq!(s["shards"]["done"], 2);
     // Read the shards back from S3 and verify them as a dataset.
-    for (k, v) in env {
-        std::env::set_var(k, v);
-    }
     let store = uop_worker::output::Output::parse("s3://uop/run-1").unwrap();
     let local = work.path().join("downloaded");
     std::fs::create_dir_all(&local).unwrap();
     let rt = tokio::runtime::Runtime::new().unwrap();
-    for k in 0..2 {
-        let name = format!("shard-{k:05}.mcap");
-        let bytes = rt.block_on(store.read(&name)).unwrap();
-        std::fs::write(local.join(&name), bytes).unwrap();
+    // The manifest too: the coordinator wrote it to S3 from its committed records.
+    for name in ["shard-00000.mcap", "shard-00001.mcap", "manifest.json"] {
+        let bytes = rt.block_on(store.read(name)).unwrap();
+        std::fs::write(local.join(name), bytes).unwrap();
     }
-    manifest(&local);
     assert!(verify(&local));
     assert_eq!(object_ids(&local).len(), 4);
 }
@@ -385,4 +396,263 @@ fn sigterm_releases_the_lease_and_exits_cleanly() {
     let s = status(&url, &[]).unwrap();
     assert_eq!(s["shards"]["pending"], 1, "{s}");
     assert_eq!(s["shards"]["leased"], 0);
+}
+
+/// A farm client of its own, as a misbehaving or unauthenticated caller would be.
+fn raw_client(
+    rt: &tokio::runtime::Runtime,
+    url: &str,
+) -> uop_proto::farm::v1::farm_client::FarmClient<tonic::transport::Channel> {
+    rt.block_on(uop_proto::farm::v1::farm_client::FarmClient::connect(
+        url.to_string(),
+    ))
+    .unwrap()
+}
+
+#[test]
+fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
+    use uop_proto::farm::v1 as pb;
+    let (work, meshes, out) = setup(4);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate", "--lease-secs", "1"]),
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut c = raw_client(&rt, &url);
+    let id = rt
+        .block_on(c.register(pb::RegisterRequest {
+            name: "liar".into(),
+            threads: 1,
+            version: String::new(),
+        }))
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    let lease = rt
+        .block_on(c.lease(pb::LeaseRequest {
+            worker_id: id.clone(),
+        }))
+        .unwrap()
+        .into_inner();
+    let file = out.join(format!("shard-{:05}.mcap", lease.shard));
+    let complete = |sha256: String, bytes: u64| pb::CompleteRequest {
+        worker_id: id.clone(),
+        shard: lease.shard,
+        attempt: lease.attempt,
+        location: file.display().to_string(),
+        sha256,
+        bytes,
+        objects: 2,
+        ..Default::default()
+    };
+    // A live lease, but nothing stored: refused, and the shard is not done.
+    let e = rt
+        .block_on(c.complete(complete("00".repeat(32), 1000)))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+    assert!(e.message().contains("not committed"), "{e}");
+    assert_eq!(status(&url, &[]).unwrap()["shards"]["done"], 0);
+
+    // The liar's lease expires; a real worker does the whole run.
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut w = worker(work.path(), "w", &url, &[]);
+    assert!(
+        w.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        w.log_text()
+    );
+    let before = identity(&file);
+    // The late completion describes the committed bytes exactly, and is still refused: its
+    // attempt is not the one that committed.
+    let bytes = std::fs::read(&file).unwrap();
+    // Its checksum from the manifest the coordinator wrote from its committed records.
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let entry = manifest["shards"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["shard_index"] == lease.shard)
+        .unwrap()
+        .clone();
+    assert_eq!(entry["bytes"], bytes.len() as u64);
+    let sha = entry["sha256"].as_str().unwrap().to_string();
+    let e = rt
+        .block_on(c.complete(complete(sha, bytes.len() as u64)))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+    assert!(e.message().contains("already done"), "{e}");
+    assert!(identity(&file) == before);
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(s["shards"]["done"], 2);
+    assert_eq!(s["shards"]["quarantined"], 0);
+    // The manifest the coordinator wrote from its records passes verification.
+    assert!(verify(&out));
+}
+
+#[test]
+fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
+    use uop_proto::farm::v1 as pb;
+    let (work, meshes, out) = setup(2);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--token", "s3cret"]),
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut c = raw_client(&rt, &url);
+    let w = || "w-1".to_string();
+    let calls: Vec<(&str, Result<(), tonic::Status>)> = rt.block_on(async {
+        vec![
+            (
+                "Register",
+                c.register(pb::RegisterRequest::default()).await.map(drop),
+            ),
+            (
+                "Lease",
+                c.lease(pb::LeaseRequest { worker_id: w() }).await.map(drop),
+            ),
+            (
+                "Renew",
+                c.renew(pb::RenewRequest {
+                    worker_id: w(),
+                    ..Default::default()
+                })
+                .await
+                .map(drop),
+            ),
+            (
+                "Complete",
+                c.complete(pb::CompleteRequest {
+                    worker_id: w(),
+                    ..Default::default()
+                })
+                .await
+                .map(drop),
+            ),
+            (
+                "Release",
+                c.release(pb::ReleaseRequest {
+                    worker_id: w(),
+                    ..Default::default()
+                })
+                .await
+                .map(drop),
+            ),
+            (
+                "Fail",
+                c.fail(pb::FailRequest {
+                    worker_id: w(),
+                    ..Default::default()
+                })
+                .await
+                .map(drop),
+            ),
+            (
+                "FetchMesh",
+                c.fetch_mesh(pb::FetchMeshRequest {
+                    worker_id: w(),
+                    object_id: "x".into(),
+                })
+                .await
+                .map(drop),
+            ),
+            ("Status", c.status(pb::StatusRequest {}).await.map(drop)),
+        ]
+    });
+    assert_eq!(calls.len(), 8, "every RPC of the Farm service");
+    for (name, r) in calls {
+        let e = r.expect_err(name);
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{name}: {e}");
+    }
+    // The same calls with the token get past the check (Status answers).
+    assert!(status(&url, &["--token", "s3cret"]).is_some());
+}
+
+#[test]
+fn a_non_loopback_listener_without_a_token_is_refused() {
+    let (work, meshes, out) = setup(1);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let start = |extra: &[&str]| {
+        uop()
+            .args(["coordinator", "--meshes", m, "--out", o])
+            .args(["--listen", "0.0.0.0:0", "--metrics-listen", "127.0.0.1:0"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let refused = start(&[]).wait_with_output().unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("refusing to listen on 0.0.0.0"), "{err}");
+    assert!(
+        err.contains("--token") && err.contains("--insecure"),
+        "{err}"
+    );
+    // With a token, or when asked for explicitly, it serves.
+    for extra in [&["--token", "s3cret"][..], &["--insecure"][..]] {
+        let mut child = start(extra);
+        let mut line = String::new();
+        std::io::BufRead::read_line(
+            &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+            &mut line,
+        )
+        .unwrap();
+        let _ = child.kill();
+        let _ = child.wait();
+        assert!(
+            line.starts_with("listening grpc=0.0.0.0:"),
+            "{extra:?}: {line:?}"
+        );
+    }
+    let _ = work;
+}
+
+#[test]
+fn a_coordinator_down_for_three_leases_counts_no_attempt() {
+    let (work, meshes, out) = setup(12);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let port = free_port();
+    let url = format!("http://127.0.0.1:{port}");
+    // One failed attempt would quarantine the shard.
+    let args = coordinator_args(
+        m,
+        o,
+        &[
+            "--no-speculate",
+            "--shard-size",
+            "12",
+            "--lease-secs",
+            "1",
+            "--max-attempts",
+            "1",
+        ],
+    );
+    let c1 = coordinator_at(work.path(), "c1", port, &args);
+    let w = worker(work.path(), "w", &url, &[]);
+    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+        s["shards"]["leased"] == 1
+    });
+    c1.signal("-KILL");
+    drop(c1);
+    std::thread::sleep(Duration::from_millis(3500));
+    let _c2 = coordinator_at(work.path(), "c2", port, &args);
+    let s = wait_for(&url, Duration::from_secs(120), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    let log = w.log_text();
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}\n{log}");
+    assert_eq!(s["shards"]["done"], 1, "{s}");
+    // The worker saw its lease lapse while the coordinator was away, and gave it back.
+    assert!(
+        log.contains("lease lapsed") || log.contains("lapsed lease released"),
+        "{log}"
+    );
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 12);
 }
