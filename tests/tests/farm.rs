@@ -504,63 +504,22 @@ fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
     );
     let rt = tokio::runtime::Runtime::new().unwrap();
     let mut c = raw_client(&rt, &url);
-    let w = || "w-1".to_string();
+    // The token is checked before a request is looked at, so empty requests do.
+    macro_rules! call {
+        ($name:literal, $rpc:ident, $req:ident) => {
+            ($name, c.$rpc(pb::$req::default()).await.map(drop))
+        };
+    }
     let calls: Vec<(&str, Result<(), tonic::Status>)> = rt.block_on(async {
         vec![
-            (
-                "Register",
-                c.register(pb::RegisterRequest::default()).await.map(drop),
-            ),
-            (
-                "Lease",
-                c.lease(pb::LeaseRequest { worker_id: w() }).await.map(drop),
-            ),
-            (
-                "Renew",
-                c.renew(pb::RenewRequest {
-                    worker_id: w(),
-                    ..Default::default()
-                })
-                .await
-                .map(drop),
-            ),
-            (
-                "Complete",
-                c.complete(pb::CompleteRequest {
-                    worker_id: w(),
-                    ..Default::default()
-                })
-                .await
-                .map(drop),
-            ),
-            (
-                "Release",
-                c.release(pb::ReleaseRequest {
-                    worker_id: w(),
-                    ..Default::default()
-                })
-                .await
-                .map(drop),
-            ),
-            (
-                "Fail",
-                c.fail(pb::FailRequest {
-                    worker_id: w(),
-                    ..Default::default()
-                })
-                .await
-                .map(drop),
-            ),
-            (
-                "FetchMesh",
-                c.fetch_mesh(pb::FetchMeshRequest {
-                    worker_id: w(),
-                    object_id: "x".into(),
-                })
-                .await
-                .map(drop),
-            ),
-            ("Status", c.status(pb::StatusRequest {}).await.map(drop)),
+            call!("Register", register, RegisterRequest),
+            call!("Lease", lease, LeaseRequest),
+            call!("Renew", renew, RenewRequest),
+            call!("Complete", complete, CompleteRequest),
+            call!("Release", release, ReleaseRequest),
+            call!("Fail", fail, FailRequest),
+            call!("FetchMesh", fetch_mesh, FetchMeshRequest),
+            call!("Status", status, StatusRequest),
         ]
     });
     assert_eq!(calls.len(), 8, "every RPC of the Farm service");

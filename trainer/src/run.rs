@@ -11,15 +11,15 @@ use burn::tensor::backend::AutodiffBackend;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::checkpoint::Provenance;
 use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
 use crate::model::UopBackend;
-use crate::checkpoint::Provenance;
-use sha2::{Digest, Sha256};
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
 };
 use crate::TrainerError;
+use sha2::{Digest, Sha256};
 
 /// Where training and benchmarks run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
