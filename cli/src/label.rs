@@ -247,7 +247,7 @@ fn write_mcap(
     let writer = uop_dataset::ShardWriter::create(dir, file, meta)?;
     let bar = ProgressBar::new(meshes.len() as u64);
     let never = AtomicBool::new(false);
-    let labelled = label_shard(&objects, params, writer, &pool, &never, |failure| {
+    let labelled = label_shard(objects, params, writer, &pool, &never, None, |failure| {
         if let Some(f) = failure {
             bar.suspend(|| eprintln!("failed: {}", f.reason));
         }

@@ -40,8 +40,25 @@ fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
     }
 }
 
+/// Refuses a catalog path that resolves (through symlinks or `..`) outside `root`, which must
+/// already be resolved; a path that does not exist is left to fail when it is read.
+fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<(), CoordinatorError> {
+    match path.canonicalize() {
+        Ok(real) if !real.starts_with(root) => Err(CoordinatorError::Catalog {
+            path: shown.to_string(),
+            reason: format!(
+                "resolves to {}, outside the catalog root {}",
+                real.display(),
+                root.display()
+            ),
+        }),
+        _ => Ok(()),
+    }
+}
+
 impl Catalog {
-    /// Every mesh file below `root` (recursively, following no symlinked folders).
+    /// Every mesh file below `root` (recursively, following no symlinked folders). A mesh
+    /// that is a symlink must resolve to a file under `root`: one that leads out is refused.
     pub fn scan(root: &Path) -> Result<Catalog, CoordinatorError> {
         let meta = std::fs::metadata(root).map_err(|e| io(root, e))?;
         if !meta.is_dir() {
@@ -50,10 +67,10 @@ impl Catalog {
                 reason: "not a directory".into(),
             });
         }
-        let root_name = root
-            .canonicalize()
-            .ok()
-            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        let real_root = root.canonicalize().map_err(|e| io(root, e))?;
+        let root_name = real_root
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "meshes".into());
         let mut rels = Vec::new();
         let mut stack = vec![root.to_path_buf()];
@@ -65,7 +82,11 @@ impl Catalog {
                 if ft.is_dir() {
                     stack.push(path);
                 } else if (ft.is_file() || ft.is_symlink()) && is_mesh(&path) {
-                    let bytes = entry.metadata().map(|m| m.len()).unwrap_or(0);
+                    if ft.is_symlink() {
+                        keep_under(&real_root, &path, &path.display().to_string())?;
+                    }
+                    // The size of what is read (a link's target), which the mesh size cap checks.
+                    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
                     let rel = path
                         .strip_prefix(root)
                         .map_err(|_| CoordinatorError::Catalog {
@@ -83,11 +104,16 @@ impl Catalog {
         Ok(Self::from_rel_paths(root, &root_name, rels))
     }
 
-    /// A list file: one mesh path per line (relative to the list file's folder, or absolute);
-    /// blank lines and `#` comments are ignored.
+    /// A list file: one mesh path per line, relative to the list file's folder and resolving
+    /// (through symlinks too) to a path under it; blank lines and `#` comments are ignored.
     pub fn from_list(list: &Path) -> Result<Catalog, CoordinatorError> {
         let text = std::fs::read_to_string(list).map_err(|e| io(list, e))?;
-        let base = list.parent().unwrap_or(Path::new(".")).to_path_buf();
+        let base = list
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+            .to_path_buf();
+        let real_base = base.canonicalize().map_err(|e| io(&base, e))?;
         let mut rels = Vec::new();
         for (n, line) in text.lines().enumerate() {
             let line = line.trim();
@@ -100,15 +126,33 @@ impl Catalog {
                     reason: format!("line {}: {line:?} is not a mesh file name", n + 1),
                 });
             }
+            let rel = Path::new(line);
+            if rel.is_absolute()
+                || rel
+                    .components()
+                    .any(|c| matches!(c, std::path::Component::ParentDir))
+            {
+                return Err(CoordinatorError::Catalog {
+                    path: list.display().to_string(),
+                    reason: format!(
+                        "line {}: {line:?} leaves the list's folder (paths are relative to it)",
+                        n + 1
+                    ),
+                });
+            }
+            keep_under(
+                &real_base,
+                &base.join(rel),
+                &format!("{} line {}", list.display(), n + 1),
+            )?;
             let bytes = std::fs::metadata(base.join(line))
                 .map(|m| m.len())
                 .unwrap_or(0);
             rels.push((line.to_string(), bytes));
         }
-        let name = base
-            .canonicalize()
-            .ok()
-            .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        let name = real_base
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "meshes".into());
         Ok(Self::from_rel_paths(&base, &name, rels))
     }
@@ -206,5 +250,37 @@ mod tests {
         let e = Catalog::from_list(&list).unwrap_err().to_string();
         assert!(e.contains("line 2"), "{e}");
         assert!(Catalog::scan(&dir.path().join("missing")).is_err());
+        for bad in ["/etc/x.obj", "../x.obj", "a/../../x.obj"] {
+            std::fs::write(&list, format!("{bad}\n")).unwrap();
+            let e = Catalog::from_list(&list).unwrap_err().to_string();
+            assert!(e.contains("leaves the list's folder"), "{e}");
+        }
+    }
+
+    #[test]
+    fn symlinks_out_of_the_root_are_refused_and_inside_kept() {
+        let outside = tempfile::tempdir().unwrap();
+        std::fs::write(outside.path().join("secret.obj"), "v 0 0 0").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("real.obj"), "v 1 1 1").unwrap();
+        std::os::unix::fs::symlink(dir.path().join("real.obj"), dir.path().join("alias.obj"))
+            .unwrap();
+        let c = Catalog::scan(dir.path()).unwrap();
+        assert_eq!(c.entries.len(), 2);
+        assert!(c.entries.iter().all(|e| e.bytes == 7), "{c:?}");
+        std::os::unix::fs::symlink(
+            outside.path().join("secret.obj"),
+            dir.path().join("leak.obj"),
+        )
+        .unwrap();
+        let e = Catalog::scan(dir.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("leak.obj") && e.contains("outside the catalog root"),
+            "{e}"
+        );
+        let list = dir.path().join("list.txt");
+        std::fs::write(&list, "real.obj\nleak.obj\n").unwrap();
+        let e = Catalog::from_list(&list).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("outside"), "{e}");
     }
 }

@@ -37,6 +37,14 @@ pub enum CoordinatorError {
     },
     #[error("invalid job: {0}")]
     InvalidJob(String),
+    /// A mesh asked for by a worker that holds no live lease on the object's shard.
+    #[error("object {object} is not in a live lease of worker {worker}")]
+    NotLeased {
+        /// The asking worker's id.
+        worker: String,
+        /// The object asked for.
+        object: String,
+    },
 }
 
 impl CoordinatorError {

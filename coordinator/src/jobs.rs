@@ -11,6 +11,20 @@ use crate::store::{Batch, Store};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+use uop_proto::rpc::{cap, MAX_NAME_BYTES, MAX_REASON_BYTES};
+
+/// A worker's own faults in a row after which it is fenced (given no lease for a while).
+pub const FENCE_AFTER: u32 = 3;
+
+/// Longest fence, however often a worker keeps failing.
+const MAX_FENCE_MS: u64 = 10 * 60 * 1000;
+
+/// Errors kept per shard: the first ones and the latest, so a shard that keeps coming back
+/// cannot grow its record (and the status) without bound.
+const MAX_SHARD_ERRORS: usize = 16;
+
+/// Failed objects a status lists unless asked for another number.
+pub const DEFAULT_FAILURES_LISTED: usize = 20;
 
 /// What every worker needs to label a shard the same way.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -28,6 +42,12 @@ pub struct JobSpec {
     pub speculate: bool,
     /// Where shards go: a directory or an object-store URL.
     pub output: String,
+    /// Meshes larger than this (by the catalog's size) fail as objects, unfetched; 0: no cap.
+    #[serde(default)]
+    pub max_mesh_bytes: u64,
+    /// Time one object may take to label before it fails as "timeout"; 0: no budget.
+    #[serde(default)]
+    pub object_timeout_ms: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -116,16 +136,36 @@ struct ShardRecord {
     active: Vec<ActiveLease>,
     completion: Option<Commit>,
     errors: Vec<String>,
+    /// Workers that gave the shard back with a fault of their own: such faults do not count
+    /// against the shard, unless `max_attempts` different workers all had one on it.
+    #[serde(default)]
+    fault_workers: Vec<String>,
 }
 
+/// A registered worker as the status shows it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WorkerInfo {
+    /// The id the coordinator gave it (its name, cleaned, and a number).
     pub id: String,
+    /// The name it registered with, cut to [`MAX_NAME_BYTES`].
     pub name: String,
+    /// Labelling threads it announced.
     pub threads: u32,
+    /// When it registered.
     pub registered_ms: u64,
+    /// Its last call.
     pub last_seen_ms: u64,
+    /// Shards it committed.
     pub shards_done: u32,
+    /// Its own faults in a row (I/O, full disk, output, a panic); a commit resets them.
+    #[serde(default)]
+    pub faults: u32,
+    /// The last fault's reason (empty when none).
+    #[serde(default)]
+    pub last_fault: String,
+    /// No lease is handed to it before this time: it kept failing.
+    #[serde(default)]
+    pub fenced_until_ms: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -316,11 +356,14 @@ impl Coordinator {
         let id = format!("{}-{}", sanitize(name), self.workers.len() + 1);
         let info = WorkerInfo {
             id: id.clone(),
-            name: name.to_string(),
+            name: cap(name, MAX_NAME_BYTES),
             threads,
             registered_ms: now_ms,
             last_seen_ms: now_ms,
             shards_done: 0,
+            faults: 0,
+            last_fault: String::new(),
+            fenced_until_ms: 0,
         };
         let mut b = Batch::default();
         b.worker(&id, &info);
@@ -380,6 +423,10 @@ impl Coordinator {
         self.touch(worker, now_ms)?;
         let mut touched = self.expire(now_ms);
         let deadline_ms = now_ms + self.spec.lease_ms;
+        let fenced = self
+            .workers
+            .get(worker)
+            .is_some_and(|w| w.fenced_until_ms > now_ms);
         let pick = self
             .shards
             .iter()
@@ -403,7 +450,9 @@ impl Coordinator {
                     })
                     .min_by_key(|(k, s)| (s.active[0].started_ms, *k))
                     .map(|(k, _)| (k, true))
-            });
+            })
+            // A fenced worker kept failing by its own fault: it waits out the fence.
+            .filter(|_| !fenced);
         let outcome = match pick {
             Some((k, duplicate)) => {
                 let s = &mut self.shards[k];
@@ -549,6 +598,7 @@ impl Coordinator {
         });
         if let Some(w) = self.workers.get_mut(worker) {
             w.shards_done += 1;
+            w.faults = 0;
         }
         touched.push(shard);
         self.persist(&touched, Some(worker))
@@ -572,6 +622,100 @@ impl Coordinator {
             s.state = ShardState::Pending;
         }
         self.persist(&[shard], Some(worker))
+    }
+
+    /// A worker gives a shard back because of a fault of its own (I/O, full disk, output or
+    /// object-store errors, a labeller panic, a mesh its `--mesh-root` lacks): the shard is
+    /// pending again and no attempt is counted against it, unless `max_attempts` different
+    /// workers have each had a fault on it. The worker's faults in a row are counted; from
+    /// [`FENCE_AFTER`] on it is fenced (no lease) for the lease time, doubling with every further
+    /// fault up to ten minutes. The reason shows in the status, cut to [`MAX_REASON_BYTES`].
+    pub fn worker_fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.touch(worker, now_ms)?;
+        self.active_mut(shard, attempt, worker)?;
+        let reason = cap(reason, MAX_REASON_BYTES);
+        let max = self.spec.max_attempts;
+        let s = &mut self.shards[shard as usize];
+        s.active
+            .retain(|l| !(l.attempt == attempt && l.worker == worker));
+        push_error(
+            &mut s.errors,
+            format!("attempt {attempt} on {worker} (worker fault): {reason}"),
+        );
+        if !s.fault_workers.iter().any(|w| w == worker) {
+            s.fault_workers.push(worker.to_string());
+        }
+        if s.active.is_empty() {
+            s.state = if s.fault_workers.len() as u32 >= max {
+                tracing::warn!(
+                    shard,
+                    "quarantined: {} different workers had a fault on it",
+                    s.fault_workers.len()
+                );
+                ShardState::Quarantined
+            } else {
+                ShardState::Pending
+            };
+        }
+        if let Some(w) = self.workers.get_mut(worker) {
+            w.faults += 1;
+            w.last_fault = format!("shard {shard}: {reason}");
+            if w.faults >= FENCE_AFTER {
+                let doublings = (w.faults - FENCE_AFTER).min(20);
+                let fence = self
+                    .spec
+                    .lease_ms
+                    .saturating_mul(1 << doublings)
+                    .min(MAX_FENCE_MS);
+                w.fenced_until_ms = now_ms + fence;
+                tracing::warn!(
+                    worker,
+                    faults = w.faults,
+                    fence_ms = fence,
+                    "worker fenced: {reason}"
+                );
+            }
+        }
+        self.persist(&[shard], Some(worker))
+    }
+
+    /// The catalog entry of `object_id` if it belongs to a shard `worker` holds a live lease on:
+    /// meshes are served only to the workers labelling them.
+    pub fn leased_object(
+        &self,
+        worker: &str,
+        object_id: &str,
+        now_ms: u64,
+    ) -> Result<&CatalogEntry, CoordinatorError> {
+        let not_leased = || CoordinatorError::NotLeased {
+            worker: cap(worker, MAX_NAME_BYTES),
+            object: cap(object_id, MAX_NAME_BYTES),
+        };
+        // Entries are sorted by id (then path); a shard is a run of them.
+        let index = self
+            .catalog
+            .entries
+            .binary_search_by(|e| e.object_id.as_str().cmp(object_id))
+            .map_err(|_| not_leased())?;
+        let shard = index / self.plan.shard_size;
+        let live = self.shards.get(shard).is_some_and(|s| {
+            s.state == ShardState::Leased
+                && s.active
+                    .iter()
+                    .any(|l| l.worker == worker && l.deadline_ms > now_ms)
+        });
+        if live {
+            Ok(&self.catalog.entries[index])
+        } else {
+            Err(not_leased())
+        }
     }
 
     /// A shard-level failure (the worker could not write or commit it).
@@ -658,6 +802,23 @@ impl Coordinator {
             .collect()
     }
 
+    /// The failed objects of committed shards, in shard order: the first `limit` of them (all
+    /// when `None`), and how many there are of each kind.
+    pub fn failures(&self, limit: Option<usize>) -> (Vec<ObjectFailure>, BTreeMap<String, u64>) {
+        let mut listed = Vec::new();
+        let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+        for c in self.shards.iter().filter_map(|s| s.completion.as_ref()) {
+            for f in &c.completion.failures {
+                let kind = if f.kind.is_empty() { "mesh" } else { &f.kind };
+                *counts.entry(kind.to_string()).or_default() += 1;
+                if limit.is_none_or(|n| listed.len() < n) {
+                    listed.push(f.clone());
+                }
+            }
+        }
+        (listed, counts)
+    }
+
     pub fn status(&self, now_ms: u64) -> Status {
         let count = |st: ShardState| self.shards.iter().filter(|s| s.state == st).count() as u32;
         let mut objects_done = 0u64;
@@ -715,7 +876,16 @@ fn empty_shard() -> ShardRecord {
         active: Vec::new(),
         completion: None,
         errors: Vec::new(),
+        fault_workers: Vec::new(),
     }
+}
+
+/// Adds `e` to a shard's errors, keeping the first half of [`MAX_SHARD_ERRORS`] and the latest.
+fn push_error(errors: &mut Vec<String>, e: String) {
+    if errors.len() >= MAX_SHARD_ERRORS {
+        errors.remove(MAX_SHARD_ERRORS / 2);
+    }
+    errors.push(e);
 }
 
 fn sanitize(name: &str) -> String {
@@ -761,6 +931,8 @@ mod tests {
             max_attempts: 3,
             speculate: false,
             output: "/out".into(),
+            max_mesh_bytes: 0,
+            object_timeout_ms: 0,
         }
     }
 
@@ -957,6 +1129,7 @@ mod tests {
                 object_id: bad.object_id.clone(),
                 rel_path: bad.rel_path.clone(),
                 reason: "no faces".into(),
+                kind: "mesh".into(),
             }],
             objects: 3,
             ..done()
@@ -973,5 +1146,117 @@ mod tests {
             .collect();
         assert_eq!(committed[0].object_ids, want);
         assert_eq!(committed[0].file, format!("shard-{}", l.shard));
+    }
+
+    #[test]
+    fn worker_faults_fence_the_worker_and_spare_the_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        let bad = c.register(&"x".repeat(5 << 20), 1, 0).unwrap();
+        let good = c.register("good", 1, 0).unwrap();
+        assert!(c
+            .status(0)
+            .workers
+            .iter()
+            .all(|w| w.name.len() <= MAX_NAME_BYTES));
+        // Far more faults than max_attempts (3): the shard is never quarantined by one worker.
+        let mut t = 0;
+        for round in 1..=FENCE_AFTER {
+            let l = lease(&mut c, &bad, t);
+            c.worker_fault(&bad, l.shard, l.attempt, &"disk full ".repeat(1000), t)
+                .unwrap();
+            let s = c.status(t);
+            assert_eq!((s.pending, s.quarantined), (1, 0), "round {round}");
+            t += 10;
+        }
+        let w = c
+            .status(t)
+            .workers
+            .into_iter()
+            .find(|w| w.id == bad)
+            .unwrap();
+        assert_eq!(w.faults, FENCE_AFTER);
+        assert!(w.last_fault.contains("disk full") && w.last_fault.len() <= MAX_REASON_BYTES + 16);
+        assert!(w.fenced_until_ms > t, "{w:?}");
+        // Fenced: no lease for it; the healthy worker gets the shard and its attempt counts 0
+        // failures.
+        assert_eq!(c.lease(&bad, t).unwrap(), LeaseOutcome::Wait);
+        let l = lease(&mut c, &good, t);
+        c.complete(&good, l.shard, l.attempt, done(), t + 1)
+            .unwrap();
+        assert_eq!(c.lease(&bad, t + 2).unwrap(), LeaseOutcome::Finished);
+        assert_eq!(c.status(t + 2).quarantined, 0);
+    }
+
+    #[test]
+    fn a_shard_that_faults_on_max_attempts_different_workers_is_quarantined() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        for (i, name) in ["a", "b", "c"].iter().enumerate() {
+            let w = c.register(name, 1, 0).unwrap();
+            let l = lease(&mut c, &w, i as u64);
+            c.worker_fault(&w, l.shard, l.attempt, "labeller panicked", i as u64)
+                .unwrap();
+        }
+        let s = c.status(10);
+        assert_eq!(s.quarantined, 1);
+        assert_eq!(s.quarantine[0].1.len(), 3);
+        assert!(c.finished());
+    }
+
+    #[test]
+    fn meshes_are_served_only_within_a_live_lease() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(10), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let b = c.register("b", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        let mine = &l.objects[0].object_id;
+        let other = &c.plan().objects(c.catalog(), l.shard + 1)[0]
+            .object_id
+            .clone();
+        assert_eq!(&c.leased_object(&a, mine, 10).unwrap().object_id, mine);
+        for (w, o, t) in [
+            (&b, mine, 10),
+            (&a, other, 10),
+            (&a, mine, 5000),
+            (&a, &"0".repeat(16), 10),
+        ] {
+            assert!(
+                matches!(
+                    c.leased_object(w, o, t),
+                    Err(CoordinatorError::NotLeased { .. })
+                ),
+                "{w} {o} at {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn status_lists_the_first_failures_and_counts_all_by_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        for t in 0..2 {
+            let l = lease(&mut c, &a, t);
+            let failures = l
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(i, o)| ObjectFailure {
+                    object_id: o.object_id.clone(),
+                    rel_path: o.rel_path.clone(),
+                    reason: "bad".into(),
+                    kind: if i == 0 { "timeout" } else { "" }.into(),
+                })
+                .collect();
+            let done = Completion { failures, ..done() };
+            c.complete(&a, l.shard, l.attempt, done, t).unwrap();
+        }
+        let (first, counts) = c.failures(Some(3));
+        assert_eq!(first.len(), 3);
+        assert_eq!(counts.get("timeout"), Some(&2));
+        assert_eq!(counts.get("mesh"), Some(&6));
+        assert_eq!(c.failures(None).0.len(), 8);
     }
 }

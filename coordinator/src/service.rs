@@ -1,11 +1,10 @@
 //! The gRPC face of the coordinator: the `uop.farm.v1.Farm` service, auth, health, metrics.
 
-use crate::catalog::CatalogEntry;
 use crate::commit::{self, CommitStore};
 use crate::error::CoordinatorError;
-use crate::jobs::{Completion, Coordinator, LeaseOutcome};
+use crate::jobs::{Completion, Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
 use crate::metrics::Metrics;
-use std::collections::HashMap;
+use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -13,6 +12,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
+use uop_proto::rpc::{cap, MAX_REASON_BYTES};
 
 pub fn now_ms() -> u64 {
     SystemTime::now()
@@ -27,9 +27,10 @@ const CHUNK: usize = 1 << 20;
 pub struct FarmService {
     pub(crate) inner: Arc<Mutex<Coordinator>>,
     pub(crate) metrics: Arc<Metrics>,
-    by_id: HashMap<String, CatalogEntry>,
     /// The output, to check completions against and to write the manifest to.
     commits: Arc<dyn CommitStore>,
+    /// The catalog root, resolved: every mesh served must resolve to a path under it.
+    root: Option<PathBuf>,
 }
 
 impl FarmService {
@@ -39,20 +40,15 @@ impl FarmService {
         metrics: Arc<Metrics>,
         commits: Arc<dyn CommitStore>,
     ) -> Self {
-        let by_id = match inner.lock() {
-            Ok(c) => c
-                .catalog()
-                .entries
-                .iter()
-                .map(|e| (e.object_id.clone(), e.clone()))
-                .collect(),
-            Err(_) => HashMap::new(),
-        };
+        let root = inner
+            .lock()
+            .ok()
+            .and_then(|c| c.catalog().root.canonicalize().ok());
         Self {
             inner,
             metrics,
-            by_id,
             commits,
+            root,
         }
     }
 
@@ -130,6 +126,7 @@ fn to_status(e: CoordinatorError) -> Status {
         }
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
         CoordinatorError::UnknownShard(_) => Status::invalid_argument(e.to_string()),
+        CoordinatorError::NotLeased { .. } => Status::failed_precondition(e.to_string()),
         _ => Status::internal(e.to_string()),
     }
 }
@@ -186,6 +183,8 @@ impl Farm for FarmService {
                     lease_ms: s.lease_ms,
                     output: s.output.clone(),
                     shards: c.plan().shards as u32,
+                    max_mesh_bytes: s.max_mesh_bytes,
+                    object_timeout_ms: s.object_timeout_ms,
                 },
             ))
         })?;
@@ -259,7 +258,17 @@ impl Farm for FarmService {
             bytes: r.bytes,
             objects: r.objects,
             views: r.views,
-            failures: r.failures,
+            // Kept in the job state and listed in the status: bounded here, whatever was sent.
+            failures: r
+                .failures
+                .into_iter()
+                .map(|f| pb::ObjectFailure {
+                    object_id: cap(&f.object_id, 64),
+                    rel_path: cap(&f.rel_path, MAX_REASON_BYTES),
+                    reason: cap(&f.reason, MAX_REASON_BYTES),
+                    kind: cap(&f.kind, 32),
+                })
+                .collect(),
             etag: r.etag,
             generator_version: r.generator_version,
         };
@@ -282,8 +291,14 @@ impl Farm for FarmService {
         req: Request<pb::ReleaseRequest>,
     ) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = req.into_inner();
-        self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
-        tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
+        if r.fault.is_empty() {
+            self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
+            tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
+        } else {
+            self.with(|c| c.worker_fault(&r.worker_id, r.shard, r.attempt, &r.fault, now_ms()))?;
+            let fault = cap(&r.fault, MAX_REASON_BYTES);
+            tracing::warn!(worker = %r.worker_id, shard = r.shard, %fault, "lease released by a worker fault");
+        }
         Ok(Response::new(pb::ReleaseResponse {}))
     }
 
@@ -292,7 +307,8 @@ impl Farm for FarmService {
         req: Request<pb::FailRequest>,
     ) -> Result<Response<pb::FailResponse>, Status> {
         let r = req.into_inner();
-        self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &r.error, now_ms()))?;
+        let error = cap(&r.error, MAX_REASON_BYTES);
+        self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
         Ok(Response::new(pb::FailResponse {}))
     }
@@ -304,45 +320,101 @@ impl Farm for FarmService {
         req: Request<pb::FetchMeshRequest>,
     ) -> Result<Response<MeshStream>, Status> {
         let r = req.into_inner();
-        let entry = self.by_id.get(&r.object_id).ok_or_else(|| {
-            Status::not_found(format!("no object {} in the catalog", r.object_id))
-        })?;
-        let path = self
-            .inner
-            .lock()
-            .map_err(|_| Status::internal("coordinator state poisoned"))?
-            .catalog()
-            .path_of(entry);
-        let bytes = tokio::fs::read(&path)
-            .await
-            .map_err(|e| Status::not_found(format!("{}: {e}", entry.rel_path)))?;
-        let total = bytes.len() as u64;
-        let chunks: Vec<Result<pb::MeshChunk, Status>> = if bytes.is_empty() {
-            vec![Ok(pb::MeshChunk {
-                data: Vec::new(),
-                total_bytes: 0,
-            })]
-        } else {
-            bytes
-                .chunks(CHUNK)
-                .enumerate()
-                .map(|(i, c)| {
-                    Ok(pb::MeshChunk {
-                        data: c.to_vec(),
-                        total_bytes: if i == 0 { total } else { 0 },
-                    })
-                })
-                .collect()
+        let (entry, path, max_bytes) = {
+            let c = self
+                .inner
+                .lock()
+                .map_err(|_| Status::internal("coordinator state poisoned"))?;
+            let entry = c
+                .leased_object(&r.worker_id, &r.object_id, now_ms())
+                .map_err(to_status)?
+                .clone();
+            let path = c.catalog().path_of(&entry);
+            (entry, path, c.spec().max_mesh_bytes)
         };
-        Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+        let rel = entry.rel_path;
+        // Resolved now, not only at the scan: a link swapped since must not lead out of the root.
+        let resolved = tokio::fs::canonicalize(&path)
+            .await
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => Status::not_found(format!("{rel}: missing: {e}")),
+                _ => Status::data_loss(format!("{rel}: unreadable: {e}")),
+            })?;
+        if let Some(root) = &self.root {
+            if !resolved.starts_with(root) {
+                return Err(Status::permission_denied(format!(
+                    "{rel}: resolves outside the catalog root"
+                )));
+            }
+        }
+        let mut file = tokio::fs::File::open(&resolved)
+            .await
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => Status::not_found(format!("{rel}: missing: {e}")),
+                _ => Status::data_loss(format!("{rel}: unreadable: {e}")),
+            })?;
+        let total = file
+            .metadata()
+            .await
+            .map_err(|e| Status::data_loss(format!("{rel}: unreadable: {e}")))?
+            .len();
+        if max_bytes > 0 && total > max_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "{rel}: {total} bytes, over the job's mesh size cap of {max_bytes}"
+            )));
+        }
+        // Streamed from the file a chunk at a time: a large mesh is never held here whole.
+        let (tx, rx) = tokio::sync::mpsc::channel(2);
+        tokio::spawn(async move {
+            use tokio::io::AsyncReadExt;
+            let mut first = true;
+            loop {
+                let mut buf = vec![0u8; CHUNK];
+                let n = match file.read(&mut buf).await {
+                    Ok(n) => n,
+                    Err(e) => {
+                        let _ = tx
+                            .send(Err(Status::data_loss(format!("{rel}: unreadable: {e}"))))
+                            .await;
+                        return;
+                    }
+                };
+                if n == 0 && !first {
+                    return;
+                }
+                buf.truncate(n);
+                let chunk = pb::MeshChunk {
+                    data: buf,
+                    total_bytes: if first { total } else { 0 },
+                };
+                first = false;
+                if tx.send(Ok(chunk)).await.is_err() || n == 0 {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
     }
 
     async fn status(
         &self,
-        _req: Request<pb::StatusRequest>,
+        req: Request<pb::StatusRequest>,
     ) -> Result<Response<pb::StatusResponse>, Status> {
-        let (s, output, completions) =
-            self.with(|c| Ok((c.status(now_ms()), c.spec().output.clone(), c.completions())))?;
+        let r = req.into_inner();
+        let limit = match (r.all_failures, r.failures_limit) {
+            (true, _) => None,
+            (false, 0) => Some(DEFAULT_FAILURES_LISTED),
+            (false, n) => Some(n as usize),
+        };
+        let (s, output, (failures, counts)) = self.with(|c| {
+            Ok((
+                c.status(now_ms()),
+                c.spec().output.clone(),
+                c.failures(limit),
+            ))
+        })?;
         Ok(Response::new(pb::StatusResponse {
             shards_total: s.shards_total,
             pending: s.pending,
@@ -364,6 +436,9 @@ impl Farm for FarmService {
                     threads: w.threads,
                     last_seen_unix_ms: w.last_seen_ms,
                     shards_done: w.shards_done,
+                    faults: w.faults,
+                    last_fault: w.last_fault.clone(),
+                    fenced_until_unix_ms: w.fenced_until_ms,
                 })
                 .collect(),
             quarantine: s
@@ -375,9 +450,10 @@ impl Farm for FarmService {
                 })
                 .collect(),
             output,
-            failures: completions
-                .iter()
-                .flat_map(|(_, c)| c.failures.iter().cloned())
+            failures,
+            failure_counts: counts
+                .into_iter()
+                .map(|(kind, count)| pb::FailureCount { kind, count })
                 .collect(),
         }))
     }

@@ -35,6 +35,12 @@ pub enum LabelError {
     Params(#[from] ParamsError),
     #[error("{path}: {reason}")]
     Geometry { path: String, reason: String },
+    /// Labelling took longer than the time budget it was given ([`crate::budget`]).
+    #[error("{path}: timeout: labelling took longer than its time budget")]
+    Timeout {
+        /// The mesh, as named to the labeller.
+        path: String,
+    },
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -259,6 +265,18 @@ pub fn prepare_object(
     })
 }
 
+/// [`LabelError::Timeout`] once this thread's labelling deadline ([`crate::budget`]) has passed:
+/// the physics loops stop stepping then, so what they returned must not be used.
+fn out_of_time(name: &str) -> Result<(), LabelError> {
+    if crate::budget::expired() {
+        Err(LabelError::Timeout {
+            path: name.to_string(),
+        })
+    } else {
+        Ok(())
+    }
+}
+
 /// Labels an already loaded and validated mesh.
 pub fn label_mesh(
     name: &str,
@@ -319,6 +337,7 @@ pub fn label_mesh(
         full_support_contacts: params.full_support_contacts,
     };
     let results = run_trials(&model, &starts, &drop_settings);
+    out_of_time(name)?;
     let mut downs = Vec::new();
     let mut settled = 0;
     for (g, r) in groups.iter().zip(&results) {
@@ -353,6 +372,7 @@ pub fn label_mesh(
     };
     let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
     times.tilt += t3.elapsed();
+    out_of_time(name)?;
 
     // Support labels on the surface, in the normalised frame.
     let t4 = Instant::now();
@@ -426,6 +446,7 @@ pub fn label_mesh(
         Vec::new()
     };
     times.views += t5.elapsed();
+    out_of_time(name)?;
 
     let c = props.inertia;
     Ok(Annotation {

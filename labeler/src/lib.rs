@@ -1,5 +1,6 @@
 //! uop-labeler: physics-verified stable placement planes for arbitrary meshes.
 pub mod annotate;
+pub mod budget;
 pub mod cluster;
 pub mod hull;
 pub mod mass;

@@ -7,6 +7,26 @@ use std::error::Error;
 /// status with many failures stay far below it, and tonic's 4 MiB default would not.
 pub const MAX_MESSAGE_BYTES: usize = 256 << 20;
 
+/// Longest worker name the coordinator keeps (bytes); a longer one is cut.
+pub const MAX_NAME_BYTES: usize = 256;
+
+/// Longest failure or fault reason either end keeps or sends (bytes); a longer one is cut.
+pub const MAX_REASON_BYTES: usize = 1024;
+
+/// `s` cut to at most `max` bytes on a character boundary, with `…` marking the cut, so a
+/// runaway name or error message cannot grow a status or a job state without bound.
+pub fn cap(s: &str, max: usize) -> String {
+    if s.len() <= max {
+        return s.to_string();
+    }
+    const MARK: &str = "…";
+    let mut end = max.saturating_sub(MARK.len());
+    while end > 0 && !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}{MARK}", &s[..end])
+}
+
 /// `first`, then every cause under `source` not already part of the text, joined by `": "`.
 fn chain(first: String, source: Option<&(dyn Error + 'static)>) -> String {
     let mut out = first;
@@ -49,6 +69,19 @@ mod tests {
         fn source(&self) -> Option<&(dyn Error + 'static)> {
             self.1.as_deref().map(|l| l as &(dyn Error + 'static))
         }
+    }
+
+    #[test]
+    fn cap_cuts_on_a_char_boundary_and_marks_the_cut() {
+        assert_eq!(cap("short", 10), "short");
+        let long = "é".repeat(100);
+        let c = cap(&long, 11);
+        assert!(c.len() <= 11, "{c}");
+        assert!(c.ends_with('…') && c.starts_with("éééé"), "{c}");
+        assert_eq!(
+            cap(&"x".repeat(5 << 20), MAX_NAME_BYTES).len(),
+            MAX_NAME_BYTES
+        );
     }
 
     #[test]

@@ -396,7 +396,7 @@ fn the_health_listener_answers_probes_in_plain_text() {
         }
         let mut farm = uop_proto::farm::v1::farm_client::FarmClient::new(channel);
         let e = farm
-            .status(uop_proto::farm::v1::StatusRequest {})
+            .status(uop_proto::farm::v1::StatusRequest::default())
             .await
             .unwrap_err();
         assert_eq!(e.code(), tonic::Code::Unimplemented, "{e}");

@@ -3,8 +3,8 @@
 use thiserror::Error;
 
 /// A worker error. Those raised while a shard is worked on ([`Shard`](Self::Shard),
-/// [`Task`](Self::Task), [`Output`](Self::Output)) fail that shard and are reported to the
-/// coordinator; the others end the run.
+/// [`Task`](Self::Task), [`Output`](Self::Output)) are the worker's own faults: the lease is
+/// given back with the reason, not counted against the shard. The others end the run.
 #[derive(Debug, Error)]
 pub enum WorkerError {
     /// The coordinator did not answer for the whole retry period.
@@ -51,14 +51,41 @@ pub enum WorkerError {
     /// The labelling task panicked or was cancelled.
     #[error("labelling task: {0}")]
     Task(#[from] tokio::task::JoinError),
-    /// The shard file could not be written.
+    /// The shard file could not be written, or the labeller panicked.
     #[error("writing shard {shard}: {source}")]
     Shard {
         /// The shard's index.
         shard: u32,
         /// Why not.
         #[source]
-        source: uop_dataset::DatasetError,
+        source: crate::shard::ShardError,
+    },
+    /// `--mesh-root` lacks a mesh the coordinator has: the worker is misconfigured.
+    #[error(
+        "mesh root {root} has no {rel_path}, which the coordinator's catalog holds: \
+         is --mesh-root the catalog's root on this machine?"
+    )]
+    MeshRoot {
+        /// The worker's `--mesh-root`.
+        root: String,
+        /// The catalog path it lacks.
+        rel_path: String,
+    },
+    /// `--mesh-root` is not a readable directory.
+    #[error("mesh root {root}: {reason}")]
+    MeshRootUnusable {
+        /// The worker's `--mesh-root`.
+        root: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The worker gave up after failing shard after shard by faults of its own.
+    #[error("giving up after {faults} faults of this worker in a row; the last: {last}")]
+    Faulty {
+        /// Faults in a row.
+        faults: u32,
+        /// The last one.
+        last: String,
     },
     /// The shard could not be published to the output.
     #[error(transparent)]

@@ -3,9 +3,9 @@
 use crate::error::WorkerError;
 use crate::lease::LeaseClock;
 use crate::output::Output;
-use crate::shard::{label_shard, shard_meta, Input, Mesh};
+use crate::shard::{kind, label_shard, shard_meta, Input, Mesh};
 use crate::transport::{client, with_retry, Client, Link};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -13,6 +13,11 @@ use tokio::sync::watch;
 use tonic::transport::ClientTlsConfig;
 use tonic::Code;
 use uop_proto::farm::v1 as pb;
+use uop_proto::rpc::{cap, status_chain, MAX_REASON_BYTES};
+
+/// Shards in a row this worker may give back by faults of its own before it stops: a worker
+/// that cannot write, publish or label anything is better gone, with its reason, than cycling.
+pub const MAX_FAULTS_IN_A_ROW: u32 = 5;
 
 /// How a worker reaches its coordinator and works.
 #[derive(Debug, Clone)]
@@ -63,6 +68,15 @@ pub async fn run(
 ) -> Result<Exit, WorkerError> {
     let link = cfg.link();
     let mut c = client(&link)?;
+    if let Some(root) = &cfg.mesh_root {
+        check_mesh_root(root)?;
+    }
+    // With a file size limit (`ulimit -f`) a write past it raises SIGXFSZ, whose default action
+    // kills the process (and its lease would expire as a failed attempt). Handled, the write
+    // fails with EFBIG instead: a fault of this worker, reported as one.
+    #[cfg(unix)]
+    let _xfsz =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::from_raw(libc::SIGXFSZ));
     let reg = with_retry(&link, "register", || {
         let mut c = c.clone();
         let req = pb::RegisterRequest {
@@ -94,6 +108,7 @@ pub async fn run(
     );
     tracing::info!(worker = %worker_id, output = %output.describe(), "registered");
 
+    let mut faults = 0u32;
     loop {
         if *shutdown.borrow() {
             return Ok(Exit::Stopped);
@@ -196,8 +211,22 @@ pub async fn run(
         hb.abort();
         stop_watch.abort();
         let stopping = *shutdown.borrow();
+        let release = |fault: String| {
+            let mut c = c.clone();
+            let req = pb::ReleaseRequest {
+                worker_id: worker_id.clone(),
+                shard,
+                attempt,
+                fault: cap(&fault, MAX_REASON_BYTES),
+            };
+            async move {
+                if let Err(s) = c.release(req).await {
+                    tracing::warn!(shard, "release refused: {}", status_chain(&s));
+                }
+            }
+        };
         match result {
-            Ok(Some(req)) => {
+            Ok(ShardEnd::Commit(req)) => {
                 let r = with_retry(&link, "complete", || {
                     let mut c = c.clone();
                     let req = req.clone();
@@ -205,7 +234,10 @@ pub async fn run(
                 })
                 .await;
                 match r {
-                    Ok(_) => tracing::info!(shard, "committed"),
+                    Ok(_) => {
+                        faults = 0;
+                        tracing::info!(shard, "committed")
+                    }
                     // A duplicate or a lease lost while paused: the shard is someone else's.
                     Err(WorkerError::Refused(e)) => {
                         tracing::info!(shard, "completion refused: {e}")
@@ -213,18 +245,12 @@ pub async fn run(
                     Err(e) => return Err(e),
                 }
             }
-            Ok(None) if stopping => {
-                let _ = c
-                    .release(pb::ReleaseRequest {
-                        worker_id: worker_id.clone(),
-                        shard,
-                        attempt,
-                    })
-                    .await;
+            Ok(ShardEnd::Dropped) if stopping => {
+                release(String::new()).await;
                 tracing::info!(shard, "released on shutdown");
                 return Ok(Exit::Stopped);
             }
-            Ok(None) if clock.lapsed() => {
+            Ok(ShardEnd::Dropped) if clock.lapsed() => {
                 tracing::warn!(shard, "dropped, not published: the lease lapsed");
                 // Given back rather than left to expire: a coordinator that was down meanwhile
                 // has renewed it, and an expiry would count an attempt against the shard.
@@ -234,6 +260,7 @@ pub async fn run(
                         worker_id: worker_id.clone(),
                         shard,
                         attempt,
+                        fault: String::new(),
                     };
                     async move { c.release(req).await }
                 })
@@ -244,23 +271,129 @@ pub async fn run(
                     Err(e) => return Err(e),
                 }
             }
-            Ok(None) => tracing::warn!(shard, "dropped: lease lost"),
-            Err(e) => {
-                tracing::error!(shard, "shard failed: {e}");
-                let _ = c
-                    .fail(pb::FailRequest {
-                        worker_id: worker_id.clone(),
-                        shard,
-                        attempt,
-                        error: e.to_string(),
-                    })
-                    .await;
+            Ok(ShardEnd::Dropped) => tracing::warn!(shard, "dropped: lease lost"),
+            Ok(ShardEnd::Fault(fault)) => {
+                faults += 1;
+                tracing::error!(
+                    shard,
+                    faults,
+                    "fault of this worker, lease given back: {fault}"
+                );
+                release(fault.clone()).await;
+                if faults >= MAX_FAULTS_IN_A_ROW {
+                    return Err(WorkerError::Faulty {
+                        faults,
+                        last: fault,
+                    });
+                }
             }
+            // Misconfigured: say so to the coordinator (no attempt counted) and stop.
+            Err(e @ (WorkerError::MeshRoot { .. } | WorkerError::MeshRootUnusable { .. })) => {
+                release(e.to_string()).await;
+                return Err(e);
+            }
+            Err(e) => return Err(e),
         }
         if stopping {
             return Ok(Exit::Stopped);
         }
     }
+}
+
+/// How working on a lease ended, short of an error that ends the run.
+enum ShardEnd {
+    /// Written and published: the completion to report.
+    Commit(pb::CompleteRequest),
+    /// Cancelled (lease lost, or shutting down): nothing published.
+    Dropped,
+    /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
+    /// with this reason, and counts against the worker rather than the shard.
+    Fault(String),
+}
+
+/// `--mesh-root` must be a directory this worker can list; checked before any lease.
+fn check_mesh_root(root: &Path) -> Result<(), WorkerError> {
+    let unusable = |reason: String| WorkerError::MeshRootUnusable {
+        root: root.display().to_string(),
+        reason,
+    };
+    match std::fs::metadata(root) {
+        Ok(m) if m.is_dir() => std::fs::read_dir(root)
+            .map(|_| ())
+            .map_err(|e| unusable(format!("cannot be listed: {e}"))),
+        Ok(_) => Err(unusable("not a directory".into())),
+        Err(e) => Err(unusable(e.to_string())),
+    }
+}
+
+/// A mesh, or why there is none: the object's failure ([`Mesh::Unavailable`]) when its bytes
+/// are missing or too large, a fault of this worker, a lost lease, or an error that ends the run.
+enum Acquired {
+    Mesh(Mesh),
+    Fault(String),
+    Lost,
+}
+
+/// The mesh of `o`, from `--mesh-root` or from the coordinator, within the job's size cap.
+async fn acquire(
+    cfg: &WorkerConfig,
+    link: &Link,
+    c: &mut Client,
+    worker_id: &str,
+    job: &pb::Job,
+    o: &pb::CatalogObject,
+) -> Result<Acquired, WorkerError> {
+    let max = job.max_mesh_bytes;
+    let too_large = |bytes: u64| {
+        Acquired::Mesh(Mesh::Unavailable {
+            kind: kind::TOO_LARGE,
+            reason: format!(
+                "{}: {bytes} bytes, over the mesh size cap of {max} bytes",
+                o.rel_path
+            ),
+        })
+    };
+    // The catalog's size decides before anything is read.
+    if max > 0 && o.bytes > max {
+        return Ok(too_large(o.bytes));
+    }
+    let Some(root) = &cfg.mesh_root else {
+        return fetch(link, c, worker_id, o, max).await;
+    };
+    let rel = Path::new(&o.rel_path);
+    if rel.is_absolute()
+        || rel
+            .components()
+            .any(|c| matches!(c, std::path::Component::ParentDir))
+    {
+        return Ok(Acquired::Mesh(Mesh::Unavailable {
+            kind: kind::REFUSED,
+            reason: format!("{}: leaves the mesh root", o.rel_path),
+        }));
+    }
+    let path = root.join(rel);
+    match tokio::fs::metadata(&path).await {
+        Ok(m) if max > 0 && m.len() > max => return Ok(too_large(m.len())),
+        Ok(_) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Missing here: the object's fault only if the coordinator has no such file either;
+            // otherwise this worker's mesh root is wrong.
+            return match fetch(link, c, worker_id, o, max).await? {
+                Acquired::Mesh(Mesh::Bytes(_)) => Err(WorkerError::MeshRoot {
+                    root: root.display().to_string(),
+                    rel_path: o.rel_path.clone(),
+                }),
+                other => Ok(other),
+            };
+        }
+        Err(e) => return Ok(Acquired::Fault(format!("{}: {e}", path.display()))),
+    }
+    // Read here rather than as `Mesh::File`, so failures name the catalog path, not where this
+    // machine keeps the file.
+    Ok(match tokio::fs::read(&path).await {
+        Ok(bytes) => Acquired::Mesh(Mesh::Bytes(bytes)),
+        Err(e) => Acquired::Fault(format!("reading {}: {e}", path.display())),
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -276,55 +409,96 @@ async fn work_on(
     lease: &pb::LeaseResponse,
     cancel: &Arc<AtomicBool>,
     clock: &LeaseClock,
-) -> Result<Option<pb::CompleteRequest>, WorkerError> {
-    let mut inputs = Vec::with_capacity(lease.objects.len());
+) -> Result<ShardEnd, WorkerError> {
+    let shard = lease.shard;
+    let name = uop_dataset::shard_file_name(shard as u64);
+    let meta = shard_meta(shard as u64, &job.params_json, &job.params_sha256, job.seed);
+    let budget = (job.object_timeout_ms > 0).then(|| Duration::from_millis(job.object_timeout_ms));
+    // Meshes are fetched as the labeller takes them: at most a channel's and a batch's worth
+    // are in memory, never the whole shard.
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Input>(pool.current_num_threads().max(2));
+    let labelling = {
+        let (scratch, file_name) = (cfg.scratch.clone(), name.clone());
+        let (params, pool, cancel) = (params.clone(), pool.clone(), cancel.clone());
+        tokio::task::spawn_blocking(move || {
+            let writer = uop_dataset::ShardWriter::create(&scratch, &file_name, meta)?;
+            let inputs = std::iter::from_fn(move || rx.blocking_recv());
+            label_shard(inputs, &params, writer, &pool, &cancel, budget, |_| {})
+        })
+    };
+    let mut stop: Option<Result<ShardEnd, WorkerError>> = None;
     for o in &lease.objects {
         if cancel.load(Ordering::Relaxed) {
-            return Ok(None);
+            break;
         }
-        let mesh = match &cfg.mesh_root {
-            // Read here rather than as `Mesh::File`, so failures name the catalog path, not
-            // where this machine keeps the file.
-            Some(root) => match tokio::fs::read(root.join(&o.rel_path)).await {
-                Ok(bytes) => Mesh::Bytes(bytes),
-                Err(e) => Mesh::Unavailable(format!("{}: {e}", o.rel_path)),
-            },
-            None => fetch(link, c, worker_id, &o.object_id).await?.into(),
+        let mesh = match acquire(cfg, link, c, worker_id, job, o).await {
+            Ok(Acquired::Mesh(m)) => m,
+            Ok(Acquired::Fault(f)) => {
+                stop = Some(Ok(ShardEnd::Fault(f)));
+                break;
+            }
+            Ok(Acquired::Lost) => {
+                stop = Some(Ok(ShardEnd::Dropped));
+                break;
+            }
+            Err(e) => {
+                stop = Some(Err(e));
+                break;
+            }
         };
-        inputs.push(Input {
+        let input = Input {
             object_id: o.object_id.clone(),
             rel_path: o.rel_path.clone(),
             source: o.source.clone(),
             mesh,
-        });
+        };
+        // The labeller stopped early (its error comes below).
+        if tx.send(input).await.is_err() {
+            break;
+        }
     }
-    let shard = lease.shard;
-    let name = uop_dataset::shard_file_name(shard as u64);
-    let meta = shard_meta(shard as u64, &job.params_json, &job.params_sha256, job.seed);
-    let (scratch, file_name) = (cfg.scratch.clone(), name.clone());
-    let params = params.clone();
-    let pool = pool.clone();
-    let cancel2 = cancel.clone();
-    let written = tokio::task::spawn_blocking(move || {
-        let writer = uop_dataset::ShardWriter::create(&scratch, &file_name, meta)?;
-        label_shard(&inputs, &params, writer, &pool, &cancel2, |_| {})
-    })
-    .await?
-    .map_err(|source| WorkerError::Shard { shard, source })?;
+    if stop.is_some() {
+        // The labeller must not finish a shard that lacks objects.
+        cancel.store(true, Ordering::Relaxed);
+    }
+    drop(tx);
+    let written = labelling.await;
+    if let Some(end) = stop {
+        if let Ok(Ok(Some(w))) = &written {
+            let _ = std::fs::remove_file(&w.info.path);
+        }
+        return end;
+    }
+    let written = match written {
+        Ok(Ok(w)) => w,
+        Ok(Err(source)) => {
+            return Ok(ShardEnd::Fault(
+                WorkerError::Shard { shard, source }.to_string(),
+            ))
+        }
+        Err(e) => return Ok(ShardEnd::Fault(WorkerError::Task(e).to_string())),
+    };
     let Some(written) = written else {
-        return Ok(None);
+        return Ok(ShardEnd::Dropped);
     };
     let info = written.info;
     // Past the deadline the shard may be someone else's: publishing now could only race them.
     if cancel.load(Ordering::Relaxed) || clock.lapsed() {
         let _ = std::fs::remove_file(&info.path);
-        return Ok(None);
+        return Ok(ShardEnd::Dropped);
     }
     let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
-    let published = output
+    let published = match output
         .publish(&info.path, &name, &attempt_tag, &info.sha256)
-        .await?;
-    Ok(Some(pb::CompleteRequest {
+        .await
+    {
+        Ok(p) => p,
+        Err(e) => {
+            let _ = std::fs::remove_file(&info.path);
+            return Ok(ShardEnd::Fault(e.to_string()));
+        }
+    };
+    Ok(ShardEnd::Commit(pb::CompleteRequest {
         worker_id: worker_id.to_string(),
         shard,
         attempt: lease.attempt,
@@ -339,54 +513,68 @@ async fn work_on(
     }))
 }
 
-/// A mesh asked of the coordinator: its bytes, or why the coordinator has none.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Fetched {
-    /// The mesh file's bytes.
-    Mesh(Vec<u8>),
-    /// The coordinator has no such object or cannot read its file; the object fails, the
-    /// shard does not.
-    Missing(String),
-}
-
-impl From<Fetched> for Mesh {
-    fn from(f: Fetched) -> Mesh {
-        match f {
-            Fetched::Mesh(bytes) => Mesh::Bytes(bytes),
-            Fetched::Missing(reason) => Mesh::Unavailable(reason),
-        }
-    }
-}
-
-/// A mesh's bytes from the coordinator; a missing mesh is the object's failure, not the shard's.
+/// A mesh's bytes from the coordinator. The status says whose fault a failure is: a file
+/// missing at the coordinator (NOT_FOUND) or over the size cap (RESOURCE_EXHAUSTED), or a path
+/// out of its root (PERMISSION_DENIED), is the object's; a file it cannot read (DATA_LOSS) is
+/// not, and the lease goes back; FAILED_PRECONDITION means the lease is gone.
 async fn fetch(
     link: &Link,
     c: &mut Client,
     worker_id: &str,
-    object_id: &str,
-) -> Result<Fetched, WorkerError> {
+    o: &pb::CatalogObject,
+    max_bytes: u64,
+) -> Result<Acquired, WorkerError> {
+    let unavailable = |kind: &'static str, reason: String| {
+        Acquired::Mesh(Mesh::Unavailable {
+            kind,
+            reason: cap(&reason, MAX_REASON_BYTES),
+        })
+    };
     with_retry(link, "fetch mesh", || {
         let mut c = c.clone();
         let req = pb::FetchMeshRequest {
             worker_id: worker_id.to_string(),
-            object_id: object_id.to_string(),
+            object_id: o.object_id.clone(),
+        };
+        let classify = move |s: tonic::Status| -> Result<Acquired, tonic::Status> {
+            let m = status_chain(&s);
+            match s.code() {
+                Code::NotFound => Ok(unavailable(kind::MISSING, m)),
+                Code::ResourceExhausted => Ok(unavailable(kind::TOO_LARGE, m)),
+                Code::PermissionDenied => Ok(unavailable(kind::REFUSED, m)),
+                Code::DataLoss => Ok(Acquired::Fault(format!("the coordinator: {m}"))),
+                Code::FailedPrecondition => Ok(Acquired::Lost),
+                _ => Err(s),
+            }
         };
         async move {
             let mut stream = match c.fetch_mesh(req).await {
                 Ok(s) => s.into_inner(),
-                Err(s) if s.code() == Code::NotFound => {
-                    return Ok(Fetched::Missing(s.message().to_string()))
-                }
-                Err(s) => return Err(s),
+                Err(s) => return classify(s),
             };
             let mut out = Vec::new();
-            while let Some(chunk) = stream.message().await? {
-                if out.is_empty() && chunk.total_bytes > 0 {
-                    out.reserve(chunk.total_bytes.min(1 << 30) as usize);
+            loop {
+                match stream.message().await {
+                    Ok(Some(chunk)) => {
+                        if out.is_empty() && chunk.total_bytes > 0 {
+                            out.reserve(chunk.total_bytes.min(max_bytes.max(1 << 20)) as usize);
+                        }
+                        out.extend_from_slice(&chunk.data);
+                        // The file grew past the cap after the catalog was made.
+                        if max_bytes > 0 && out.len() as u64 > max_bytes {
+                            return Ok(unavailable(
+                                kind::TOO_LARGE,
+                                format!(
+                                    "{}: over the mesh size cap of {max_bytes} bytes",
+                                    o.rel_path
+                                ),
+                            ));
+                        }
+                    }
+                    Ok(None) => return Ok(Acquired::Mesh(Mesh::Bytes(out))),
+                    Err(s) => return classify(s),
                 }
-                out.extend_from_slice(&chunk.data);
             }
-            Ok(Fetched::Mesh(out))
         }
     })
     .await

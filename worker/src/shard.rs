@@ -3,11 +3,49 @@
 //! both take, so a shard's bytes depend only on its objects, parameters and seed.
 
 use rayon::prelude::*;
+use std::panic::AssertUnwindSafe;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use thiserror::Error;
 use uop_dataset::{ObjectRecord, ShardInfo, ShardMeta, ShardWriter};
-use uop_labeler::{label_bytes, label_file, Params};
+use uop_labeler::{label_bytes, label_file, LabelError, MeshError, Params};
 use uop_proto::farm::v1::ObjectFailure;
+use uop_proto::rpc::{cap, MAX_REASON_BYTES};
+
+/// What [`ObjectFailure::kind`] says of a failed object.
+pub mod kind {
+    /// The bytes do not parse, or describe no usable mesh.
+    pub const MESH: &str = "mesh";
+    /// The catalog names a file that is not there.
+    pub const MISSING: &str = "missing";
+    /// The file could not be read (`uop label` on local files only: in the farm an unreadable
+    /// file is not the object's fault).
+    pub const UNREADABLE: &str = "unreadable";
+    /// The mesh is over the job's size cap.
+    pub const TOO_LARGE: &str = "too_large";
+    /// Labelling took longer than the per-object time budget.
+    pub const TIMEOUT: &str = "timeout";
+    /// Its path leads out of the catalog root.
+    pub const REFUSED: &str = "refused";
+}
+
+/// Why a shard could not be written: never the fault of its objects' bytes.
+#[derive(Debug, Error)]
+pub enum ShardError {
+    /// Writing the shard file failed (full disk, file size limit, I/O).
+    #[error(transparent)]
+    Write(#[from] uop_dataset::DatasetError),
+    /// The labeller panicked on an object: caught, and the shard abandoned rather than the
+    /// worker.
+    #[error("the labeller panicked on {rel_path}: {message}")]
+    Panic {
+        /// The object's catalog path.
+        rel_path: String,
+        /// The panic's message.
+        message: String,
+    },
+}
 
 /// Where an object's mesh comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -18,8 +56,13 @@ pub enum Mesh {
     /// A file, read when the object's turn comes (so only a batch of meshes is in memory at
     /// once); errors name the file as given.
     File(PathBuf),
-    /// The mesh could not be had: the reason becomes the object's failure.
-    Unavailable(String),
+    /// The mesh could not be had: the object fails with this kind ([`kind`]) and reason.
+    Unavailable {
+        /// One of [`kind`]'s names.
+        kind: &'static str,
+        /// Why, naming the object's catalog path.
+        reason: String,
+    },
 }
 
 /// One catalog object to label.
@@ -63,19 +106,34 @@ fn batch_len(pool: &rayon::ThreadPool) -> usize {
     (2 * pool.current_num_threads()).max(16)
 }
 
-/// Labels one object; the mesh is named by its catalog path in the record.
-fn label_one(inp: &Input, params: &Params) -> Result<ObjectRecord, ObjectFailure> {
-    let fail = |reason: String| ObjectFailure {
+/// Labels one object within `budget`; the mesh is named by its catalog path in the record.
+fn label_one(
+    inp: &Input,
+    params: &Params,
+    budget: Option<Duration>,
+) -> Result<ObjectRecord, ObjectFailure> {
+    let fail = |kind: &str, reason: &str| ObjectFailure {
         object_id: inp.object_id.clone(),
         rel_path: inp.rel_path.clone(),
-        reason,
+        reason: cap(reason, MAX_REASON_BYTES),
+        kind: kind.to_string(),
+    };
+    let within = |f: &dyn Fn() -> Result<uop_labeler::Annotation, LabelError>| {
+        uop_labeler::budget::with_budget(budget, f)
     };
     let labelled = match &inp.mesh {
-        Mesh::Bytes(bytes) => label_bytes(&inp.rel_path, bytes, params),
-        Mesh::File(path) => label_file(path, params),
-        Mesh::Unavailable(reason) => return Err(fail(reason.clone())),
+        Mesh::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
+        Mesh::File(path) => within(&|| label_file(path, params)),
+        Mesh::Unavailable { kind, reason } => return Err(fail(kind, reason)),
     };
-    let mut ann = labelled.map_err(|e| fail(e.to_string()))?;
+    let mut ann = labelled.map_err(|e| {
+        let k = match &e {
+            LabelError::Timeout { .. } => kind::TIMEOUT,
+            LabelError::Mesh(MeshError::Io { .. }) => kind::UNREADABLE,
+            _ => kind::MESH,
+        };
+        fail(k, &e.to_string())
+    })?;
     ann.mesh = inp.rel_path.clone();
     Ok(uop_labeler::record::to_records(
         &ann,
@@ -84,32 +142,59 @@ fn label_one(inp: &Input, params: &Params) -> Result<ObjectRecord, ObjectFailure
     ))
 }
 
+/// The message a caught panic carries.
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "(no message)".into())
+}
+
 /// Labels `inputs` on the pool's threads and writes their records, in input order, into
 /// `writer` (made with [`ShardWriter::create`] and [`shard_meta`]), then finishes the shard.
+/// Inputs are taken a batch at a time, so an input stream that fetches meshes as it goes holds
+/// only a batch of them in memory. Each object may take `budget` (else it fails as "timeout").
 /// `on_object` hears of every object once it is labelled (with its failure, if any), from the
 /// labelling threads.
 ///
 /// Returns `Ok(None)`, leaving no file behind, when `cancel` is set before the end; an object
-/// that cannot be labelled is a failure of that object, not of the shard.
+/// that cannot be labelled is a failure of that object, not of the shard. A panic in the
+/// labeller is caught and abandons the shard ([`ShardError::Panic`]).
 pub fn label_shard(
-    inputs: &[Input],
+    inputs: impl IntoIterator<Item = Input>,
     params: &Params,
     mut writer: ShardWriter,
     pool: &rayon::ThreadPool,
     cancel: &AtomicBool,
+    budget: Option<Duration>,
     on_object: impl Fn(Option<&ObjectFailure>) + Sync,
-) -> uop_dataset::Result<Option<Labelled>> {
+) -> Result<Option<Labelled>, ShardError> {
     let mut failures = Vec::new();
-    for batch in inputs.chunks(batch_len(pool)) {
-        let results: Vec<Option<Result<ObjectRecord, ObjectFailure>>> = pool.install(|| {
+    let mut inputs = inputs.into_iter();
+    let n = batch_len(pool);
+    loop {
+        let batch: Vec<Input> = inputs.by_ref().take(n).collect();
+        if batch.is_empty() {
+            break;
+        }
+        type Outcome = Result<Result<ObjectRecord, ObjectFailure>, ShardError>;
+        let results: Vec<Option<Outcome>> = pool.install(|| {
             batch
                 .par_iter()
                 .map(|inp| {
                     if cancel.load(Ordering::Relaxed) {
                         return None;
                     }
-                    let r = label_one(inp, params);
-                    on_object(r.as_ref().err());
+                    let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                        label_one(inp, params, budget)
+                    }))
+                    .map_err(|p| ShardError::Panic {
+                        rel_path: inp.rel_path.clone(),
+                        message: cap(&panic_message(p.as_ref()), MAX_REASON_BYTES),
+                    });
+                    if let Ok(r) = &r {
+                        on_object(r.as_ref().err());
+                    }
                     Some(r)
                 })
                 .collect()
@@ -117,7 +202,7 @@ pub fn label_shard(
         for r in results {
             // Dropping the writer removes its temporary file.
             let Some(r) = r else { return Ok(None) };
-            match r {
+            match r? {
                 Ok(record) => writer.write(&record)?,
                 Err(f) => failures.push(f),
             }
@@ -176,18 +261,25 @@ mod tests {
         let write = |name: &str, cube: Mesh| {
             let inputs = [
                 input("a", cube),
-                input("b", Mesh::Unavailable("gone".into())),
+                input(
+                    "b",
+                    Mesh::Unavailable {
+                        kind: kind::MISSING,
+                        reason: "gone".into(),
+                    },
+                ),
                 input("c", Mesh::Bytes(b"not a mesh".to_vec())),
             ];
             let seen = std::sync::atomic::AtomicUsize::new(0);
             let meta = shard_meta(3, &json, &params.hash_hex(), params.seed);
             let writer = ShardWriter::create(dir.path(), name, meta).unwrap();
             let out = label_shard(
-                &inputs,
+                inputs,
                 &params,
                 writer,
                 &pool,
                 &AtomicBool::new(false),
+                None,
                 |_| {
                     seen.fetch_add(1, Ordering::Relaxed);
                 },
@@ -205,6 +297,8 @@ mod tests {
         let ids: Vec<_> = from_file.failures.iter().map(|f| &f.object_id).collect();
         assert_eq!(ids, ["b", "c"]);
         assert_eq!(from_file.failures[0].reason, "gone");
+        assert_eq!(from_file.failures[0].kind, kind::MISSING);
+        assert_eq!(from_file.failures[1].kind, kind::MESH);
         assert!(
             from_file.failures[1].reason.contains("set/c.obj"),
             "{:?}",
@@ -236,15 +330,47 @@ mod tests {
         let writer =
             ShardWriter::create(dir.path(), "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
         let out = label_shard(
-            &[input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
+            [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
             &params,
             writer,
             &pool,
             &AtomicBool::new(true),
+            None,
             |_| {},
         )
         .unwrap();
         assert!(out.is_none());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn an_object_over_its_time_budget_fails_as_timeout() {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let params = quick();
+        let writer =
+            ShardWriter::create(dir.path(), "t.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
+        let out = label_shard(
+            [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
+            &params,
+            writer,
+            &pool,
+            &AtomicBool::new(false),
+            Some(Duration::ZERO),
+            |_| {},
+        )
+        .unwrap()
+        .unwrap();
+        assert_eq!(out.info.objects, 0);
+        assert_eq!(out.failures.len(), 1);
+        assert_eq!(out.failures[0].kind, kind::TIMEOUT, "{:?}", out.failures);
+        assert!(
+            out.failures[0].reason.contains("timeout"),
+            "{:?}",
+            out.failures
+        );
     }
 }

@@ -50,6 +50,12 @@ pub struct CoordinatorArgs {
     /// Failed attempts before a shard is quarantined.
     #[arg(long, default_value_t = 3)]
     pub max_attempts: u32,
+    /// Meshes larger than this fail as objects ("too_large") without being read; 0: no cap.
+    #[arg(long, default_value_t = 1 << 30)]
+    pub max_mesh_bytes: u64,
+    /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
+    #[arg(long, default_value_t = 600)]
+    pub object_timeout_secs: u64,
     /// Do not duplicate straggling shards onto idle workers near the end.
     #[arg(long)]
     pub no_speculate: bool,
@@ -100,6 +106,8 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         max_attempts: a.max_attempts,
         speculate: !a.no_speculate,
         output: a.out.clone(),
+        max_mesh_bytes: a.max_mesh_bytes,
+        object_timeout_ms: a.object_timeout_secs.saturating_mul(1000),
     };
     tracing::info!(objects = catalog.entries.len(), "catalog ready");
     Ok(Coordinator::open(

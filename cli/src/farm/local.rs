@@ -2,7 +2,7 @@
 
 use super::commits::OutputCommits;
 use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
-use super::status::{progress_bar, status_of};
+use super::status::{progress_bar, status_of, write_failures, Failures};
 use crate::params_args::ParamArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -34,9 +34,19 @@ pub struct LocalArgs {
     /// Objects per shard.
     #[arg(long, default_value_t = 16)]
     pub shard_size: usize,
+    /// Meshes larger than this fail as objects ("too_large") without being read; 0: no cap.
+    #[arg(long, default_value_t = 1 << 30)]
+    pub max_mesh_bytes: u64,
+    /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
+    #[arg(long, default_value_t = 600)]
+    pub object_timeout_secs: u64,
     #[command(flatten)]
     pub params: ParamArgs,
 }
+
+/// How long `farm local` keeps asking a coordinator whose status calls all fail before it gives
+/// up: its own coordinator, on loopback, so anything longer is not a hiccup.
+const STATUS_GIVE_UP: Duration = Duration::from_secs(60);
 
 /// The worker processes, killed if the run ends early.
 struct Workers(Vec<Child>);
@@ -82,6 +92,8 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         shard_size: a.shard_size,
         lease_secs: 30,
         max_attempts: 3,
+        max_mesh_bytes: a.max_mesh_bytes,
+        object_timeout_secs: a.object_timeout_secs,
         no_speculate: false,
         token: None,
         insecure: false,
@@ -161,22 +173,32 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let bar = progress_bar(total);
     let started = Instant::now();
     let final_status = rt.block_on(async {
+        let mut failing_since: Option<Instant> = None;
         loop {
             tokio::time::sleep(Duration::from_millis(500)).await;
-            let s = match status_of(&url).await {
-                Ok(s) => s,
+            // Asked for the full list only once finished: a progress poll stays small.
+            match status_of(&url, Failures::First(1)).await {
+                Ok(s) if s.finished => {
+                    break status_of(&url, Failures::All).await;
+                }
+                Ok(s) => {
+                    failing_since = None;
+                    bar.set_position(s.objects_done);
+                    bar.set_message(format!(
+                        "{} shards done, {} leased, {} failed objects",
+                        s.done, s.leased, s.objects_failed
+                    ));
+                }
                 Err(e) => {
                     bar.suspend(|| eprintln!("status: {e:#}"));
-                    continue;
+                    let since = *failing_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() > STATUS_GIVE_UP {
+                        break Err(e.context(format!(
+                            "the coordinator's status failed for {} s",
+                            STATUS_GIVE_UP.as_secs()
+                        )));
+                    }
                 }
-            };
-            bar.set_position(s.objects_done);
-            bar.set_message(format!(
-                "{} shards done, {} leased, {} failed objects",
-                s.done, s.leased, s.objects_failed
-            ));
-            if s.finished {
-                break Ok::<_, anyhow::Error>(s);
             }
             let alive = workers
                 .0
@@ -204,16 +226,19 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let _ = rt.block_on(server);
 
     if !final_status.failures.is_empty() {
-        let report: Vec<_> = final_status
-            .failures
-            .iter()
-            .map(|f| serde_json::json!({"object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
-            .collect();
         let path = a.out.join("failures.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-        for f in &final_status.failures {
+        write_failures(&path, &final_status.failures)?;
+        // The first few on the terminal; the file has them all.
+        const SHOWN: usize = 20;
+        for f in final_status.failures.iter().take(SHOWN) {
             eprintln!("failed object {}: {}", f.rel_path, f.reason);
+        }
+        if final_status.failures.len() > SHOWN {
+            eprintln!(
+                "... and {} more failed objects, all in {}",
+                final_status.failures.len() - SHOWN,
+                path.display()
+            );
         }
     }
     // The coordinator wrote the manifest from its committed records when the last shard was

@@ -7,7 +7,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::process::ExitCode;
 use uop_proto::farm::v1 as pb;
-use uop_proto::rpc::{error_chain, status_chain};
+use uop_proto::rpc::{error_chain, status_chain, MAX_MESSAGE_BYTES};
 
 /// Flags of `uop farm status`.
 #[derive(Args)]
@@ -22,12 +22,43 @@ pub struct StatusArgs {
     /// Print JSON instead of a summary.
     #[arg(long)]
     pub json: bool,
+    /// Failed objects to list (the status counts them all, by kind).
+    #[arg(long, default_value_t = 20, conflicts_with = "all_failures")]
+    pub failures: u32,
+    /// List every failed object.
+    #[arg(long)]
+    pub all_failures: bool,
+    /// Write every failed object to this JSON file (as `failures.json` of `uop farm local`).
+    #[arg(long)]
+    pub failures_file: Option<std::path::PathBuf>,
+}
+
+/// Which failed objects a status call asks for.
+#[derive(Debug, Clone, Copy)]
+pub enum Failures {
+    /// The first N.
+    First(u32),
+    /// All of them.
+    All,
 }
 
 /// `uop farm status URL`: prints the coordinator's status once.
 pub fn run(a: StatusArgs) -> Result<ExitCode> {
     let tls = a.tls.config(&a.url)?;
-    let s = rt()?.block_on(status_client(&a.url, a.token.as_deref(), tls.as_ref()))?;
+    let which = if a.all_failures || a.failures_file.is_some() {
+        Failures::All
+    } else {
+        Failures::First(a.failures)
+    };
+    let s = rt()?.block_on(status_client(
+        &a.url,
+        a.token.as_deref(),
+        tls.as_ref(),
+        which,
+    ))?;
+    if let Some(path) = &a.failures_file {
+        write_failures(path, &s.failures)?;
+    }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&status_json(&s))?);
     } else {
@@ -37,21 +68,44 @@ pub fn run(a: StatusArgs) -> Result<ExitCode> {
 }
 
 /// The status of the plain-text coordinator at `url` (the local farm's).
-pub async fn status_of(url: &str) -> Result<pb::StatusResponse> {
-    status_client(url, None, None).await
+pub async fn status_of(url: &str, which: Failures) -> Result<pb::StatusResponse> {
+    status_client(url, None, None, which).await
+}
+
+/// Writes `failures` as a JSON list of `{object_id, path, kind, reason}`.
+pub fn write_failures(path: &std::path::Path, failures: &[pb::ObjectFailure]) -> Result<()> {
+    let report: Vec<_> = failures.iter().map(failure_json).collect();
+    std::fs::write(path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+fn failure_json(f: &pb::ObjectFailure) -> serde_json::Value {
+    serde_json::json!({"object_id": f.object_id, "path": f.rel_path, "kind": f.kind,
+                       "reason": f.reason})
 }
 
 async fn status_client(
     url: &str,
     token: Option<&str>,
     tls: Option<&tonic::transport::ClientTlsConfig>,
+    which: Failures,
 ) -> Result<pb::StatusResponse> {
     let channel = uop_worker::transport::endpoint(url, tls)?
         .connect()
         .await
         .map_err(|e| anyhow::anyhow!("coordinator {url} unreachable: {}", error_chain(&e)))?;
-    let mut client = pb::farm_client::FarmClient::new(channel);
-    let mut req = tonic::Request::new(pb::StatusRequest {});
+    // The server's own limit: a status it may send, this client takes.
+    let mut client = pb::farm_client::FarmClient::new(channel)
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    let (failures_limit, all_failures) = match which {
+        Failures::First(n) => (n.max(1), false),
+        Failures::All => (0, true),
+    };
+    let mut req = tonic::Request::new(pb::StatusRequest {
+        failures_limit,
+        all_failures,
+    });
     if let Some(t) = token {
         req.metadata_mut().insert(
             "authorization",
@@ -72,19 +126,23 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
     serde_json::json!({
         "shards": {"total": s.shards_total, "pending": s.pending, "leased": s.leased,
                    "done": s.done, "quarantined": s.quarantined},
-        "objects": {"total": s.objects_total, "done": s.objects_done, "failed": s.objects_failed},
+        "objects": {"total": s.objects_total, "done": s.objects_done, "failed": s.objects_failed,
+                    "failed_by_kind": s.failure_counts.iter()
+                        .map(|c| (c.kind.clone(), serde_json::Value::from(c.count)))
+                        .collect::<serde_json::Map<_, _>>()},
         "objects_per_sec": s.objects_per_sec,
         "eta_secs": if s.eta_secs < 0.0 { serde_json::Value::Null } else { s.eta_secs.into() },
         "finished": s.finished,
         "output": s.output,
         "workers": s.workers.iter().map(|w| serde_json::json!({
             "id": w.id, "name": w.name, "threads": w.threads, "shards_done": w.shards_done,
-            "last_seen_unix_ms": w.last_seen_unix_ms})).collect::<Vec<_>>(),
+            "last_seen_unix_ms": w.last_seen_unix_ms, "faults": w.faults,
+            "last_fault": w.last_fault,
+            "fenced_until_unix_ms": (w.fenced_until_unix_ms > 0).then_some(w.fenced_until_unix_ms)}))
+            .collect::<Vec<_>>(),
         "quarantine": s.quarantine.iter().map(|q| serde_json::json!({
             "shard": q.shard, "errors": q.errors})).collect::<Vec<_>>(),
-        "failures": s.failures.iter().map(|f| serde_json::json!({
-            "object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
-            .collect::<Vec<_>>(),
+        "failures": s.failures.iter().map(failure_json).collect::<Vec<_>>(),
     })
 }
 
@@ -107,17 +165,48 @@ fn print_status(s: &pb::StatusResponse) {
     );
     println!("output   {}", s.output);
     println!("workers  {}", s.workers.len());
+    let now = uop_coordinator::service::now_ms();
     for w in &s.workers {
         println!(
             "  {:<24} {:>3} threads  {:>4} shards",
             w.id, w.threads, w.shards_done
         );
+        if w.faults > 0 {
+            let fenced = if w.fenced_until_unix_ms > now {
+                format!(
+                    ", fenced for {} s more",
+                    (w.fenced_until_unix_ms - now).div_ceil(1000)
+                )
+            } else {
+                String::new()
+            };
+            println!(
+                "    {} faults in a row{fenced}; last: {}",
+                w.faults, w.last_fault
+            );
+        }
     }
     for q in &s.quarantine {
         println!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }
+    if s.objects_failed > 0 {
+        let kinds: Vec<String> = s
+            .failure_counts
+            .iter()
+            .map(|c| format!("{} {}", c.count, c.kind))
+            .collect();
+        println!(
+            "failed   {} objects: {}",
+            s.objects_failed,
+            kinds.join(", ")
+        );
+    }
     for f in &s.failures {
         println!("failed object {}: {}", f.rel_path, f.reason);
+    }
+    let unlisted = s.objects_failed.saturating_sub(s.failures.len() as u64);
+    if unlisted > 0 {
+        println!("... and {unlisted} more (--all-failures or --failures-file FILE lists them)");
     }
     if s.finished {
         println!("finished");

@@ -193,7 +193,8 @@ pub fn run_trials_observed(
     let mut rest_run = vec![0usize; starts.len()];
     let mut active = starts.len();
     for step in 1..=s.max_steps {
-        if active == 0 {
+        // Past the object's time budget the results are thrown away (`LabelError::Timeout`).
+        if active == 0 || (step % 16 == 0 && crate::budget::expired()) {
             break;
         }
         world.step_with_events(&hooks, &());
