@@ -615,3 +615,276 @@ fn a_coordinator_down_for_three_leases_counts_no_attempt() {
     assert!(verify(&out));
     assert_eq!(object_ids(&out).len(), 12);
 }
+
+/// The worker entry of `uop farm status --json` registered as `name`.
+fn worker_status(s: &serde_json::Value, name: &str) -> serde_json::Value {
+    s["workers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["name"] == name)
+        .unwrap_or_else(|| panic!("no worker {name} in {s}"))
+        .clone()
+}
+
+#[test]
+fn a_wrong_mesh_root_beside_a_healthy_worker_fails_nothing_and_exits_naming_the_root() {
+    let (work, meshes, out) = setup(20);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    // A mesh root that does not exist is refused before the worker even registers.
+    let mut w = worker(
+        work.path(),
+        "nowhere",
+        "http://127.0.0.1:1",
+        &["--mesh-root", "/no/such/root"],
+    );
+    assert!(!w.wait(Duration::from_secs(30)).expect("it exits").success());
+    assert!(w.log_text().contains("/no/such/root"), "{}", w.log_text());
+
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate"]),
+    );
+    // An existing directory without the catalog's meshes: found out at the first lease.
+    let empty = work.path().join("empty-root");
+    std::fs::create_dir_all(&empty).unwrap();
+    let mut broken = worker(
+        work.path(),
+        "broken",
+        &url,
+        &["--mesh-root", empty.to_str().unwrap()],
+    );
+    let st = broken
+        .wait(Duration::from_secs(60))
+        .expect("the broken worker exits");
+    assert!(!st.success(), "{}", broken.log_text());
+    let log = broken.log_text();
+    assert!(
+        log.contains(empty.to_str().unwrap()) && log.contains("--mesh-root"),
+        "{log}"
+    );
+    let s = status(&url, &[]).unwrap();
+    let b = worker_status(&s, "broken");
+    assert!(
+        b["last_fault"].as_str().unwrap().contains("mesh root"),
+        "{b}"
+    );
+    assert_eq!(s["shards"]["quarantined"], 0);
+
+    let _healthy = worker(work.path(), "healthy", &url, &["--mesh-root", m]);
+    let s = wait_for(&url, Duration::from_secs(180), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["objects"]["failed"], 0, "{s}");
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    assert_eq!(s["shards"]["done"], 10);
+    let mut ids = object_ids(&out);
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), 20);
+}
+
+#[test]
+fn a_worker_whose_file_size_is_limited_quarantines_nothing() {
+    let (work, meshes, out) = setup(8);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate"]),
+    );
+    // `ulimit -f 2`: at most 1-2 KiB per file, far below any shard (the log is cut too).
+    let log = work.path().join("worker-limited.log");
+    let child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -f 2 && exec \"$0\" \"$@\"")
+        .arg(uop_tests::uop_bin())
+        .args([
+            "worker",
+            "--coordinator",
+            &url,
+            "--threads",
+            "1",
+            "--name",
+            "limited",
+        ])
+        .arg("--scratch")
+        .arg(work.path().join("scratch-limited"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut limited = Proc { child, log };
+    let s = wait_for(
+        &url,
+        Duration::from_secs(60),
+        "a fault of the limited worker",
+        |s| {
+            s["workers"].as_array().is_some_and(|ws| {
+                ws.iter()
+                    .any(|w| w["name"] == "limited" && w["faults"].as_u64() >= Some(1))
+            })
+        },
+    );
+    let l = worker_status(&s, "limited");
+    assert!(
+        l["last_fault"].as_str().unwrap().contains("too large"),
+        "{l}"
+    );
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    let _healthy = worker(work.path(), "healthy", &url, &[]);
+    let s = wait_for(&url, Duration::from_secs(180), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    assert_eq!(s["objects"]["failed"], 0, "{s}");
+    assert_eq!(object_ids(&out).len(), 8);
+    // It was not killed by SIGXFSZ: it stops by itself, by its faults in a row or the finish.
+    let st = limited
+        .wait(Duration::from_secs(60))
+        .expect("the limited worker exits");
+    assert!(st.code().is_some(), "killed by a signal: {st:?}");
+}
+
+#[test]
+fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_local_ends() {
+    let work = tempfile::tempdir().unwrap();
+    let meshes = work.path().join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    for i in 0..20_000 {
+        std::fs::write(meshes.join(format!("garbage-{i:05}.stl")), [7u8; 100]).unwrap();
+    }
+    let out = work.path().join("out");
+    let log = work.path().join("local.log");
+    let child = uop()
+        .args([
+            "farm",
+            "local",
+            "--workers",
+            "2",
+            "--threads",
+            "1",
+            "--shard-size",
+            "16",
+        ])
+        .args([
+            "--meshes",
+            meshes.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(FAST)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let mut local = Proc { child, log };
+    let start = std::time::Instant::now();
+    let url = loop {
+        let text = local.log_text();
+        if let Some(u) = text
+            .split_whitespace()
+            .skip_while(|w| *w != "on")
+            .nth(1)
+            .filter(|u| u.starts_with("http://"))
+        {
+            break u.trim_end_matches(',').to_string();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no coordinator: {text}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let failed_object = rt.block_on(async {
+        use uop_proto::farm::v1 as pb;
+        let mut c = pb::farm_client::FarmClient::connect(url.clone())
+            .await
+            .unwrap()
+            .max_encoding_message_size(64 << 20);
+        let r = c
+            .register(pb::RegisterRequest {
+                name: "n".repeat(5 << 20),
+                threads: 1,
+                version: "test".into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        // Some failures committed, so there is an object no lease of this caller holds.
+        let failed = loop {
+            let s = c
+                .status(pb::StatusRequest::default())
+                .await
+                .unwrap()
+                .into_inner();
+            if let Some(f) = s.failures.first() {
+                break f.object_id.clone();
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        };
+        let e = c
+            .fetch_mesh(pb::FetchMeshRequest {
+                worker_id: r.worker_id.clone(),
+                object_id: failed.clone(),
+            })
+            .await
+            .err()
+            .expect("a mesh outside the caller's lease is refused");
+        assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+        failed
+    });
+    let s = status(&url, &[]).expect("status works beside the huge name");
+    assert!(s["workers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|w| w["name"].as_str().unwrap().len() <= 256));
+    assert!(s["failures"].as_array().unwrap().len() <= 20);
+    let st = local
+        .wait(Duration::from_secs(900))
+        .unwrap_or_else(|| panic!("farm local did not end: {}", local.log_text()));
+    let text = local.log_text();
+    assert!(st.code().is_some(), "{text}");
+    assert!(text.contains("more failed objects"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(report.len(), 20_000, "every failure in the file");
+    assert!(report.iter().all(|f| f["kind"] == "mesh"));
+    assert!(report
+        .iter()
+        .any(|f| f["object_id"] == failed_object.as_str()));
+}
+
+#[test]
+fn a_symlink_out_of_the_root_is_refused() {
+    let (work, meshes, out) = setup(2);
+    let secret = work.path().join("secret.obj");
+    std::fs::write(&secret, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    std::os::unix::fs::symlink(&secret, meshes.join("leak.obj")).unwrap();
+    let o = uop()
+        .args([
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--metrics-listen",
+            "127.0.0.1:0",
+        ])
+        .args([
+            "--meshes",
+            meshes.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("leak.obj") && err.contains("outside the catalog root"),
+        "{err}"
+    );
+}

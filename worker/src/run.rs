@@ -13,7 +13,7 @@ use tokio::sync::watch;
 use tonic::transport::ClientTlsConfig;
 use tonic::Code;
 use uop_proto::farm::v1 as pb;
-use uop_proto::rpc::{cap, status_chain, MAX_REASON_BYTES};
+use uop_proto::rpc::{cap, error_chain, status_chain, MAX_REASON_BYTES};
 
 /// Shards in a row this worker may give back by faults of its own before it stops: a worker
 /// that cannot write, publish or label anything is better gone, with its reason, than cycling.
@@ -472,11 +472,13 @@ async fn work_on(
     let written = match written {
         Ok(Ok(w)) => w,
         Ok(Err(source)) => {
-            return Ok(ShardEnd::Fault(
-                WorkerError::Shard { shard, source }.to_string(),
-            ))
+            // With the causes: "writing MCAP: I/O error" alone does not say "File too large".
+            return Ok(ShardEnd::Fault(error_chain(&WorkerError::Shard {
+                shard,
+                source,
+            })));
         }
-        Err(e) => return Ok(ShardEnd::Fault(WorkerError::Task(e).to_string())),
+        Err(e) => return Ok(ShardEnd::Fault(error_chain(&WorkerError::Task(e)))),
     };
     let Some(written) = written else {
         return Ok(ShardEnd::Dropped);
@@ -495,7 +497,7 @@ async fn work_on(
         Ok(p) => p,
         Err(e) => {
             let _ = std::fs::remove_file(&info.path);
-            return Ok(ShardEnd::Fault(e.to_string()));
+            return Ok(ShardEnd::Fault(error_chain(&e)));
         }
     };
     Ok(ShardEnd::Commit(pb::CompleteRequest {
