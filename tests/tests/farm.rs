@@ -825,14 +825,15 @@ fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_loc
             }
             tokio::time::sleep(Duration::from_millis(200)).await;
         };
-        let e = c
+        let Err(e) = c
             .fetch_mesh(pb::FetchMeshRequest {
                 worker_id: r.worker_id.clone(),
                 object_id: failed.clone(),
             })
             .await
-            .err()
-            .expect("a mesh outside the caller's lease is refused");
+        else {
+            panic!("a mesh outside the caller's lease was served");
+        };
         assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
         failed
     });
