@@ -889,3 +889,38 @@ fn a_symlink_out_of_the_root_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn meshes_over_the_size_cap_fail_as_too_large_unread() {
+    let (work, meshes, out) = setup(3);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--max-mesh-bytes", "64"]),
+    );
+    let mut w = worker(work.path(), "w", &url, &[]);
+    assert!(
+        w.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        w.log_text()
+    );
+    let s = status(&url, &["--failures", "2"]).unwrap();
+    assert_eq!(s["objects"]["failed"], 3, "{s}");
+    assert_eq!(s["objects"]["failed_by_kind"]["too_large"], 3, "{s}");
+    assert_eq!(
+        s["failures"].as_array().unwrap().len(),
+        2,
+        "the first 2 listed"
+    );
+    assert!(
+        s["failures"][0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("size cap"),
+        "{s}"
+    );
+    let all = status(&url, &["--all-failures"]).unwrap();
+    assert_eq!(all["failures"].as_array().unwrap().len(), 3);
+    assert_eq!(s["shards"]["quarantined"], 0);
+}
