@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 /// labeler, which reads exactly these formats).
 pub use uop_proto::catalog::{is_mesh, MESH_EXTENSIONS};
 
+/// One mesh of the catalog.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CatalogEntry {
     /// Stable across runs and machines: a hash of the relative path.
@@ -17,9 +18,11 @@ pub struct CatalogEntry {
     pub rel_path: String,
     /// The source data set: the first folder of the relative path, or the root's name.
     pub source: String,
+    /// The file's size when the catalog was made (what the mesh size cap judges).
     pub bytes: u64,
 }
 
+/// The meshes of a run, from a directory scan or a list file.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Catalog {
     /// Where relative paths resolve.
@@ -197,6 +200,7 @@ impl Catalog {
         hex::encode(h.finalize())
     }
 
+    /// Where `entry`'s file is on this machine (its relative path under the root).
     pub fn path_of(&self, entry: &CatalogEntry) -> PathBuf {
         let p = Path::new(&entry.rel_path);
         if p.is_absolute() {

@@ -2,28 +2,56 @@
 
 use thiserror::Error;
 
+/// A coordinator error: the catalog, the job state, or a call that does not fit the job.
 #[derive(Debug, Error)]
 pub enum CoordinatorError {
+    /// A file or directory could not be read or created.
     #[error("{path}: {source}")]
     Io {
+        /// The file or directory.
         path: String,
+        /// Why not.
         #[source]
         source: std::io::Error,
     },
+    /// The catalog cannot be made (not a directory, a bad list line, a path out of the root).
     #[error("catalog {path}: {reason}")]
-    Catalog { path: String, reason: String },
+    Catalog {
+        /// The catalog root, list file or entry at fault.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The job state (redb) failed.
     #[error("job state {path}: {reason}")]
-    Store { path: String, reason: String },
+    Store {
+        /// The state file.
+        path: String,
+        /// The store's error.
+        reason: String,
+    },
+    /// The state file holds another job: it is refused rather than mixed.
     #[error("job state {path} belongs to another job ({reason}); use a new state file or the same catalog and parameters")]
-    JobMismatch { path: String, reason: String },
+    JobMismatch {
+        /// The state file.
+        path: String,
+        /// What differs (catalog, parameters, seed, shard size).
+        reason: String,
+    },
+    /// A call named a worker id this coordinator never gave out.
     #[error("unknown worker {0}: register first")]
     UnknownWorker(String),
+    /// A call named a shard the plan does not have.
     #[error("unknown shard {0}")]
     UnknownShard(u32),
+    /// A call named a lease that is no longer current.
     #[error("lease on shard {shard} attempt {attempt} is not current ({reason})")]
     StaleLease {
+        /// The shard.
         shard: u32,
+        /// The attempt named.
         attempt: u32,
+        /// Why it is not current.
         reason: StaleReason,
     },
     /// A completion that does not describe the object stored (missing, other size or checksum,
@@ -35,6 +63,7 @@ pub enum CoordinatorError {
         /// What does not match.
         reason: String,
     },
+    /// The job's settings cannot work (a zero shard size, attempts or lease time).
     #[error("invalid job: {0}")]
     InvalidJob(String),
     /// A mesh asked for by a worker that holds no live lease on the object's shard.

@@ -31,8 +31,11 @@ pub const DEFAULT_FAILURES_LISTED: usize = 20;
 pub struct JobSpec {
     /// The labelling parameters as JSON (the labeler's `Params`).
     pub params_json: String,
+    /// SHA-256 (hex) of the parameters: a resumed job must have the same.
     pub params_sha256: String,
+    /// The seed of every random choice.
     pub seed: u64,
+    /// Objects per shard.
     pub shard_size: usize,
     /// How long a lease lasts without renewal.
     pub lease_ms: u64,
@@ -52,10 +55,15 @@ pub struct JobSpec {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// Where a shard stands.
 pub enum ShardState {
+    /// Waiting for a worker.
     Pending,
+    /// Held by one worker, or two when speculated.
     Leased,
+    /// Committed.
     Done,
+    /// Out of the run: it failed too often.
     Quarantined,
 }
 
@@ -175,18 +183,25 @@ struct JobRecord {
     created_ms: u64,
 }
 
+/// A shard handed to a worker.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Lease {
+    /// The shard.
     pub shard: u32,
+    /// Its attempt number (never reused): only this attempt may complete it.
     pub attempt: u32,
+    /// When it expires without a renewal.
     pub deadline_ms: u64,
+    /// The shard's objects.
     pub objects: Vec<CatalogEntry>,
     /// A second copy of a straggling shard: the first valid completion wins.
     pub duplicate: bool,
 }
 
+/// The answer to a worker asking for work.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum LeaseOutcome {
+    /// A shard to work on.
     Lease(Lease),
     /// Nothing to hand out now, but shards are still running: ask again later.
     Wait,
@@ -194,26 +209,40 @@ pub enum LeaseOutcome {
     Finished,
 }
 
+/// The run at a glance, as `uop farm status` and the metrics show it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
+    /// Shards in the plan.
     pub shards_total: u32,
+    /// Shards waiting for a worker.
     pub pending: u32,
+    /// Shards being worked on.
     pub leased: u32,
+    /// Shards committed.
     pub done: u32,
+    /// Shards out of the run.
     pub quarantined: u32,
+    /// Objects in the catalog.
     pub objects_total: u64,
+    /// Objects of committed shards (failed ones included).
     pub objects_done: u64,
+    /// Objects of committed shards that could not be labelled.
     pub objects_failed: u64,
     /// Objects committed per second since this coordinator opened the job (shards a resumed job
     /// brought along are not counted).
     pub objects_per_sec: f64,
     /// Seconds to finish at that rate; `None` until this coordinator has seen a commit.
     pub eta_secs: Option<f64>,
+    /// Every shard is done or quarantined.
     pub finished: bool,
+    /// Every worker that registered.
     pub workers: Vec<WorkerInfo>,
+    /// Quarantined shards and their errors.
     pub quarantine: Vec<(u32, Vec<String>)>,
 }
 
+/// The job's state machine: shards, leases, workers, all kept in the store before a call is
+/// answered.
 pub struct Coordinator {
     store: Store,
     spec: JobSpec,
@@ -335,18 +364,22 @@ impl Coordinator {
         })
     }
 
+    /// The job's settings.
     pub fn spec(&self) -> &JobSpec {
         &self.spec
     }
 
+    /// The meshes of the run.
     pub fn catalog(&self) -> &Catalog {
         &self.catalog
     }
 
+    /// How the catalog is cut into shards.
     pub fn plan(&self) -> &ShardPlan {
         &self.plan
     }
 
+    /// Registers a worker (its name cut to [`MAX_NAME_BYTES`]) and returns its new id.
     pub fn register(
         &mut self,
         name: &str,
@@ -419,6 +452,8 @@ impl Coordinator {
         self.store.commit(b)
     }
 
+    /// Hands `worker` a pending shard, else a duplicate of a straggler (when speculating), else
+    /// tells it to wait or that the run is finished; a fenced worker is told to wait.
     pub fn lease(&mut self, worker: &str, now_ms: u64) -> Result<LeaseOutcome, CoordinatorError> {
         self.touch(worker, now_ms)?;
         let mut touched = self.expire(now_ms);
@@ -751,12 +786,14 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
+    /// Whether every shard is done or quarantined.
     pub fn finished(&self) -> bool {
         self.shards
             .iter()
             .all(|s| matches!(s.state, ShardState::Done | ShardState::Quarantined))
     }
 
+    /// Every committed shard and what its worker reported.
     pub fn completions(&self) -> Vec<(u32, Completion)> {
         self.shards
             .iter()
@@ -819,6 +856,7 @@ impl Coordinator {
         (listed, counts)
     }
 
+    /// The run's counts, rate, workers and quarantine at `now_ms`.
     pub fn status(&self, now_ms: u64) -> Status {
         let count = |st: ShardState| self.shards.iter().filter(|s| s.state == st).count() as u32;
         let mut objects_done = 0u64;

@@ -14,18 +14,25 @@ use tokio_stream::StreamExt;
 use tonic::transport::ServerTlsConfig;
 use uop_proto::farm::v1::farm_server::FarmServer;
 
+/// Why the coordinator's servers could not start or stopped.
 #[derive(Debug, Error)]
 pub enum ServeError {
+    /// A listen address could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
+        /// The address.
         addr: String,
+        /// Why not.
         #[source]
         source: std::io::Error,
     },
+    /// The gRPC server failed.
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
+    /// The reflection service could not be built.
     #[error("reflection: {0}")]
     Reflection(String),
+    /// The TLS settings could not be applied.
     #[error("TLS: {0}")]
     Tls(String),
     /// An open listener nobody asked for: anyone who reaches it could lease, complete and read
@@ -41,9 +48,13 @@ pub enum ServeError {
     },
 }
 
+/// How the coordinator serves: addresses, token, message size, TLS.
 pub struct ServeConfig {
+    /// The gRPC listen address.
     pub listen: SocketAddr,
+    /// Where `/metrics` and `/healthz` are served (none: not served).
     pub metrics_listen: Option<SocketAddr>,
+    /// The bearer token every Farm call must carry (none: no token).
     pub token: Option<String>,
     /// Maximum size of one gRPC message, bytes (workers use [`uop_proto::rpc::MAX_MESSAGE_BYTES`]).
     pub max_message_bytes: usize,
@@ -82,8 +93,11 @@ impl ServeConfig {
 /// Where the servers ended up listening (port 0 picks a free one).
 #[derive(Debug, Clone, Copy)]
 pub struct Bound {
+    /// The gRPC listener.
     pub grpc: SocketAddr,
+    /// The metrics listener, if any.
     pub metrics: Option<SocketAddr>,
+    /// The plain-text health listener, if any.
     pub health: Option<SocketAddr>,
 }
 

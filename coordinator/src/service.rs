@@ -14,6 +14,7 @@ use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
 
+/// Milliseconds since the Unix epoch: the clock every lease deadline is on.
 pub fn now_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -24,6 +25,7 @@ pub fn now_ms() -> u64 {
 /// Bytes per streamed mesh chunk: well under gRPC's default 4 MiB message limit.
 const CHUNK: usize = 1 << 20;
 
+/// The `uop.farm.v1.Farm` service over one [`Coordinator`] (its state behind a lock).
 pub struct FarmService {
     pub(crate) inner: Arc<Mutex<Coordinator>>,
     pub(crate) metrics: Arc<Metrics>,
