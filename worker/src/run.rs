@@ -99,6 +99,17 @@ pub async fn run(
         path: cfg.scratch.display().to_string(),
         source,
     })?;
+    // A scratch directory this worker cannot write to is a misconfiguration: said now, not as
+    // a fault on every shard.
+    let probe = cfg
+        .scratch
+        .join(format!(".uop-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"probe")
+        .and_then(|()| std::fs::remove_file(&probe))
+        .map_err(|source| WorkerError::Scratch {
+            path: cfg.scratch.display().to_string(),
+            source,
+        })?;
     let threads = cfg.threads.max(1);
     let pool = Arc::new(
         rayon::ThreadPoolBuilder::new()
