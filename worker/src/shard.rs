@@ -319,51 +319,40 @@ mod tests {
         );
     }
 
-    #[test]
-    fn cancelled_shard_leaves_nothing() {
-        let dir = tempfile::tempdir().unwrap();
+    /// One cube labelled alone into a shard in `dir`, cancelled or not, within `budget`.
+    fn one_cube(
+        dir: &std::path::Path,
+        cancelled: bool,
+        budget: Option<Duration>,
+    ) -> Option<Labelled> {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .build()
             .unwrap();
-        let params = quick();
-        let writer =
-            ShardWriter::create(dir.path(), "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
-        let out = label_shard(
+        let writer = ShardWriter::create(dir, "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
+        label_shard(
             [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
-            &params,
+            &quick(),
             writer,
             &pool,
-            &AtomicBool::new(true),
-            None,
+            &AtomicBool::new(cancelled),
+            budget,
             |_| {},
         )
-        .unwrap();
-        assert!(out.is_none());
+        .unwrap()
+    }
+
+    #[test]
+    fn cancelled_shard_leaves_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(one_cube(dir.path(), true, None).is_none());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     }
 
     #[test]
     fn an_object_over_its_time_budget_fails_as_timeout() {
         let dir = tempfile::tempdir().unwrap();
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .unwrap();
-        let params = quick();
-        let writer =
-            ShardWriter::create(dir.path(), "t.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
-        let out = label_shard(
-            [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
-            &params,
-            writer,
-            &pool,
-            &AtomicBool::new(false),
-            Some(Duration::ZERO),
-            |_| {},
-        )
-        .unwrap()
-        .unwrap();
+        let out = one_cube(dir.path(), false, Some(Duration::ZERO)).unwrap();
         assert_eq!(out.info.objects, 0);
         assert_eq!(out.failures.len(), 1);
         assert_eq!(out.failures[0].kind, kind::TIMEOUT, "{:?}", out.failures);
@@ -372,5 +361,9 @@ mod tests {
             "{:?}",
             out.failures
         );
+        // The same cube with a budget it can meet is labelled.
+        let dir = tempfile::tempdir().unwrap();
+        let out = one_cube(dir.path(), false, Some(Duration::from_secs(600))).unwrap();
+        assert_eq!((out.info.objects, out.failures.len()), (1, 0));
     }
 }
