@@ -82,6 +82,27 @@ pub fn check(
     }
 }
 
+/// An output that holds nothing, for tests of the service and the server.
+#[cfg(test)]
+pub(crate) struct Nowhere;
+
+#[cfg(test)]
+#[tonic::async_trait]
+impl CommitStore for Nowhere {
+    fn shard_name(&self, shard: u32) -> String {
+        format!("shard-{shard}")
+    }
+    fn location(&self, name: &str) -> String {
+        name.to_string()
+    }
+    async fn stat(&self, name: &str) -> Result<StoredObject, String> {
+        Err(format!("{name}: not here"))
+    }
+    async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, String> {
+        Err("not here".into())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -245,25 +245,7 @@ async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::commit::{CommittedShard, StoredObject};
-
-    struct Nowhere;
-
-    #[tonic::async_trait]
-    impl CommitStore for Nowhere {
-        fn shard_name(&self, shard: u32) -> String {
-            format!("shard-{shard}")
-        }
-        fn location(&self, name: &str) -> String {
-            name.to_string()
-        }
-        async fn stat(&self, name: &str) -> Result<StoredObject, String> {
-            Err(format!("{name}: not here"))
-        }
-        async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, String> {
-            Err("not here".into())
-        }
-    }
+    use crate::commit::Nowhere;
 
     fn cfg(listen: &str, token: Option<&str>, client_auth: bool, insecure: bool) -> ServeConfig {
         ServeConfig {

@@ -355,11 +355,16 @@ impl Farm for FarmService {
                 std::io::ErrorKind::NotFound => Status::not_found(format!("{rel}: missing: {e}")),
                 _ => Status::data_loss(format!("{rel}: unreadable: {e}")),
             })?;
-        let total = file
+        let meta = file
             .metadata()
             .await
-            .map_err(|e| Status::data_loss(format!("{rel}: unreadable: {e}")))?
-            .len();
+            .map_err(|e| Status::data_loss(format!("{rel}: unreadable: {e}")))?;
+        if !meta.is_file() {
+            return Err(Status::data_loss(format!(
+                "{rel}: unreadable: not a regular file"
+            )));
+        }
+        let total = meta.len();
         if max_bytes > 0 && total > max_bytes {
             return Err(Status::resource_exhausted(format!(
                 "{rel}: {total} bytes, over the job's mesh size cap of {max_bytes}"
@@ -463,7 +468,98 @@ impl Farm for FarmService {
 
 #[cfg(test)]
 mod tests {
-    use super::same_token;
+    use super::*;
+    use crate::catalog::Catalog;
+    use crate::jobs::JobSpec;
+
+    fn spec() -> JobSpec {
+        JobSpec {
+            params_json: "{}".into(),
+            params_sha256: "p".into(),
+            seed: 0,
+            shard_size: 8,
+            lease_ms: 60_000,
+            max_attempts: 3,
+            speculate: false,
+            output: "/out".into(),
+            max_mesh_bytes: 1000,
+            object_timeout_ms: 0,
+        }
+    }
+
+    async fn fetch(svc: &FarmService, worker: &str, object: &str) -> Result<Vec<u8>, Status> {
+        let mut stream = svc
+            .fetch_mesh(Request::new(pb::FetchMeshRequest {
+                worker_id: worker.into(),
+                object_id: object.into(),
+            }))
+            .await?
+            .into_inner();
+        let mut out = Vec::new();
+        use tokio_stream::StreamExt;
+        while let Some(chunk) = stream.next().await {
+            out.extend(chunk?.data);
+        }
+        Ok(out)
+    }
+
+    #[tokio::test]
+    async fn fetch_mesh_tells_missing_unreadable_too_large_and_unleased_apart() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("meshes");
+        std::fs::create_dir_all(&root).unwrap();
+        for name in ["ok", "gone", "dir", "big"] {
+            std::fs::write(root.join(format!("{name}.obj")), "v 0 0 0").unwrap();
+        }
+        let catalog = Catalog::scan(&root).unwrap();
+        let id = |name: &str| crate::catalog::object_id(&format!("{name}.obj"));
+        let mut c =
+            Coordinator::open(&dir.path().join("s.redb"), spec(), catalog, now_ms()).unwrap();
+        let w = c.register("w", 1, now_ms()).unwrap();
+        let other = c.register("other", 1, now_ms()).unwrap();
+        assert!(matches!(
+            c.lease(&w, now_ms()).unwrap(),
+            LeaseOutcome::Lease(_)
+        ));
+        let svc = FarmService::new(
+            Arc::new(Mutex::new(c)),
+            Arc::new(Metrics::new()),
+            Arc::new(crate::commit::Nowhere),
+        );
+        // Changed after the scan: removed, made a directory, grown past the cap.
+        std::fs::remove_file(root.join("gone.obj")).unwrap();
+        std::fs::remove_file(root.join("dir.obj")).unwrap();
+        std::fs::create_dir(root.join("dir.obj")).unwrap();
+        std::fs::write(root.join("big.obj"), vec![b' '; 2000]).unwrap();
+
+        assert_eq!(fetch(&svc, &w, &id("ok")).await.unwrap(), b"v 0 0 0");
+        let code = |r: Result<Vec<u8>, Status>| r.unwrap_err().code();
+        assert_eq!(
+            code(fetch(&svc, &w, &id("gone")).await),
+            tonic::Code::NotFound
+        );
+        assert_eq!(
+            code(fetch(&svc, &w, &id("dir")).await),
+            tonic::Code::DataLoss
+        );
+        assert_eq!(
+            code(fetch(&svc, &w, &id("big")).await),
+            tonic::Code::ResourceExhausted
+        );
+        assert_eq!(
+            code(fetch(&svc, &other, &id("ok")).await),
+            tonic::Code::FailedPrecondition
+        );
+        // A link swapped in after the scan, leading out of the root.
+        let outside = dir.path().join("secret.obj");
+        std::fs::write(&outside, "v 1 1 1").unwrap();
+        std::fs::remove_file(root.join("ok.obj")).unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("ok.obj")).unwrap();
+        assert_eq!(
+            code(fetch(&svc, &w, &id("ok")).await),
+            tonic::Code::PermissionDenied
+        );
+    }
 
     #[test]
     fn tokens_match_only_when_equal() {
