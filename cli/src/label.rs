@@ -9,6 +9,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
+use uop_labeler::audit::{audit, AuditCounts, Disagreement};
 use uop_labeler::{label_file, Annotation};
 use uop_worker::shard::{label_shard, shard_meta, Input, Mesh};
 
@@ -24,6 +25,12 @@ pub struct LabelArgs {
     /// `.mcap` name a dataset shard (annotations, labelled surface clouds and partial views).
     #[arg(long, value_name = "FILE.jsonl|FILE.mcap")]
     pub out: Option<PathBuf>,
+    /// After labelling, list every plane whose simulated verdict disagrees with the
+    /// rocking-aware analytic verdict outside ±2° of the tilt, and every face that holds
+    /// analytically beyond the band but has no candidate plane, each with its reason (stderr),
+    /// then one summary line of the counts.
+    #[arg(long)]
+    pub audit: bool,
     /// Worker threads [default: all cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -86,13 +93,14 @@ fn print_summary(a: &Annotation) {
     println!("  {} candidate planes, {} stable:", a.planes.len(), stable);
     for p in &a.planes {
         println!(
-            "    {:<8} normal [{:+.3} {:+.3} {:+.3}]  drops {:>4}  margin {:>6.2}°  support {}",
+            "    {:<8} normal [{:+.3} {:+.3} {:+.3}]  drops {:>4}  margin {:>6.2}° (facet) {:>6.2}° (rocking)  support {}",
             if p.stable { "stable" } else { "unstable" },
             p.normal[0],
             p.normal[1],
             p.normal[2],
             p.drops,
             p.tilt_margin_deg,
+            p.rocking_margin_deg,
             p.support_points
         );
     }
@@ -117,6 +125,11 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
         } else {
             print_summary(&ann);
         }
+        if a.audit {
+            let mut counts = AuditCounts::default();
+            report_audit(&ann, &mut counts);
+            eprintln!("{}", counts.summary());
+        }
         return Ok(ExitCode::SUCCESS);
     }
 
@@ -137,15 +150,26 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let mut failed = Vec::new();
+    let mut audited = AuditCounts::default();
     // In chunks so output stays in input order without holding every annotation in memory.
     for chunk in meshes.chunks(64) {
-        let lines: Vec<(PathBuf, Result<String, String>)> = pool.install(|| {
+        type Labelled = Result<(String, Vec<String>, AuditCounts), String>;
+        let lines: Vec<(PathBuf, Labelled)> = pool.install(|| {
             chunk
                 .par_iter()
                 .map(|m| {
                     let r = label_file(m, &params)
                         .map_err(|e| e.to_string())
-                        .and_then(|ann| serde_json::to_string(&ann).map_err(|e| e.to_string()));
+                        .and_then(|ann| {
+                            let json = serde_json::to_string(&ann).map_err(|e| e.to_string())?;
+                            let mut counts = AuditCounts::default();
+                            let listed = if a.audit {
+                                audit_lines(&ann, &mut counts)
+                            } else {
+                                Vec::new()
+                            };
+                            Ok((json, listed, counts))
+                        });
                     bar.inc(1);
                     (m.clone(), r)
                 })
@@ -153,7 +177,13 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
         });
         for (path, line) in lines {
             match line {
-                Ok(l) => writeln!(sink, "{l}")?,
+                Ok((l, listed, counts)) => {
+                    writeln!(sink, "{l}")?;
+                    for d in listed {
+                        bar.suspend(|| eprintln!("{d}"));
+                    }
+                    audited.add(&counts);
+                }
                 Err(e) => {
                     bar.suspend(|| eprintln!("failed: {e}"));
                     failed.push(path);
@@ -173,12 +203,64 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
             .map(|p| format!(" into {}", p.display()))
             .unwrap_or_default()
     );
+    if a.audit {
+        eprintln!("{}", audited.summary());
+    }
     Ok(if failed.is_empty() {
         ExitCode::SUCCESS
     } else {
         eprintln!("{} meshes failed (reasons above)", failed.len());
         ExitCode::FAILURE
     })
+}
+
+/// One line per disagreement of `ann`'s audit, its counts added to `counts`.
+fn audit_lines(ann: &Annotation, counts: &mut AuditCounts) -> Vec<String> {
+    counts.planes += ann.planes.len() as u64;
+    audit(ann)
+        .iter()
+        .map(|d| {
+            counts.count(d.reason);
+            audit_line(&ann.mesh, d)
+        })
+        .collect()
+}
+
+/// Prints `ann`'s audit to stderr, its counts added to `counts`.
+fn report_audit(ann: &Annotation, counts: &mut AuditCounts) {
+    for l in audit_lines(ann, counts) {
+        eprintln!("{l}");
+    }
+}
+
+fn audit_line(mesh: &str, d: &Disagreement) -> String {
+    let n = d.normal;
+    let (what, verdict) = match d.plane {
+        Some(i) => (
+            format!("plane {i}"),
+            if d.stable {
+                "simulated held, rocking margin"
+            } else {
+                "simulated rejected, rocking margin"
+            },
+        ),
+        None => ("face".to_string(), "no drop rested on it, rocking margin ≥"),
+    };
+    let mut line = format!(
+        "audit: {mesh} {what} [{:+.3} {:+.3} {:+.3}] {}: {verdict} {:.2}°",
+        n[0],
+        n[1],
+        n[2],
+        d.reason.name(),
+        d.rocking_margin_deg,
+    );
+    if let Some(m) = d.tilt_margin_deg {
+        line.push_str(&format!(", single-facet margin {m:.2}°"));
+    }
+    if let Some(r) = d.max_trial_rotation_deg {
+        line.push_str(&format!(", trials turned up to {r:.2}°"));
+    }
+    line
 }
 
 /// Object id and source of a mesh named on the command line: its path relative to the input

@@ -1,5 +1,6 @@
 //! The labelling pipeline for one object: mesh in, annotation out.
 
+use crate::audit::AUDIT_BAND_DEG;
 use crate::cluster::{candidates, Candidate};
 use crate::hull::ConvexHull;
 use crate::mass::{mass_properties, MassSource};
@@ -7,6 +8,9 @@ use crate::mesh::{Mesh, MeshError};
 use crate::params::{Params, ParamsError};
 use crate::physics::orientations::{dedupe_by_down, down_in_object, sample};
 use crate::physics::{run_trials, RigidModel, SimSettings, TrialResult};
+use crate::rocking::{
+    holding_faces, rocking_verdict, trial_start, RockingSettings, RockingVerdict,
+};
 use crate::support::{sample_surface, support_mask};
 use crate::views::{SupportLabels, SupportPlane, ViewScene};
 use glam::{DQuat, DVec3};
@@ -24,6 +28,9 @@ pub fn tilted_gravity(tilt_deg: f64) -> DVec3 {
     let th = tilt_deg.to_radians();
     DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY
 }
+/// A tilt trial ends early once the object has turned this many times the rotation allowance:
+/// it is tipping over and cannot come back within the allowance.
+const TILT_ABORT_FACTOR: f64 = 4.0;
 /// Voxel columns across the largest side for union-of-parts mass properties.
 const VOXELS: usize = 128;
 
@@ -72,13 +79,29 @@ pub struct Plane {
     pub drops: usize,
     /// The tilt verdict: it held on every tilted trial.
     pub stable: bool,
-    /// Analytic quasi-static tilt margin from the hull and the centre of mass, degrees.
+    /// Single-facet analytic margin `atan(d/h)` from the hull and the centre of mass, degrees:
+    /// the tilt at which the gravity line leaves the one facet it stands on.
     pub tilt_margin_deg: f64,
-    /// Whether the analytic margin exceeds the test tilt: an independent check of `stable`.
-    /// On real meshes the simulation may also hold a plane whose own facet margin is smaller,
-    /// when the object rocks onto a near-coplanar neighbouring facet within
-    /// `tilt_max_rotation_deg` and stops there.
+    /// Whether the single-facet margin exceeds the test tilt. On real meshes the simulation
+    /// may hold a plane whose own facet margin is smaller, when the object rocks onto a
+    /// near-coplanar neighbouring facet within `tilt_max_rotation_deg` and stops there: the
+    /// `rocking_*` fields follow that rocking.
     pub analytic_stable: bool,
+    /// Rocking-aware analytic margin, degrees: the largest table tilt at which the object, rolled
+    /// quasi-statically over its hull from this plane, comes to rest within
+    /// `tilt_max_rotation_deg` at every azimuth (bisection; 0 when not even on a level table).
+    pub rocking_margin_deg: f64,
+    /// The rocking-aware verdict at `tilt_deg`: the analytic counterpart of `stable`.
+    pub rocking_stable: bool,
+    /// The azimuth (degrees from `weakest_direction`) that turned the rolled object furthest at
+    /// `tilt_deg`.
+    pub rocking_azimuth_deg: f64,
+    /// Total rotation of the rolled object at that azimuth until it came to rest, degrees (past
+    /// the allowance when it does not hold); `None` when it rolls away.
+    pub rocking_rotation_deg: Option<f64>,
+    /// Outward normal (object → table, input frame) of the hull facet the rolled object finally
+    /// rests on at that azimuth; `None` when it rolls away.
+    pub rocking_rest_normal: Option<[f64; 3]>,
     /// Surface samples in its support region.
     pub support_points: usize,
     /// Whether `normal` was snapped to the hull facet it rests on.
@@ -140,6 +163,10 @@ pub struct Annotation {
     pub hull_facets: usize,
     pub drops: DropStats,
     pub planes: Vec<Plane>,
+    /// Hull faces the rocking-aware analysis holds on at `tilt_deg` plus the audit band that no
+    /// drop came to rest on (no candidate plane's normal or rest facet within
+    /// `cluster_eps_deg`): outward normals, input frame.
+    pub uncovered_faces: Vec<[f64; 3]>,
     /// Partial views rendered (`params.views.views`).
     pub views_rendered: usize,
     pub params_sha256: String,
@@ -352,6 +379,7 @@ pub fn label_mesh(
         facets: Vec::new(),
     };
     let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
+    let uncovered = uncovered_faces(&com_hull, &hull, &cands, &verdicts, params);
     times.tilt += t3.elapsed();
 
     // Support labels on the surface, in the normalised frame.
@@ -408,6 +436,11 @@ pub fn label_mesh(
             stable: v.stable,
             tilt_margin_deg: v.margin_deg,
             analytic_stable: v.margin_deg > params.tilt_deg,
+            rocking_margin_deg: v.rocking.margin_deg,
+            rocking_stable: v.rocking.stable,
+            rocking_azimuth_deg: v.rocking.azimuth_deg,
+            rocking_rotation_deg: v.rocking.rotation_deg,
+            rocking_rest_normal: v.rocking.rest_normal.map(arr),
             support_points: mask.len(),
             refined: c.refined,
             weakest_direction: arr(v.weakest),
@@ -461,6 +494,7 @@ pub fn label_mesh(
             mean_steps,
         },
         planes,
+        uncovered_faces: uncovered.into_iter().map(arr).collect(),
         views_rendered: views.len(),
         params_sha256: params.hash_hex(),
         params: params.clone(),
@@ -469,11 +503,38 @@ pub fn label_mesh(
     })
 }
 
+/// The hull faces that hold at `tilt_deg + AUDIT_BAND_DEG` by the rocking analysis and that no
+/// candidate found.
+fn uncovered_faces(
+    com_hull: &ConvexHull,
+    hull: &ConvexHull,
+    cands: &[Candidate],
+    verdicts: &[Verdict],
+    params: &Params,
+) -> Vec<DVec3> {
+    let normals: Vec<DVec3> = hull.facets.iter().map(|f| f.normal).collect();
+    let settings = RockingSettings {
+        tilt_deg: params.tilt_deg + AUDIT_BAND_DEG,
+        max_rotation_deg: params.tilt_max_rotation_deg,
+        trial_azimuths: params.tilt_azimuths + 1,
+    };
+    let found = params.cluster_eps_deg.to_radians().cos();
+    holding_faces(com_hull, &normals, &settings, params.merge_angle_deg)
+        .into_iter()
+        .filter(|f| {
+            !cands.iter().zip(verdicts).any(|(c, v)| {
+                c.normal.dot(*f) > found || v.rocking.rest_normal.is_some_and(|r| r.dot(*f) > found)
+            })
+        })
+        .collect()
+}
+
 struct Verdict {
     stable: bool,
     margin_deg: f64,
     weakest: DVec3,
     trials: Vec<TiltTrial>,
+    rocking: RockingVerdict,
 }
 
 /// Rests the object on each candidate on a table tilted by `tilt_deg`, downhill first towards
@@ -493,12 +554,9 @@ fn tilt_verify(
         let (margin, weakest) = hull.tilt_margin(c.normal, DVec3::ZERO);
         margins.push((margin, weakest));
         // Plane normal onto −z, then yaw so the weakest direction points downhill (+x).
-        let r0 = DQuat::from_rotation_arc(c.normal, -DVec3::Z);
-        let w = r0 * weakest;
-        let w_az = w.y.atan2(w.x);
         for j in 0..k {
             let az = std::f64::consts::TAU * j as f64 / k as f64;
-            starts.push(DQuat::from_rotation_z(az - w_az) * r0);
+            starts.push(trial_start(c.normal, weakest, az));
             azimuths.push(az.to_degrees());
         }
     }
@@ -512,7 +570,14 @@ fn tilt_verify(
         eps_rest: params.eps_tilt,
         max_steps: params.tilt_steps,
         gap: 0.0,
-        abort_beyond: Some((params.tilt_max_rotation_deg, params.tilt_max_slide * size)),
+        // The allowance is judged on the pose at the end, not on the first sample past it: an
+        // object that rocks onto a neighbouring facet overshoots its resting turn for a moment
+        // (random_urdfs/005: 2.09° in flight, 1.2° at rest by the rocking analysis). Only a
+        // turn far past the allowance, which no rock comes back from, ends a trial early.
+        abort_beyond: Some((
+            params.tilt_max_rotation_deg * TILT_ABORT_FACTOR,
+            params.tilt_max_slide * size,
+        )),
         full_support_contacts: params.full_support_contacts,
     };
     let results: Vec<TrialResult> = if starts.is_empty() {
@@ -546,7 +611,18 @@ fn tilt_verify(
                     }
                 })
                 .collect();
+            let rocking = rocking_verdict(
+                &hull.vertices,
+                cands[ci].normal,
+                margins[ci].1,
+                &RockingSettings {
+                    tilt_deg: params.tilt_deg,
+                    max_rotation_deg: params.tilt_max_rotation_deg,
+                    trial_azimuths: k,
+                },
+            );
             Verdict {
+                rocking,
                 stable: trials.iter().all(|t| t.stable),
                 margin_deg: margins[ci].0,
                 weakest: margins[ci].1,

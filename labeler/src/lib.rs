@@ -1,5 +1,6 @@
 //! uop-labeler: physics-verified stable placement planes for arbitrary meshes.
 pub mod annotate;
+pub mod audit;
 pub mod cluster;
 pub mod hull;
 pub mod mass;
@@ -7,6 +8,7 @@ pub mod mesh;
 pub mod params;
 pub mod physics;
 pub mod record;
+pub mod rocking;
 pub mod support;
 pub mod synth;
 pub mod views;

@@ -1,6 +1,6 @@
 //! Annotations as dataset records (the protobuf messages of `uop-proto`).
 
-use crate::annotate::Annotation;
+use crate::annotate::{Annotation, Plane};
 use crate::mass::MassSource;
 use uop_proto::dataset::v1 as pb;
 pub use uop_proto::ObjectRecord;
@@ -10,6 +10,39 @@ pub const GENERATOR_VERSION: &str = concat!("uop-labeler ", env!("CARGO_PKG_VERS
 
 fn flat3(v: &[[f32; 3]]) -> Vec<f32> {
     v.iter().flat_map(|p| p.iter().copied()).collect()
+}
+
+/// A plane as its dataset record.
+pub fn plane_record(p: &Plane) -> pb::Plane {
+    pb::Plane {
+        normal: p.normal.to_vec(),
+        drops: p.drops as u32,
+        stable: p.stable,
+        tilt_margin_deg: p.tilt_margin_deg,
+        analytic_stable: p.analytic_stable,
+        rocking_margin_deg: p.rocking_margin_deg,
+        rocking_stable: p.rocking_stable,
+        rocking_azimuth_deg: p.rocking_azimuth_deg,
+        rocking_rotation_deg: p.rocking_rotation_deg,
+        rocking_rest_normal: p
+            .rocking_rest_normal
+            .map(|n| n.to_vec())
+            .unwrap_or_default(),
+        support_points: p.support_points as u32,
+        refined: p.refined,
+        weakest_direction: p.weakest_direction.to_vec(),
+        tilt_trials: p
+            .tilt_trials
+            .iter()
+            .map(|t| pb::TiltTrial {
+                azimuth_deg: t.azimuth_deg,
+                rotation_deg: t.rotation_deg,
+                slide_m: t.slide_m,
+                instability: t.instability,
+                stable: t.stable,
+            })
+            .collect(),
+    }
 }
 
 /// The object's dataset record (annotation, surface cloud, views) from its annotation;
@@ -41,31 +74,7 @@ pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> ObjectRecord
             simulated: a.drops.simulated as u32,
             mean_steps: a.drops.mean_steps,
         }),
-        planes: a
-            .planes
-            .iter()
-            .map(|p| pb::Plane {
-                normal: p.normal.to_vec(),
-                drops: p.drops as u32,
-                stable: p.stable,
-                tilt_margin_deg: p.tilt_margin_deg,
-                analytic_stable: p.analytic_stable,
-                support_points: p.support_points as u32,
-                refined: p.refined,
-                weakest_direction: p.weakest_direction.to_vec(),
-                tilt_trials: p
-                    .tilt_trials
-                    .iter()
-                    .map(|t| pb::TiltTrial {
-                        azimuth_deg: t.azimuth_deg,
-                        rotation_deg: t.rotation_deg,
-                        slide_m: t.slide_m,
-                        instability: t.instability,
-                        stable: t.stable,
-                    })
-                    .collect(),
-            })
-            .collect(),
+        planes: a.planes.iter().map(plane_record).collect(),
         num_views: a.views.len() as u32,
         num_surface_points: a.surface.points.len() as u32,
         generator_version: GENERATOR_VERSION.to_string(),
@@ -80,6 +89,7 @@ pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> ObjectRecord
             flipped_triangles: a.mass.flipped_triangles as u32,
         }),
         seed: a.params.seed,
+        uncovered_face_normals: a.uncovered_faces.iter().flatten().copied().collect(),
     };
     let surface = pb::SurfaceCloud {
         object_id: object_id.to_string(),

@@ -36,6 +36,7 @@ pub mod foxglove {
     include!(concat!(env!("OUT_DIR"), "/foxglove.rs"));
 }
 
+pub mod audit;
 pub mod catalog;
 pub mod record;
 pub mod rpc;

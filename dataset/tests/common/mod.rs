@@ -146,6 +146,11 @@ pub fn record(index: usize, surface_points: usize, views: usize) -> ObjectRecord
             stable: stable[k],
             tilt_margin_deg: 5.0 + k as f64 * 3.5,
             analytic_stable: stable[k] || k == 4,
+            rocking_margin_deg: if stable[k] { 10.5 + k as f64 } else { 4.0 },
+            rocking_stable: stable[k],
+            rocking_azimuth_deg: 22.5 * k as f64,
+            rocking_rotation_deg: if k == 5 { None } else { Some(0.25 * k as f64) },
+            rocking_rest_normal: if k == 5 { Vec::new() } else { unit(*n) },
             support_points: l.plane_mask.iter().filter(|m| *m & (1 << k) != 0).count() as u32,
             refined: k.is_multiple_of(2),
             weakest_direction: unit([n[1] + 0.5, n[2] + 0.25, n[0] + 0.125]),
@@ -263,6 +268,11 @@ pub fn record(index: usize, surface_points: usize, views: usize) -> ObjectRecord
             flipped_triangles: index as u32 % 2,
         }),
         seed: 42 + index as u64,
+        uncovered_face_normals: if index % 3 == 1 {
+            vec![0.0, 0.6, -0.8]
+        } else {
+            Vec::new()
+        },
     };
     ObjectRecord {
         annotation,
