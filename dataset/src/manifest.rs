@@ -7,6 +7,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use uop_proto::audit::AuditCounts;
 
 /// Value of [`Manifest::format`].
 pub const MANIFEST_FORMAT: &str = "uop-sim-manifest/1";
@@ -32,6 +33,11 @@ pub struct ShardEntry {
     pub params_sha256: String,
     /// Version of the program that wrote the shard.
     pub generator_version: String,
+    /// The label-fidelity audit over its objects: planes whose simulated verdict disagrees with
+    /// the rocking-aware analytic one outside the band, by reason (see `uop_proto::audit`).
+    /// Absent for shards written before the audit existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub audit: Option<AuditCounts>,
 }
 
 /// The `manifest.json` of a dataset directory: every shard with its counts and checksum.
@@ -53,6 +59,9 @@ pub struct Manifest {
     pub total_views: u64,
     /// Bytes over all shard files.
     pub total_bytes: u64,
+    /// The audits of the shards that have one, summed; absent when none has.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub total_audit: Option<AuditCounts>,
 }
 
 fn common<'a>(mut values: impl Iterator<Item = &'a str>) -> Option<String> {
@@ -73,6 +82,14 @@ impl Manifest {
             total_objects: shards.iter().map(|s| s.objects).sum(),
             total_views: shards.iter().map(|s| s.views).sum(),
             total_bytes: shards.iter().map(|s| s.bytes).sum(),
+            total_audit: shards.iter().filter_map(|s| s.audit.as_ref()).fold(
+                None,
+                |acc: Option<AuditCounts>, a| {
+                    let mut t = acc.unwrap_or_default();
+                    t.add(a);
+                    Some(t)
+                },
+            ),
             shards,
         }
     }
@@ -157,6 +174,7 @@ impl From<&ShardInfo> for ShardEntry {
             shard_index: i.shard_index,
             params_sha256: i.params_sha256.clone(),
             generator_version: i.generator_version.clone(),
+            audit: i.audit,
         }
     }
 }
@@ -191,5 +209,6 @@ fn scan_one(path: &Path) -> Result<ShardEntry> {
         shard_index: meta.shard_index,
         params_sha256: meta.params_sha256,
         generator_version: meta.generator_version,
+        audit: meta.audit,
     })
 }

@@ -1,6 +1,7 @@
 use crate::SHARD_FORMAT;
 use serde::Serialize;
 use std::collections::BTreeMap;
+use uop_proto::audit::AuditCounts;
 /// One object as stored in a shard; defined in `uop-proto`, which the labeler shares.
 pub use uop_proto::ObjectRecord;
 
@@ -291,6 +292,9 @@ pub struct ShardMetadata {
     pub object_ids: Vec<String>,
     /// Objects per source.
     pub sources: BTreeMap<String, u64>,
+    /// The label-fidelity audit over all objects (see `uop_proto::audit`); `None` in shards
+    /// written before it existed or whose parameters lack the tilt limits.
+    pub audit: Option<AuditCounts>,
 }
 
 impl ShardMetadata {
@@ -316,6 +320,9 @@ impl ShardMetadata {
             "sources".into(),
             serde_json::to_string(&self.sources).unwrap_or_default(),
         );
+        if let Some(a) = &self.audit {
+            m.insert("audit".into(), serde_json::to_string(a).unwrap_or_default());
+        }
         m
     }
 
@@ -346,6 +353,10 @@ impl ShardMetadata {
                 .map_err(|e| format!("metadata object_ids: {e}"))?,
             sources: serde_json::from_str(get("sources")?)
                 .map_err(|e| format!("metadata sources: {e}"))?,
+            audit: m
+                .get("audit")
+                .map(|a| serde_json::from_str(a).map_err(|e| format!("metadata audit: {e}")))
+                .transpose()?,
         })
     }
 }

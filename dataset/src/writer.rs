@@ -13,6 +13,7 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use uop_proto::audit::{AuditCounts, AuditLimits};
 
 /// The conventional file name of shard `index`.
 pub fn shard_file_name(index: u64) -> String {
@@ -55,6 +56,9 @@ pub struct ShardInfo {
     pub params_sha256: String,
     /// Version of the program that wrote it.
     pub generator_version: String,
+    /// The label-fidelity audit over its objects (see `uop_proto::audit`), when its parameters
+    /// name the tilt limits.
+    pub audit: Option<AuditCounts>,
 }
 
 /// Writes one shard. Call [`finish`](Self::finish); a writer dropped before that removes its
@@ -67,6 +71,8 @@ pub struct ShardWriter {
     ids: HashSet<String>,
     sequence: u32,
     validate: bool,
+    /// The audit limits of the shard's parameters, when they name them.
+    audit_limits: Option<AuditLimits>,
 }
 
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
@@ -134,10 +140,13 @@ impl ShardWriter {
             final_path,
             tmp_path,
             mcap: Some(w),
+            audit_limits: AuditLimits::from_params_json(&meta.params_json),
             meta: ShardMetadata {
                 format: SHARD_FORMAT.into(),
                 generator_version: meta.generator_version,
                 shard_index: meta.shard_index,
+                audit: AuditLimits::from_params_json(&meta.params_json)
+                    .map(|_| AuditCounts::default()),
                 params_json: meta.params_json,
                 params_sha256: meta.params_sha256,
                 seed: meta.seed,
@@ -259,6 +268,9 @@ impl ShardWriter {
         m.surface_points += (r.surface.points.len() / 3) as u64;
         m.object_ids.push(id.clone());
         *m.sources.entry(a.source.clone()).or_insert(0) += 1;
+        if let (Some(total), Some(l)) = (m.audit.as_mut(), &self.audit_limits) {
+            total.add(&AuditCounts::of_annotation(a, l));
+        }
         self.ids.insert(id);
         Ok(())
     }
@@ -300,6 +312,7 @@ impl ShardWriter {
             shard_index: m.shard_index,
             params_sha256: m.params_sha256,
             generator_version: m.generator_version,
+            audit: m.audit,
         })
     }
 }

@@ -146,7 +146,6 @@ fn verdicts_are_deterministic() {
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
 }
 
-
 fn shared(rel: &str) -> Option<std::path::PathBuf> {
     let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../../shared/meshes")
@@ -198,7 +197,10 @@ fn shared_meshes_whose_single_facet_margins_mislead_are_explained_by_the_rocking
         let rot = p.rocking_rotation_deg.expect("rests");
         assert!(rot < 2.0, "{mesh}: {p:?}");
         let rest = DVec3::from(p.rocking_rest_normal.expect("rests"));
-        assert!(angle_deg(rest, DVec3::from(p.normal)) < 2.0, "{mesh}: {p:?}");
+        assert!(
+            angle_deg(rest, DVec3::from(p.normal)) < 2.0,
+            "{mesh}: {p:?}"
+        );
     }
     // 005's plane that rocks 1.2° at rest (2.09° in flight) is held now that the allowance is
     // judged at the end of the trial.

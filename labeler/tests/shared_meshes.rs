@@ -3,6 +3,7 @@
 
 use glam::DVec3;
 use std::path::PathBuf;
+use uop_labeler::audit::AUDIT_BAND_DEG;
 use uop_labeler::mass::MassSource;
 use uop_labeler::{label_file, Params};
 
@@ -81,13 +82,15 @@ fn converted_twins_get_the_same_stable_planes() {
                 .collect()
         };
         let (na, nb) = (normals(&a), normals(&b));
-        // Every stable plane of one has a twin within 2° in the other, unless it is marginal.
+        // Every stable plane of one has a twin within 2° in the other, unless it is marginal:
+        // its rocking-aware margin within the audit band of the tilt (random_urdfs/004 has a
+        // plane that rocks 1.91° of the 2° allowance, 11.5°).
         for (x, y, yann) in [(&na, &nb, &b), (&nb, &na, &a)] {
             for n in x.iter() {
                 let matched = y.iter().any(|m| m.dot(*n) > 2f64.to_radians().cos());
                 let marginal = yann.planes.iter().any(|p| {
                     DVec3::from_array(p.normal).dot(*n) > 2f64.to_radians().cos()
-                        && (p.tilt_margin_deg - 10.0).abs() < 1.5
+                        && (p.rocking_margin_deg - 10.0).abs() <= AUDIT_BAND_DEG
                 });
                 assert!(matched || marginal, "{twin}: plane {n:?} has no twin");
             }
