@@ -170,6 +170,7 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
         total.drops += t.drops;
         total.cluster += t.cluster;
         total.tilt += t.tilt;
+        total.analytic += t.analytic;
         total.support += t.support;
         total.views += t.views;
         match r {
@@ -180,8 +181,13 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
             Err(e) => eprintln!("failed: {e}"),
         }
     }
-    let busy =
-        total.prepare + total.drops + total.cluster + total.tilt + total.support + total.views;
+    let busy = total.prepare
+        + total.drops
+        + total.cluster
+        + total.tilt
+        + total.analytic
+        + total.support
+        + total.views;
     let core_secs = wall.as_secs_f64() * a.threads as f64;
     println!(
         "objects            {} labelled, {} failed",
@@ -216,6 +222,7 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
     row("drops", total.drops);
     row("cluster", total.cluster);
     row("tilt", total.tilt);
+    row("analytic", total.analytic);
     row("support", total.support);
     row("views", total.views);
     Ok(ExitCode::SUCCESS)

@@ -313,7 +313,9 @@ fn shards_and_manifests_count_the_label_audit() {
         r.annotation.uncovered_face_normals = vec![0.0, 0.0, -1.0];
     }
     let mut meta = meta(0);
-    meta.params_json = r#"{"tilt_deg":10.0,"tilt_max_rotation_deg":2.0,"tilt_max_slide":0.025,"target_size":0.2}"#.into();
+    meta.params_json =
+        r#"{"tilt_deg":10.0,"tilt_max_rotation_deg":2.0,"tilt_max_slide":0.025,"target_size":0.2}"#
+            .into();
     let mut w = ShardWriter::create(dir.path(), &shard_file_name(0), meta).unwrap();
     // The verdicts were rewritten without relabelling the points.
     w.set_validate(false);

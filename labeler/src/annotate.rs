@@ -184,6 +184,8 @@ pub struct StageTimes {
     pub drops: Duration,
     pub cluster: Duration,
     pub tilt: Duration,
+    /// The rocking-aware analytic verdicts and the uncovered faces.
+    pub analytic: Duration,
     pub support: Duration,
     pub views: Duration,
 }
@@ -379,8 +381,22 @@ pub fn label_mesh(
         facets: Vec::new(),
     };
     let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
-    let uncovered = uncovered_faces(&com_hull, &hull, &cands, &verdicts, params);
     times.tilt += t3.elapsed();
+
+    // The analytic cross-check: from the hull and the centre of mass alone.
+    let t_analytic = Instant::now();
+    let rocking_settings = RockingSettings {
+        tilt_deg: params.tilt_deg,
+        max_rotation_deg: params.tilt_max_rotation_deg,
+        trial_azimuths: params.tilt_azimuths + 1,
+    };
+    let rocking: Vec<RockingVerdict> = cands
+        .iter()
+        .zip(&verdicts)
+        .map(|(c, v)| rocking_verdict(&com_hull.vertices, c.normal, v.weakest, &rocking_settings))
+        .collect();
+    let uncovered = uncovered_faces(&com_hull, &hull, &cands, &rocking, params);
+    times.analytic += t_analytic.elapsed();
 
     // Support labels on the surface, in the normalised frame.
     let t4 = Instant::now();
@@ -422,7 +438,7 @@ pub fn label_mesh(
         surface.instance.push(inst);
     }
     let mut planes = Vec::with_capacity(cands.len());
-    for (c, v) in cands.iter().zip(verdicts) {
+    for ((c, v), rock) in cands.iter().zip(verdicts).zip(rocking) {
         let mask = support_mask(
             &sample.points,
             c.normal,
@@ -436,11 +452,11 @@ pub fn label_mesh(
             stable: v.stable,
             tilt_margin_deg: v.margin_deg,
             analytic_stable: v.margin_deg > params.tilt_deg,
-            rocking_margin_deg: v.rocking.margin_deg,
-            rocking_stable: v.rocking.stable,
-            rocking_azimuth_deg: v.rocking.azimuth_deg,
-            rocking_rotation_deg: v.rocking.rotation_deg,
-            rocking_rest_normal: v.rocking.rest_normal.map(arr),
+            rocking_margin_deg: rock.margin_deg,
+            rocking_stable: rock.stable,
+            rocking_azimuth_deg: rock.azimuth_deg,
+            rocking_rotation_deg: rock.rotation_deg,
+            rocking_rest_normal: rock.rest_normal.map(arr),
             support_points: mask.len(),
             refined: c.refined,
             weakest_direction: arr(v.weakest),
@@ -509,7 +525,7 @@ fn uncovered_faces(
     com_hull: &ConvexHull,
     hull: &ConvexHull,
     cands: &[Candidate],
-    verdicts: &[Verdict],
+    rocking: &[RockingVerdict],
     params: &Params,
 ) -> Vec<DVec3> {
     let normals: Vec<DVec3> = hull.facets.iter().map(|f| f.normal).collect();
@@ -522,8 +538,8 @@ fn uncovered_faces(
     holding_faces(com_hull, &normals, &settings, params.merge_angle_deg)
         .into_iter()
         .filter(|f| {
-            !cands.iter().zip(verdicts).any(|(c, v)| {
-                c.normal.dot(*f) > found || v.rocking.rest_normal.is_some_and(|r| r.dot(*f) > found)
+            !cands.iter().zip(rocking).any(|(c, v)| {
+                c.normal.dot(*f) > found || v.rest_normal.is_some_and(|r| r.dot(*f) > found)
             })
         })
         .collect()
@@ -534,7 +550,6 @@ struct Verdict {
     margin_deg: f64,
     weakest: DVec3,
     trials: Vec<TiltTrial>,
-    rocking: RockingVerdict,
 }
 
 /// Rests the object on each candidate on a table tilted by `tilt_deg`, downhill first towards
@@ -611,18 +626,7 @@ fn tilt_verify(
                     }
                 })
                 .collect();
-            let rocking = rocking_verdict(
-                &hull.vertices,
-                cands[ci].normal,
-                margins[ci].1,
-                &RockingSettings {
-                    tilt_deg: params.tilt_deg,
-                    max_rotation_deg: params.tilt_max_rotation_deg,
-                    trial_azimuths: k,
-                },
-            );
             Verdict {
-                rocking,
                 stable: trials.iter().all(|t| t.stable),
                 margin_deg: margins[ci].0,
                 weakest: margins[ci].1,
