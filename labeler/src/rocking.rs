@@ -25,8 +25,8 @@ pub const ROCKING_AZIMUTHS: usize = 16;
 /// Pivots after which a roll that has not come to rest counts as rolling away.
 const MAX_PIVOTS: usize = 512;
 
-/// Bisection steps for the margin: 80° / 2^22 < 0.00002°.
-const BISECTION_STEPS: usize = 22;
+/// Bisection steps for the margin: 80° / 2^14 < 0.005°.
+const BISECTION_STEPS: usize = 14;
 
 /// The largest tilt the margin search tries, degrees.
 const MAX_TILT_DEG: f64 = 89.0;

@@ -84,8 +84,13 @@ class Plane:
     drops: int
     #: Tilt verdict: held in every tilted trial. Only stable planes get instance labels.
     stable: bool
+    #: Single-facet analytic margin atan(d/h), degrees, and its verdict.
     tilt_margin_deg: float
     analytic_stable: bool
+    #: Rocking-aware analytic margin (degrees) and verdict: the hull rolled quasi-statically on the
+    #: tilted table within the trials' rotation allowance.
+    rocking_margin_deg: float
+    rocking_stable: bool
     support_points: int
     refined: bool
     #: Weakest tipping direction in the plane, shape (3,).
@@ -175,6 +180,8 @@ class Annotation:
                 stable=p.stable,
                 tilt_margin_deg=p.tilt_margin_deg,
                 analytic_stable=p.analytic_stable,
+                rocking_margin_deg=p.rocking_margin_deg,
+                rocking_stable=p.rocking_stable,
                 support_points=p.support_points,
                 refined=p.refined,
                 weakest_direction=_vec(p.weakest_direction, 3, f"{what}: plane {k} direction"),
