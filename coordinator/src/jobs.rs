@@ -72,6 +72,9 @@ pub struct Completion {
     /// Version of the labeler that wrote the shard.
     #[serde(default)]
     pub generator_version: String,
+    /// The label-fidelity audit of its objects, when the worker reported one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub audit: Option<uop_proto::audit::AuditCounts>,
 }
 
 /// The completion a shard was committed with: which attempt of which worker, and when.
@@ -774,7 +777,26 @@ mod tests {
             failures: vec![],
             etag: String::new(),
             generator_version: String::new(),
+            audit: None,
         }
+    }
+
+    #[test]
+    fn completions_from_before_the_audit_load_and_audits_round_trip() {
+        let old = r#"{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[]}"#;
+        let c: Completion = serde_json::from_str(old).unwrap();
+        assert_eq!(c, done());
+        assert!(!serde_json::to_string(&done()).unwrap().contains("audit"));
+        let mut with = done();
+        with.audit = Some(uop_proto::audit::AuditCounts {
+            planes: 7,
+            disagreements: 1,
+            slid: 1,
+            ..Default::default()
+        });
+        let back: Completion =
+            serde_json::from_str(&serde_json::to_string(&with).unwrap()).unwrap();
+        assert_eq!(back, with);
     }
 
     fn lease(c: &mut Coordinator, w: &str, t: u64) -> Lease {

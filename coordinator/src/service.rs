@@ -262,6 +262,7 @@ impl Farm for FarmService {
             failures: r.failures,
             etag: r.etag,
             generator_version: r.generator_version,
+            audit: r.audit.map(Into::into),
         };
         let failed = completion.failures.len();
         let finished = self
@@ -379,6 +380,16 @@ impl Farm for FarmService {
                 .iter()
                 .flat_map(|(_, c)| c.failures.iter().cloned())
                 .collect(),
+            audit: audit_total(&completions).map(Into::into),
+            shard_audits: completions
+                .iter()
+                .filter_map(|(k, c)| {
+                    c.audit.map(|a| pb::ShardAudit {
+                        shard: *k,
+                        audit: Some(a.into()),
+                    })
+                })
+                .collect(),
         }))
     }
 }
@@ -394,4 +405,16 @@ mod tests {
         assert!(!same_token("s3cre", "s3cret"));
         assert!(!same_token("", "s3cret"));
     }
+}
+
+/// The audits of the committed shards that carry one, summed; `None` when none does.
+fn audit_total(completions: &[(u32, Completion)]) -> Option<uop_proto::audit::AuditCounts> {
+    completions
+        .iter()
+        .filter_map(|(_, c)| c.audit.as_ref())
+        .fold(None, |acc, a| {
+            let mut t = acc.unwrap_or_default();
+            t.add(a);
+            Some(t)
+        })
 }

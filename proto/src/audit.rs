@@ -196,3 +196,31 @@ impl AuditCounts {
         )
     }
 }
+
+impl From<AuditCounts> for crate::farm::v1::LabelAudit {
+    fn from(c: AuditCounts) -> Self {
+        Self {
+            planes: c.planes,
+            disagreements: c.disagreements,
+            rocked_past_allowance: c.rocked_past_allowance,
+            slid: c.slid,
+            never_settled: c.never_settled,
+            held_but_tips: c.held_but_tips,
+            no_candidate: c.no_candidate,
+        }
+    }
+}
+
+impl From<crate::farm::v1::LabelAudit> for AuditCounts {
+    fn from(c: crate::farm::v1::LabelAudit) -> Self {
+        Self {
+            planes: c.planes,
+            disagreements: c.disagreements,
+            rocked_past_allowance: c.rocked_past_allowance,
+            slid: c.slid,
+            never_settled: c.never_settled,
+            held_but_tips: c.held_but_tips,
+            no_candidate: c.no_candidate,
+        }
+    }
+}

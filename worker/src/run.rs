@@ -336,6 +336,7 @@ async fn work_on(
         objects: info.objects as u32,
         views: info.views as u32,
         failures: written.failures,
+        audit: info.audit.map(Into::into),
     }))
 }
 

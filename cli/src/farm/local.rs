@@ -228,6 +228,12 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         started.elapsed().as_secs_f64(),
         manifest_path.display()
     );
+    if let Some(a) = final_status.audit {
+        eprintln!(
+            "labels: {} (per shard: manifest.json, uop farm status)",
+            uop_proto::audit::AuditCounts::from(a).summary()
+        );
+    }
     for q in &final_status.quarantine {
         eprintln!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }

@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::process::ExitCode;
+use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::rpc::{error_chain, status_chain};
 
@@ -85,6 +86,10 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
         "failures": s.failures.iter().map(|f| serde_json::json!({
             "object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
             .collect::<Vec<_>>(),
+        "audit": s.audit.map(AuditCounts::from),
+        "shard_audits": s.shard_audits.iter().map(|a| serde_json::json!({
+            "shard": a.shard, "audit": a.audit.map(AuditCounts::from)}))
+            .collect::<Vec<_>>(),
     })
 }
 
@@ -105,6 +110,9 @@ fn print_status(s: &pb::StatusResponse) {
             format!("{:.0} s", s.eta_secs)
         }
     );
+    if let Some(a) = s.audit {
+        println!("labels   {}", AuditCounts::from(a).summary());
+    }
     println!("output   {}", s.output);
     println!("workers  {}", s.workers.len());
     for w in &s.workers {
