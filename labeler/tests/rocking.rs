@@ -59,12 +59,12 @@ fn slabs_of_5_and_12_degrees_are_rejected_and_held() {
         // facet's own.
         assert!((v.margin_deg - margin).abs() < 0.01, "{margin}°: {v:?}");
         if held {
-            let rest = DVec3::from(v.rest_normal.expect("rests"));
+            let rest = v.rest_normal.expect("rests");
             assert!(angle_deg(rest, -DVec3::Z) < 1e-6, "{v:?}");
             assert!(v.rotation_deg.expect("rests") < 1e-6);
         } else {
             // On the 10° slope it tips over onto its broad side, which holds.
-            let rest = DVec3::from(v.rest_normal.expect("lands on its side"));
+            let rest = v.rest_normal.expect("lands on its side");
             assert!(angle_deg(rest, -DVec3::Z) > 80.0, "{v:?}");
             assert!(v.rotation_deg.expect("lands") > 80.0);
         }
@@ -93,7 +93,7 @@ fn a_box_with_its_bottom_split_into_two_facets_rocks_half_a_degree_and_holds() {
     let rot = v.rotation_deg.expect("rests");
     assert!((rot - 0.5).abs() < 0.01, "{v:?}");
     let turned_facet = DVec3::new(0.5f64.to_radians().sin(), 0.0, -0.5f64.to_radians().cos());
-    let rest = DVec3::from(v.rest_normal.expect("rests"));
+    let rest = v.rest_normal.expect("rests");
     assert!(angle_deg(rest, turned_facet) < 1e-6, "{v:?}");
     // On the turned facet the centre of mass is 2.5 cm inside the ridge, 5 cm up: ≈ 26.6°.
     assert!(v.margin_deg > 20.0 && v.margin_deg < 30.0, "{v:?}");
