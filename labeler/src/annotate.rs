@@ -34,16 +34,26 @@ const TILT_ABORT_FACTOR: f64 = 4.0;
 /// Voxel columns across the largest side for union-of-parts mass properties.
 const VOXELS: usize = 128;
 
+/// Why an object could not be labelled.
 #[derive(Debug, Error)]
 pub enum LabelError {
+    /// The mesh could not be read or is unusable.
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    /// The parameters are invalid.
     #[error(transparent)]
     Params(#[from] ParamsError),
+    /// The mesh loaded but its geometry defeats a stage (no volume, a flat hull, ...).
     #[error("{path}: {reason}")]
-    Geometry { path: String, reason: String },
+    Geometry {
+        /// The mesh, as named to the labeller.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
 }
 
+/// What the drop trials of one object came to.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct DropStats {
     /// Drops requested (each orientation of the sampling).
@@ -58,19 +68,23 @@ pub struct DropStats {
     pub mean_steps: f64,
 }
 
+/// One tilted-table trial of a candidate plane.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TiltTrial {
     /// Direction the table slopes down, relative to the plane's weakest direction, degrees.
     pub azimuth_deg: f64,
+    /// Angle the object turned from its start to the end of the trial, degrees.
     pub rotation_deg: f64,
     /// Distance slid, in metres at the normalised scale.
     pub slide_m: f64,
     /// `U` at the end of the trial; `None` when the trial was cut short because the object had
     /// already turned or slid past the limits.
     pub instability: Option<f64>,
+    /// Whether it held: at rest at the end, turned and slid less than the limits.
     pub stable: bool,
 }
 
+/// A candidate placement plane: a cluster of resting poses, with its verdicts.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Plane {
     /// Outward unit normal of the face it stands on (object → table), input frame.
@@ -108,18 +122,24 @@ pub struct Plane {
     pub refined: bool,
     /// Weakest tipping direction (unit, input frame, in the plane).
     pub weakest_direction: [f64; 3],
+    /// The simulated tilt trials, weakest direction first.
     pub tilt_trials: Vec<TiltTrial>,
 }
 
+/// Mass properties as the annotation reports them.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MassReport {
+    /// Mass at the normalised scale, kg.
     pub mass_kg: f64,
     /// Volume in m³ at the normalised scale.
     pub volume_m3: f64,
     /// Inertia about the centre of mass, kg·m², at the normalised scale (row-major 3×3).
     pub inertia: [[f64; 3]; 3],
+    /// Connected shells of the mesh.
     pub shells: usize,
+    /// Of those, the closed ones.
     pub closed_shells: usize,
+    /// Triangles whose winding was flipped to make closed shells consistent and outward.
     pub flipped_triangles: usize,
 }
 
@@ -130,7 +150,9 @@ pub struct MassReport {
 /// `p / scale + bbox_center`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LabelledSurface {
+    /// Sampled surface points.
     pub points: Vec<[f32; 3]>,
+    /// Unit surface normals at those points.
     pub normals: Vec<[f32; 3]>,
     /// Per point: in the support region of a stable plane.
     pub stable: Vec<bool>,
@@ -142,15 +164,22 @@ pub struct LabelledSurface {
     pub support: Vec<Vec<u32>>,
 }
 
+/// Everything the labeller found out about one object; its JSON is `uop label --json`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Annotation {
+    /// The mesh as named to the labeller (a path).
     pub mesh: String,
+    /// SHA-256 (hex) of the mesh file's bytes.
     pub mesh_sha256: String,
+    /// Vertices of the input mesh.
     pub vertices: usize,
+    /// Triangles of the input mesh.
     pub triangles: usize,
+    /// Objects or parts in the file.
     pub parts: usize,
     /// Factor from input units to metres at the normalised size.
     pub scale: f64,
+    /// How the mass properties were computed.
     pub mass_source: MassSource,
     /// Centre of the input's bounding box, input units: the origin of the normalised frame.
     pub bbox_center: [f64; 3],
@@ -158,10 +187,15 @@ pub struct Annotation {
     pub bbox_size: [f64; 3],
     /// Centre of mass in input units and frame.
     pub center_of_mass: [f64; 3],
+    /// Mass, volume and inertia.
     pub mass: MassReport,
+    /// Vertices of the convex hull.
     pub hull_vertices: usize,
+    /// Planar facets of the convex hull (coplanar triangles merged).
     pub hull_facets: usize,
+    /// What the drop trials came to.
     pub drops: DropStats,
+    /// Every candidate plane, most drops first.
     pub planes: Vec<Plane>,
     /// Hull faces the rocking-aware analysis holds on at `tilt_deg` plus the audit band that no
     /// drop came to rest on (no candidate plane's normal or rest facet within
@@ -169,10 +203,14 @@ pub struct Annotation {
     pub uncovered_faces: Vec<[f64; 3]>,
     /// Partial views rendered (`params.views.views`).
     pub views_rendered: usize,
+    /// Hash of the parameters ([`Params::hash_hex`]).
     pub params_sha256: String,
+    /// The effective parameters.
     pub params: Params,
+    /// The labelled surface cloud (not in the JSON).
     #[serde(skip)]
     pub surface: LabelledSurface,
+    /// The rendered partial views (not in the JSON).
     #[serde(skip)]
     pub views: Vec<crate::views::PartialView>,
 }
@@ -180,13 +218,19 @@ pub struct Annotation {
 /// Wall time per stage, for benchmarks. Never part of an annotation: it would break determinism.
 #[derive(Debug, Clone, Default)]
 pub struct StageTimes {
+    /// Normalisation, hull and mass properties (loading where the caller times it here).
     pub prepare: Duration,
+    /// The drop trials.
     pub drops: Duration,
+    /// Clustering the resting poses into candidate planes.
     pub cluster: Duration,
+    /// The simulated tilt trials.
     pub tilt: Duration,
     /// The rocking-aware analytic verdicts and the uncovered faces.
     pub analytic: Duration,
+    /// Surface sampling and support labels.
     pub support: Duration,
+    /// Rendering the partial views.
     pub views: Duration,
 }
 
@@ -221,11 +265,13 @@ pub struct PreparedObject {
     pub normalised: Mesh,
     /// Hull of `normalised`, same frame.
     pub hull: ConvexHull,
+    /// Mass properties in the normalised frame.
     pub props: crate::mass::MassProps,
     /// Hull relative to the centre of mass, mass and inertia.
     pub model: RigidModel,
     /// Bounding-box centre of the input, input units.
     pub centre: DVec3,
+    /// Factor from input units to the normalised frame.
     pub scale: f64,
     /// Largest bounding-box side after normalisation.
     pub size: f64,
