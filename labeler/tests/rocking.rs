@@ -1,6 +1,5 @@
-//! The rocking-aware analytic verdict on hand-built hulls with known answers, and on the shared
-//! meshes whose single-facet margins disagree with the simulation (skipped, saying so, where
-//! `../shared` is absent).
+//! The rocking-aware analytic verdict on hand-built hulls with known answers (the shared meshes
+//! whose single-facet margins disagree with the simulation are in `shared_meshes.rs`).
 
 use glam::DVec3;
 use uop_labeler::hull::ConvexHull;
@@ -39,11 +38,7 @@ fn cuboid(sx: f64, sy: f64, sz: f64) -> Vec<DVec3> {
 }
 
 fn angle_deg(a: DVec3, b: DVec3) -> f64 {
-    a.normalize()
-        .dot(b.normalize())
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees()
+    a.angle_between(b).to_degrees()
 }
 
 #[test]
@@ -144,73 +139,4 @@ fn verdicts_are_deterministic() {
     let (a, _) = verdict(&pts, DVec3::new(0.001, 0.002, -0.01), -DVec3::Z, &DEFAULT);
     let (b, _) = verdict(&pts, DVec3::new(0.001, 0.002, -0.01), -DVec3::Z, &DEFAULT);
     assert_eq!(format!("{a:?}"), format!("{b:?}"));
-}
-
-fn shared(rel: &str) -> Option<std::path::PathBuf> {
-    let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/meshes")
-        .join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: ../shared/meshes/{rel} not present");
-        None
-    }
-}
-
-/// The plane of `a` closest to `normal` (within 3°).
-fn plane_near(a: &uop_labeler::Annotation, normal: [f64; 3]) -> &uop_labeler::annotate::Plane {
-    let n = DVec3::from(normal).normalize();
-    a.planes
-        .iter()
-        .find(|p| angle_deg(DVec3::from(p.normal), n) < 3.0)
-        .unwrap_or_else(|| panic!("{}: no plane near {normal:?}: {:#?}", a.mesh, a.planes))
-}
-
-#[test]
-fn shared_meshes_whose_single_facet_margins_mislead_are_explained_by_the_rocking() {
-    use uop_labeler::audit::{audit, Reason};
-    use uop_labeler::{label_file, Params};
-    let params = Params::default();
-    // (mesh, a held plane's normal, its single-facet margin): the examples.
-    let cases = [
-        ("001", [0.035, -0.001, -0.999], 5.7),
-        ("001", [-0.018, 0.0, 1.0], 0.7),
-        ("005", [-0.015, 0.001, -1.0], -68.1),
-        ("051", [-1.0, -0.01, 0.006], -54.0),
-        ("057", [0.066, 0.014, -0.998], -58.5),
-    ];
-    let mut labelled = std::collections::BTreeMap::new();
-    for (mesh, normal, single) in cases {
-        let Some(path) = shared(&format!("pybullet_data/random_urdfs/{mesh}/{mesh}.obj")) else {
-            return;
-        };
-        let a = labelled
-            .entry(mesh)
-            .or_insert_with(|| label_file(&path, &params).expect("labels"));
-        let p = plane_near(a, normal);
-        assert!((p.tilt_margin_deg - single).abs() < 0.2, "{mesh}: {p:?}");
-        // The simulation holds it, and so does the rolled hull, by far more than the band:
-        // the object rocks onto a near-coplanar facet within the allowance and stays there.
-        assert!(p.stable && p.rocking_stable, "{mesh}: {p:?}");
-        assert!(p.rocking_margin_deg > 12.0, "{mesh}: {p:?}");
-        let rot = p.rocking_rotation_deg.expect("rests");
-        assert!(rot < 2.0, "{mesh}: {p:?}");
-        let rest = DVec3::from(p.rocking_rest_normal.expect("rests"));
-        assert!(
-            angle_deg(rest, DVec3::from(p.normal)) < 2.0,
-            "{mesh}: {p:?}"
-        );
-    }
-    // 005's plane that rocks 1.2° at rest (2.09° in flight) is held now that the allowance is
-    // judged at the end of the trial.
-    let p = plane_near(&labelled["005"], [0.907, 0.421, -0.019]);
-    assert!(p.stable && p.rocking_stable, "{p:?}");
-    // What the audit still lists on these four: 057's top face, where one trial never comes to
-    // rest though the rolled hull holds it up to 45° (the contacts chatter; see the README).
-    let listed: Vec<(&str, Reason)> = labelled
-        .iter()
-        .flat_map(|(m, a)| audit(a).into_iter().map(move |d| (*m, d.reason)))
-        .collect();
-    assert_eq!(listed, vec![("057", Reason::NeverSettled)], "{listed:?}");
 }
