@@ -380,7 +380,10 @@ impl Farm for FarmService {
                 .iter()
                 .flat_map(|(_, c)| c.failures.iter().cloned())
                 .collect(),
-            audit: audit_total(&completions).map(Into::into),
+            audit: uop_proto::audit::AuditCounts::sum(
+                completions.iter().filter_map(|(_, c)| c.audit.as_ref()),
+            )
+            .map(Into::into),
             shard_audits: completions
                 .iter()
                 .filter_map(|(k, c)| {
@@ -405,16 +408,4 @@ mod tests {
         assert!(!same_token("s3cre", "s3cret"));
         assert!(!same_token("", "s3cret"));
     }
-}
-
-/// The audits of the committed shards that carry one, summed; `None` when none does.
-fn audit_total(completions: &[(u32, Completion)]) -> Option<uop_proto::audit::AuditCounts> {
-    completions
-        .iter()
-        .filter_map(|(_, c)| c.audit.as_ref())
-        .fold(None, |acc, a| {
-            let mut t = acc.unwrap_or_default();
-            t.add(a);
-            Some(t)
-        })
 }

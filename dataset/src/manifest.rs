@@ -82,14 +82,7 @@ impl Manifest {
             total_objects: shards.iter().map(|s| s.objects).sum(),
             total_views: shards.iter().map(|s| s.views).sum(),
             total_bytes: shards.iter().map(|s| s.bytes).sum(),
-            total_audit: shards.iter().filter_map(|s| s.audit.as_ref()).fold(
-                None,
-                |acc: Option<AuditCounts>, a| {
-                    let mut t = acc.unwrap_or_default();
-                    t.add(a);
-                    Some(t)
-                },
-            ),
+            total_audit: AuditCounts::sum(shards.iter().filter_map(|s| s.audit.as_ref())),
             shards,
         }
     }

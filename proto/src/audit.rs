@@ -153,6 +153,16 @@ impl AuditCounts {
         }
     }
 
+    /// The sum of some audits; `None` when there are none (as for shards written before the
+    /// audit existed).
+    pub fn sum<'a>(audits: impl IntoIterator<Item = &'a AuditCounts>) -> Option<Self> {
+        audits.into_iter().fold(None, |acc, a| {
+            let mut t = acc.unwrap_or_default();
+            t.add(a);
+            Some(t)
+        })
+    }
+
     /// Sums two audits.
     pub fn add(&mut self, o: &AuditCounts) {
         self.planes += o.planes;
