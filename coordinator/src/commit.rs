@@ -96,6 +96,7 @@ mod tests {
             failures: vec![],
             etag: String::new(),
             generator_version: "g".into(),
+            audit: None,
         }
     }
 

@@ -49,5 +49,6 @@ fn entry(s: CommittedShard) -> ShardEntry {
         shard_index: s.shard as u64,
         params_sha256: s.params_sha256,
         generator_version: s.completion.generator_version,
+        audit: s.completion.audit,
     }
 }
