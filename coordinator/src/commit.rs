@@ -117,6 +117,7 @@ mod tests {
             failures: vec![],
             etag: String::new(),
             generator_version: "g".into(),
+            audit: None,
         }
     }
 

@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
+use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
@@ -273,6 +274,7 @@ impl Farm for FarmService {
                 .collect(),
             etag: r.etag,
             generator_version: r.generator_version,
+            audit: r.audit.map(Into::into),
         };
         let failed = completion.failures.len();
         let finished = self
@@ -415,11 +417,15 @@ impl Farm for FarmService {
             (false, 0) => Some(DEFAULT_FAILURES_LISTED),
             (false, n) => Some(n as usize),
         };
-        let (s, output, (failures, counts)) = self.with(|c| {
+        // Only the audits of the completions: cloning their failure lists on every poll would
+        // cost as much as the failures the status is bounded to avoid.
+        let (s, output, (failures, counts), audits) = self.with(|c| {
+            let audits = c.audits();
             Ok((
                 c.status(now_ms()),
                 c.spec().output.clone(),
                 c.failures(limit),
+                audits,
             ))
         })?;
         Ok(Response::new(pb::StatusResponse {
@@ -461,6 +467,14 @@ impl Farm for FarmService {
             failure_counts: counts
                 .into_iter()
                 .map(|(kind, count)| pb::FailureCount { kind, count })
+                .collect(),
+            audit: AuditCounts::sum(audits.iter().map(|(_, a)| a)).map(Into::into),
+            shard_audits: audits
+                .iter()
+                .map(|(k, a)| pb::ShardAudit {
+                    shard: *k,
+                    audit: Some((*a).into()),
+                })
                 .collect(),
         }))
     }

@@ -240,7 +240,7 @@ pub async fn run(
             Ok(ShardEnd::Commit(req)) => {
                 let r = with_retry(&link, "complete", || {
                     let mut c = c.clone();
-                    let req = req.clone();
+                    let req = (*req).clone();
                     async move { c.complete(req).await }
                 })
                 .await;
@@ -313,8 +313,9 @@ pub async fn run(
 
 /// How working on a lease ended, short of an error that ends the run.
 enum ShardEnd {
-    /// Written and published: the completion to report.
-    Commit(pb::CompleteRequest),
+    /// Written and published: the completion to report (boxed: it carries the audit and the
+    /// failures, much larger than the other variants).
+    Commit(Box<pb::CompleteRequest>),
     /// Cancelled (lease lost, or shutting down): nothing published.
     Dropped,
     /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
@@ -511,7 +512,7 @@ async fn work_on(
             return Ok(ShardEnd::Fault(error_chain(&e)));
         }
     };
-    Ok(ShardEnd::Commit(pb::CompleteRequest {
+    Ok(ShardEnd::Commit(Box::new(pb::CompleteRequest {
         worker_id: worker_id.to_string(),
         shard,
         attempt: lease.attempt,
@@ -523,7 +524,8 @@ async fn work_on(
         objects: info.objects as u32,
         views: info.views as u32,
         failures: written.failures,
-    }))
+        audit: info.audit.map(Into::into),
+    })))
 }
 
 /// A mesh's bytes from the coordinator. The status says whose fault a failure is: a file
