@@ -4,20 +4,38 @@
 //! machine is testable and a restarted coordinator keeps the deadlines it promised.
 
 use crate::catalog::{Catalog, CatalogEntry};
+use crate::commit::CommittedShard;
 use crate::error::{CoordinatorError, StaleReason};
 use crate::plan::ShardPlan;
 use crate::store::{Batch, Store};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
+use uop_proto::rpc::{cap, MAX_NAME_BYTES, MAX_REASON_BYTES};
+
+/// A worker's own faults in a row after which it is fenced (given no lease for a while).
+pub const FENCE_AFTER: u32 = 3;
+
+/// Longest fence, however often a worker keeps failing.
+const MAX_FENCE_MS: u64 = 10 * 60 * 1000;
+
+/// Errors kept per shard: the first ones and the latest, so a shard that keeps coming back
+/// cannot grow its record (and the status) without bound.
+const MAX_SHARD_ERRORS: usize = 16;
+
+/// Failed objects a status lists unless asked for another number.
+pub const DEFAULT_FAILURES_LISTED: usize = 20;
 
 /// What every worker needs to label a shard the same way.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct JobSpec {
     /// The labelling parameters as JSON (the labeler's `Params`).
     pub params_json: String,
+    /// SHA-256 (hex) of the parameters: a resumed job must have the same.
     pub params_sha256: String,
+    /// The seed of every random choice.
     pub seed: u64,
+    /// Objects per shard.
     pub shard_size: usize,
     /// How long a lease lasts without renewal.
     pub lease_ms: u64,
@@ -27,14 +45,25 @@ pub struct JobSpec {
     pub speculate: bool,
     /// Where shards go: a directory or an object-store URL.
     pub output: String,
+    /// Meshes larger than this (by the catalog's size) fail as objects, unfetched; 0: no cap.
+    #[serde(default)]
+    pub max_mesh_bytes: u64,
+    /// Time one object may take to label before it fails as "timeout"; 0: no budget.
+    #[serde(default)]
+    pub object_timeout_ms: u64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+/// Where a shard stands.
 pub enum ShardState {
+    /// Waiting for a worker.
     Pending,
+    /// Held by one worker, or two when speculated.
     Leased,
+    /// Committed.
     Done,
+    /// Out of the run: it failed too often.
     Quarantined,
 }
 
@@ -65,6 +94,15 @@ pub struct Completion {
     pub views: u32,
     /// The shard's objects that could not be labelled.
     pub failures: Vec<ObjectFailure>,
+    /// The object store's ETag of the shard (empty for a directory output).
+    #[serde(default)]
+    pub etag: String,
+    /// Version of the labeler that wrote the shard.
+    #[serde(default)]
+    pub generator_version: String,
+    /// The label-fidelity audit of its objects, when the worker reported one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub audit: Option<uop_proto::audit::AuditCounts>,
 }
 
 /// The completion a shard was committed with: which attempt of which worker, and when.
@@ -109,16 +147,36 @@ struct ShardRecord {
     active: Vec<ActiveLease>,
     completion: Option<Commit>,
     errors: Vec<String>,
+    /// Workers that gave the shard back with a fault of their own: such faults do not count
+    /// against the shard, unless `max_attempts` different workers all had one on it.
+    #[serde(default)]
+    fault_workers: Vec<String>,
 }
 
+/// A registered worker as the status shows it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WorkerInfo {
+    /// The id the coordinator gave it (its name, cleaned, and a number).
     pub id: String,
+    /// The name it registered with, cut to [`MAX_NAME_BYTES`].
     pub name: String,
+    /// Labelling threads it announced.
     pub threads: u32,
+    /// When it registered.
     pub registered_ms: u64,
+    /// Its last call.
     pub last_seen_ms: u64,
+    /// Shards it committed.
     pub shards_done: u32,
+    /// Its own faults in a row (I/O, full disk, output, a panic); a commit resets them.
+    #[serde(default)]
+    pub faults: u32,
+    /// The last fault's reason (empty when none).
+    #[serde(default)]
+    pub last_fault: String,
+    /// No lease is handed to it before this time: it kept failing.
+    #[serde(default)]
+    pub fenced_until_ms: u64,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -128,18 +186,25 @@ struct JobRecord {
     created_ms: u64,
 }
 
+/// A shard handed to a worker.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Lease {
+    /// The shard.
     pub shard: u32,
+    /// Its attempt number (never reused): only this attempt may complete it.
     pub attempt: u32,
+    /// When it expires without a renewal.
     pub deadline_ms: u64,
+    /// The shard's objects.
     pub objects: Vec<CatalogEntry>,
     /// A second copy of a straggling shard: the first valid completion wins.
     pub duplicate: bool,
 }
 
+/// The answer to a worker asking for work.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum LeaseOutcome {
+    /// A shard to work on.
     Lease(Lease),
     /// Nothing to hand out now, but shards are still running: ask again later.
     Wait,
@@ -147,26 +212,40 @@ pub enum LeaseOutcome {
     Finished,
 }
 
+/// The run at a glance, as `uop farm status` and the metrics show it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
+    /// Shards in the plan.
     pub shards_total: u32,
+    /// Shards waiting for a worker.
     pub pending: u32,
+    /// Shards being worked on.
     pub leased: u32,
+    /// Shards committed.
     pub done: u32,
+    /// Shards out of the run.
     pub quarantined: u32,
+    /// Objects in the catalog.
     pub objects_total: u64,
+    /// Objects of committed shards (failed ones included).
     pub objects_done: u64,
+    /// Objects of committed shards that could not be labelled.
     pub objects_failed: u64,
     /// Objects committed per second since this coordinator opened the job (shards a resumed job
     /// brought along are not counted).
     pub objects_per_sec: f64,
     /// Seconds to finish at that rate; `None` until this coordinator has seen a commit.
     pub eta_secs: Option<f64>,
+    /// Every shard is done or quarantined.
     pub finished: bool,
+    /// Every worker that registered.
     pub workers: Vec<WorkerInfo>,
+    /// Quarantined shards and their errors.
     pub quarantine: Vec<(u32, Vec<String>)>,
 }
 
+/// The job's state machine: shards, leases, workers, all kept in the store before a call is
+/// answered.
 pub struct Coordinator {
     store: Store,
     spec: JobSpec,
@@ -176,7 +255,20 @@ pub struct Coordinator {
     workers: BTreeMap<String, WorkerInfo>,
     /// When this coordinator opened the job: the start of the window its rate is measured over.
     opened_ms: u64,
+    /// How long each shard committed since then took, lease to commit: what a straggler is
+    /// measured against.
+    shard_ms: Vec<u64>,
 }
+
+/// Added to the fresh deadline a restarted coordinator gives live leases: longer than a
+/// worker's longest backoff between retries (10 s), so a worker that lost its lease during the
+/// downtime reaches the coordinator to release it before it expires.
+pub const RESTART_GRACE_MS: u64 = 15_000;
+
+/// A shard is duplicated onto an idle worker only once its lease is this many times older than
+/// the median shard time: earlier, the duplicate would mostly burn a core on work that is about
+/// to arrive.
+pub const SPECULATE_AFTER_MEDIAN: f64 = 1.5;
 
 impl Coordinator {
     /// Opens the job state at `state`, creating the job if the store is new. A store that holds
@@ -220,6 +312,22 @@ impl Coordinator {
                         *slot = rec;
                     }
                 }
+                // Workers could not renew while this coordinator was down: every live lease
+                // gets a fresh deadline, so the downtime costs no attempt. The grace covers a
+                // worker's reconnection backoff (its lapsed lease is then released, not left
+                // to expire); a worker that died meanwhile is noticed that much later.
+                let mut b = Batch::default();
+                for (k, s) in shards.iter_mut().enumerate() {
+                    if s.active.is_empty() {
+                        continue;
+                    }
+                    for l in &mut s.active {
+                        l.deadline_ms =
+                            l.deadline_ms.max(now_ms + spec.lease_ms + RESTART_GRACE_MS);
+                    }
+                    b.shard(k as u32, &*s);
+                }
+                store.commit(b)?;
                 let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
                 tracing::info!(
                     shards = plan.shards,
@@ -255,21 +363,26 @@ impl Coordinator {
             shards,
             workers,
             opened_ms: now_ms,
+            shard_ms: Vec::new(),
         })
     }
 
+    /// The job's settings.
     pub fn spec(&self) -> &JobSpec {
         &self.spec
     }
 
+    /// The meshes of the run.
     pub fn catalog(&self) -> &Catalog {
         &self.catalog
     }
 
+    /// How the catalog is cut into shards.
     pub fn plan(&self) -> &ShardPlan {
         &self.plan
     }
 
+    /// Registers a worker (its name cut to [`MAX_NAME_BYTES`]) and returns its new id.
     pub fn register(
         &mut self,
         name: &str,
@@ -279,11 +392,14 @@ impl Coordinator {
         let id = format!("{}-{}", sanitize(name), self.workers.len() + 1);
         let info = WorkerInfo {
             id: id.clone(),
-            name: name.to_string(),
+            name: cap(name, MAX_NAME_BYTES),
             threads,
             registered_ms: now_ms,
             last_seen_ms: now_ms,
             shards_done: 0,
+            faults: 0,
+            last_fault: String::new(),
+            fenced_until_ms: 0,
         };
         let mut b = Batch::default();
         b.worker(&id, &info);
@@ -339,10 +455,16 @@ impl Coordinator {
         self.store.commit(b)
     }
 
+    /// Hands `worker` a pending shard, else a duplicate of a straggler (when speculating), else
+    /// tells it to wait or that the run is finished; a fenced worker is told to wait.
     pub fn lease(&mut self, worker: &str, now_ms: u64) -> Result<LeaseOutcome, CoordinatorError> {
         self.touch(worker, now_ms)?;
         let mut touched = self.expire(now_ms);
         let deadline_ms = now_ms + self.spec.lease_ms;
+        let fenced = self
+            .workers
+            .get(worker)
+            .is_some_and(|w| w.fenced_until_ms > now_ms);
         let pick = self
             .shards
             .iter()
@@ -352,7 +474,9 @@ impl Coordinator {
                 if !self.spec.speculate {
                     return None;
                 }
-                // The straggler: the single-leased shard whose lease began first.
+                // The straggler: the single-leased shard whose lease began first, once it is
+                // clearly late against the shards seen so far.
+                let late_after = self.median_shard_ms()? as f64 * SPECULATE_AFTER_MEDIAN;
                 self.shards
                     .iter()
                     .enumerate()
@@ -360,10 +484,13 @@ impl Coordinator {
                         s.state == ShardState::Leased
                             && s.active.len() == 1
                             && s.active.iter().all(|l| l.worker != worker)
+                            && now_ms.saturating_sub(s.active[0].started_ms) as f64 > late_after
                     })
                     .min_by_key(|(k, s)| (s.active[0].started_ms, *k))
                     .map(|(k, _)| (k, true))
-            });
+            })
+            // A fenced worker kept failing by its own fault: it waits out the fence.
+            .filter(|_| !fenced);
         let outcome = match pick {
             Some((k, duplicate)) => {
                 let s = &mut self.shards[k];
@@ -391,6 +518,48 @@ impl Coordinator {
         touched.dedup();
         self.persist(&touched, Some(worker))?;
         Ok(outcome)
+    }
+
+    /// The median time from lease to commit of the shards committed since this coordinator
+    /// opened the job; `None` before the first.
+    fn median_shard_ms(&self) -> Option<u64> {
+        let mut v = self.shard_ms.clone();
+        v.sort_unstable();
+        v.get(v.len() / 2).copied()
+    }
+
+    /// Whether `attempt` of `worker` still holds a current lease on `shard`: checked before
+    /// the (slow) look at the stored object, and again when the completion is recorded.
+    pub fn check_current(
+        &self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        let s = self
+            .shards
+            .get(shard as usize)
+            .ok_or(CoordinatorError::UnknownShard(shard))?;
+        if !self.workers.contains_key(worker) {
+            return Err(CoordinatorError::UnknownWorker(worker.to_string()));
+        }
+        let live = s
+            .active
+            .iter()
+            .any(|l| l.attempt == attempt && l.worker == worker && l.deadline_ms > now_ms);
+        if live {
+            return Ok(());
+        }
+        Err(CoordinatorError::StaleLease {
+            shard,
+            attempt,
+            reason: match s.state {
+                ShardState::Done => StaleReason::Done,
+                ShardState::Quarantined => StaleReason::Quarantined,
+                ShardState::Pending | ShardState::Leased => StaleReason::Superseded,
+            },
+        })
     }
 
     fn active_mut(
@@ -454,7 +623,8 @@ impl Coordinator {
     ) -> Result<(), CoordinatorError> {
         self.touch(worker, now_ms)?;
         let mut touched = self.expire(now_ms);
-        self.active_mut(shard, attempt, worker)?;
+        let started_ms = self.active_mut(shard, attempt, worker)?.started_ms;
+        self.shard_ms.push(now_ms.saturating_sub(started_ms));
         let s = &mut self.shards[shard as usize];
         s.state = ShardState::Done;
         s.active.clear();
@@ -466,6 +636,7 @@ impl Coordinator {
         });
         if let Some(w) = self.workers.get_mut(worker) {
             w.shards_done += 1;
+            w.faults = 0;
         }
         touched.push(shard);
         self.persist(&touched, Some(worker))
@@ -489,6 +660,100 @@ impl Coordinator {
             s.state = ShardState::Pending;
         }
         self.persist(&[shard], Some(worker))
+    }
+
+    /// A worker gives a shard back because of a fault of its own (I/O, full disk, output or
+    /// object-store errors, a labeller panic, a mesh its `--mesh-root` lacks): the shard is
+    /// pending again and no attempt is counted against it, unless `max_attempts` different
+    /// workers have each had a fault on it. The worker's faults in a row are counted; from
+    /// [`FENCE_AFTER`] on it is fenced (no lease) for the lease time, doubling with every further
+    /// fault up to ten minutes. The reason shows in the status, cut to [`MAX_REASON_BYTES`].
+    pub fn worker_fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.touch(worker, now_ms)?;
+        self.active_mut(shard, attempt, worker)?;
+        let reason = cap(reason, MAX_REASON_BYTES);
+        let max = self.spec.max_attempts;
+        let s = &mut self.shards[shard as usize];
+        s.active
+            .retain(|l| !(l.attempt == attempt && l.worker == worker));
+        push_error(
+            &mut s.errors,
+            format!("attempt {attempt} on {worker} (worker fault): {reason}"),
+        );
+        if !s.fault_workers.iter().any(|w| w == worker) {
+            s.fault_workers.push(worker.to_string());
+        }
+        if s.active.is_empty() {
+            s.state = if s.fault_workers.len() as u32 >= max {
+                tracing::warn!(
+                    shard,
+                    "quarantined: {} different workers had a fault on it",
+                    s.fault_workers.len()
+                );
+                ShardState::Quarantined
+            } else {
+                ShardState::Pending
+            };
+        }
+        if let Some(w) = self.workers.get_mut(worker) {
+            w.faults += 1;
+            w.last_fault = format!("shard {shard}: {reason}");
+            if w.faults >= FENCE_AFTER {
+                let doublings = (w.faults - FENCE_AFTER).min(20);
+                let fence = self
+                    .spec
+                    .lease_ms
+                    .saturating_mul(1 << doublings)
+                    .min(MAX_FENCE_MS);
+                w.fenced_until_ms = now_ms + fence;
+                tracing::warn!(
+                    worker,
+                    faults = w.faults,
+                    fence_ms = fence,
+                    "worker fenced: {reason}"
+                );
+            }
+        }
+        self.persist(&[shard], Some(worker))
+    }
+
+    /// The catalog entry of `object_id` if it belongs to a shard `worker` holds a live lease on:
+    /// meshes are served only to the workers labelling them.
+    pub fn leased_object(
+        &self,
+        worker: &str,
+        object_id: &str,
+        now_ms: u64,
+    ) -> Result<&CatalogEntry, CoordinatorError> {
+        let not_leased = || CoordinatorError::NotLeased {
+            worker: cap(worker, MAX_NAME_BYTES),
+            object: cap(object_id, MAX_NAME_BYTES),
+        };
+        // Entries are sorted by id (then path); a shard is a run of them.
+        let index = self
+            .catalog
+            .entries
+            .binary_search_by(|e| e.object_id.as_str().cmp(object_id))
+            .map_err(|_| not_leased())?;
+        let shard = index / self.plan.shard_size;
+        let live = self.shards.get(shard).is_some_and(|s| {
+            s.state == ShardState::Leased
+                && s.active
+                    .iter()
+                    .any(|l| l.worker == worker && l.deadline_ms > now_ms)
+        });
+        if live {
+            Ok(&self.catalog.entries[index])
+        } else {
+            Err(not_leased())
+        }
     }
 
     /// A shard-level failure (the worker could not write or commit it).
@@ -524,12 +789,27 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
+    /// Whether every shard is done or quarantined.
     pub fn finished(&self) -> bool {
         self.shards
             .iter()
             .all(|s| matches!(s.state, ShardState::Done | ShardState::Quarantined))
     }
 
+    /// The label audit of every committed shard whose worker reported one, without copying the
+    /// completions' failure lists (status asks for it on every poll).
+    pub fn audits(&self) -> Vec<(u32, uop_proto::audit::AuditCounts)> {
+        self.shards
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| {
+                let audit = s.completion.as_ref()?.completion.audit?;
+                Some((k as u32, audit))
+            })
+            .collect()
+    }
+
+    /// Every committed shard and what its worker reported.
     pub fn completions(&self) -> Vec<(u32, Completion)> {
         self.shards
             .iter()
@@ -542,6 +822,57 @@ impl Coordinator {
             .collect()
     }
 
+    /// Every committed shard with what the manifest lists: file name, checksums and counts as
+    /// checked at commit, and the objects in the order the worker writes them (the shard's
+    /// objects less its failures).
+    pub fn committed(&self, file_name: impl Fn(u32) -> String) -> Vec<CommittedShard> {
+        self.shards
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| {
+                let c = s.completion.as_ref()?;
+                let failed: std::collections::HashSet<&str> = c
+                    .completion
+                    .failures
+                    .iter()
+                    .map(|f| f.object_id.as_str())
+                    .collect();
+                let k = k as u32;
+                Some(CommittedShard {
+                    shard: k,
+                    file: file_name(k),
+                    completion: c.completion.clone(),
+                    object_ids: self
+                        .plan
+                        .objects(&self.catalog, k)
+                        .iter()
+                        .filter(|e| !failed.contains(e.object_id.as_str()))
+                        .map(|e| e.object_id.clone())
+                        .collect(),
+                    params_sha256: self.spec.params_sha256.clone(),
+                })
+            })
+            .collect()
+    }
+
+    /// The failed objects of committed shards, in shard order: the first `limit` of them (all
+    /// when `None`), and how many there are of each kind.
+    pub fn failures(&self, limit: Option<usize>) -> (Vec<ObjectFailure>, BTreeMap<String, u64>) {
+        let mut listed = Vec::new();
+        let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+        for c in self.shards.iter().filter_map(|s| s.completion.as_ref()) {
+            for f in &c.completion.failures {
+                let kind = if f.kind.is_empty() { "mesh" } else { &f.kind };
+                *counts.entry(kind.to_string()).or_default() += 1;
+                if limit.is_none_or(|n| listed.len() < n) {
+                    listed.push(f.clone());
+                }
+            }
+        }
+        (listed, counts)
+    }
+
+    /// The run's counts, rate, workers and quarantine at `now_ms`.
     pub fn status(&self, now_ms: u64) -> Status {
         let count = |st: ShardState| self.shards.iter().filter(|s| s.state == st).count() as u32;
         let mut objects_done = 0u64;
@@ -599,7 +930,16 @@ fn empty_shard() -> ShardRecord {
         active: Vec::new(),
         completion: None,
         errors: Vec::new(),
+        fault_workers: Vec::new(),
     }
+}
+
+/// Adds `e` to a shard's errors, keeping the first half of [`MAX_SHARD_ERRORS`] and the latest.
+fn push_error(errors: &mut Vec<String>, e: String) {
+    if errors.len() >= MAX_SHARD_ERRORS {
+        errors.remove(MAX_SHARD_ERRORS / 2);
+    }
+    errors.push(e);
 }
 
 fn sanitize(name: &str) -> String {
@@ -645,6 +985,8 @@ mod tests {
             max_attempts: 3,
             speculate: false,
             output: "/out".into(),
+            max_mesh_bytes: 0,
+            object_timeout_ms: 0,
         }
     }
 
@@ -656,7 +998,28 @@ mod tests {
             objects: 4,
             views: 0,
             failures: vec![],
+            etag: String::new(),
+            generator_version: String::new(),
+            audit: None,
         }
+    }
+
+    #[test]
+    fn completions_from_before_the_audit_load_and_audits_round_trip() {
+        let old = r#"{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[]}"#;
+        let c: Completion = serde_json::from_str(old).unwrap();
+        assert_eq!(c, done());
+        assert!(!serde_json::to_string(&done()).unwrap().contains("audit"));
+        let mut with = done();
+        with.audit = Some(uop_proto::audit::AuditCounts {
+            planes: 7,
+            disagreements: 1,
+            slid: 1,
+            ..Default::default()
+        });
+        let back: Completion =
+            serde_json::from_str(&serde_json::to_string(&with).unwrap()).unwrap();
+        assert_eq!(back, with);
     }
 
     fn lease(c: &mut Coordinator, w: &str, t: u64) -> Lease {
@@ -772,19 +1135,201 @@ mod tests {
             speculate: true,
             ..spec()
         };
-        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec, catalog(4), 0).unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec, catalog(8), 0).unwrap();
         let a = c.register("a", 1, 0).unwrap();
         let b = c.register("b", 1, 0).unwrap();
         for _ in 0..5 {
             let l = lease(&mut c, &a, 0);
             c.release(&a, l.shard, l.attempt, 0).unwrap();
         }
-        let l = lease(&mut c, &a, 0);
-        let dup = lease(&mut c, &b, 10);
-        assert!(dup.duplicate && dup.shard == l.shard && dup.attempt != l.attempt);
-        assert_eq!(c.lease(&b, 20).unwrap(), LeaseOutcome::Wait);
-        c.complete(&b, dup.shard, dup.attempt, done(), 30).unwrap();
-        assert!(c.complete(&a, l.shard, l.attempt, done(), 40).is_err());
+        // Shard 0 takes 100 ms: the median. No shard is duplicated before one is known.
+        let l0 = lease(&mut c, &a, 0);
+        let l1 = lease(&mut c, &b, 0);
+        assert_eq!(c.lease(&a, 50).unwrap(), LeaseOutcome::Wait);
+        c.complete(&a, l0.shard, l0.attempt, done(), 100).unwrap();
+        // b's shard, 150 ms old, is not yet 1.5 × the median; at 160 ms it is.
+        assert_eq!(c.lease(&a, 150).unwrap(), LeaseOutcome::Wait);
+        let dup = lease(&mut c, &a, 161);
+        assert!(dup.duplicate && dup.shard == l1.shard && dup.attempt != l1.attempt);
+        assert_eq!(c.lease(&a, 170).unwrap(), LeaseOutcome::Wait);
+        c.complete(&a, dup.shard, dup.attempt, done(), 180).unwrap();
+        assert!(matches!(
+            c.complete(&b, l1.shard, l1.attempt, done(), 190),
+            Err(CoordinatorError::StaleLease {
+                reason: StaleReason::Done,
+                ..
+            })
+        ));
         assert!(c.finished());
+        assert_eq!(c.status(200).quarantined, 0);
+    }
+
+    #[test]
+    fn a_coordinator_down_for_several_leases_counts_no_attempt() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.redb");
+        let one_try = JobSpec {
+            max_attempts: 1,
+            ..spec()
+        };
+        let (a, l) = {
+            let mut c = Coordinator::open(&path, one_try.clone(), catalog(4), 0).unwrap();
+            let a = c.register("a", 1, 0).unwrap();
+            (a.clone(), lease(&mut c, &a, 0))
+        };
+        // Down from 0 to 3.5 leases: the live lease gets a fresh deadline, nothing expires.
+        let mut c = Coordinator::open(&path, one_try, catalog(4), 3500).unwrap();
+        let b = c.register("b", 1, 3500).unwrap();
+        assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
+        c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
+        c.renew(&a, l.shard, l.attempt, 4000).unwrap();
+        c.complete(&a, l.shard, l.attempt, done(), 4100).unwrap();
+        let s = c.status(4100);
+        assert_eq!((s.done, s.quarantined), (1, 0));
+        // A committed shard's attempt is no longer current.
+        assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
+    }
+
+    #[test]
+    fn committed_records_list_the_objects_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        let bad = l.objects[1].clone();
+        let with_failure = Completion {
+            failures: vec![ObjectFailure {
+                object_id: bad.object_id.clone(),
+                rel_path: bad.rel_path.clone(),
+                reason: "no faces".into(),
+                kind: "mesh".into(),
+            }],
+            objects: 3,
+            ..done()
+        };
+        c.complete(&a, l.shard, l.attempt, with_failure, 10)
+            .unwrap();
+        let committed = c.committed(|k| format!("shard-{k}"));
+        assert_eq!(committed.len(), 1);
+        let want: Vec<String> = l
+            .objects
+            .iter()
+            .filter(|e| e.object_id != bad.object_id)
+            .map(|e| e.object_id.clone())
+            .collect();
+        assert_eq!(committed[0].object_ids, want);
+        assert_eq!(committed[0].file, format!("shard-{}", l.shard));
+    }
+
+    #[test]
+    fn worker_faults_fence_the_worker_and_spare_the_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        let bad = c.register(&"x".repeat(5 << 20), 1, 0).unwrap();
+        let good = c.register("good", 1, 0).unwrap();
+        assert!(c
+            .status(0)
+            .workers
+            .iter()
+            .all(|w| w.name.len() <= MAX_NAME_BYTES));
+        // Far more faults than max_attempts (3): the shard is never quarantined by one worker.
+        let mut t = 0;
+        for round in 1..=FENCE_AFTER {
+            let l = lease(&mut c, &bad, t);
+            c.worker_fault(&bad, l.shard, l.attempt, &"disk full ".repeat(1000), t)
+                .unwrap();
+            let s = c.status(t);
+            assert_eq!((s.pending, s.quarantined), (1, 0), "round {round}");
+            t += 10;
+        }
+        let w = c
+            .status(t)
+            .workers
+            .into_iter()
+            .find(|w| w.id == bad)
+            .unwrap();
+        assert_eq!(w.faults, FENCE_AFTER);
+        assert!(w.last_fault.contains("disk full") && w.last_fault.len() <= MAX_REASON_BYTES + 16);
+        assert!(w.fenced_until_ms > t, "{w:?}");
+        // Fenced: no lease for it; the healthy worker gets the shard and its attempt counts 0
+        // failures.
+        assert_eq!(c.lease(&bad, t).unwrap(), LeaseOutcome::Wait);
+        let l = lease(&mut c, &good, t);
+        c.complete(&good, l.shard, l.attempt, done(), t + 1)
+            .unwrap();
+        assert_eq!(c.lease(&bad, t + 2).unwrap(), LeaseOutcome::Finished);
+        assert_eq!(c.status(t + 2).quarantined, 0);
+    }
+
+    #[test]
+    fn a_shard_that_faults_on_max_attempts_different_workers_is_quarantined() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        for (i, name) in ["a", "b", "c"].iter().enumerate() {
+            let w = c.register(name, 1, 0).unwrap();
+            let l = lease(&mut c, &w, i as u64);
+            c.worker_fault(&w, l.shard, l.attempt, "labeller panicked", i as u64)
+                .unwrap();
+        }
+        let s = c.status(10);
+        assert_eq!(s.quarantined, 1);
+        assert_eq!(s.quarantine[0].1.len(), 3);
+        assert!(c.finished());
+    }
+
+    #[test]
+    fn meshes_are_served_only_within_a_live_lease() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(10), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let b = c.register("b", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        let mine = &l.objects[0].object_id;
+        let other = &c.plan().objects(c.catalog(), l.shard + 1)[0]
+            .object_id
+            .clone();
+        assert_eq!(&c.leased_object(&a, mine, 10).unwrap().object_id, mine);
+        for (w, o, t) in [
+            (&b, mine, 10),
+            (&a, other, 10),
+            (&a, mine, 5000),
+            (&a, &"0".repeat(16), 10),
+        ] {
+            assert!(
+                matches!(
+                    c.leased_object(w, o, t),
+                    Err(CoordinatorError::NotLeased { .. })
+                ),
+                "{w} {o} at {t}"
+            );
+        }
+    }
+
+    #[test]
+    fn status_lists_the_first_failures_and_counts_all_by_kind() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        for t in 0..2 {
+            let l = lease(&mut c, &a, t);
+            let failures = l
+                .objects
+                .iter()
+                .enumerate()
+                .map(|(i, o)| ObjectFailure {
+                    object_id: o.object_id.clone(),
+                    rel_path: o.rel_path.clone(),
+                    reason: "bad".into(),
+                    kind: if i == 0 { "timeout" } else { "" }.into(),
+                })
+                .collect();
+            let done = Completion { failures, ..done() };
+            c.complete(&a, l.shard, l.attempt, done, t).unwrap();
+        }
+        let (first, counts) = c.failures(Some(3));
+        assert_eq!(first.len(), 3);
+        assert_eq!(counts.get("timeout"), Some(&2));
+        assert_eq!(counts.get("mesh"), Some(&6));
+        assert_eq!(c.failures(None).0.len(), 8);
     }
 }

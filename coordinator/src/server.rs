@@ -1,5 +1,6 @@
 //! Running the coordinator: gRPC (farm, health, reflection) and the metrics endpoint.
 
+use crate::commit::CommitStore;
 use crate::jobs::Coordinator;
 use crate::metrics::Metrics;
 use crate::service::{check_token, now_ms, FarmService};
@@ -13,25 +14,47 @@ use tokio_stream::StreamExt;
 use tonic::transport::ServerTlsConfig;
 use uop_proto::farm::v1::farm_server::FarmServer;
 
+/// Why the coordinator's servers could not start or stopped.
 #[derive(Debug, Error)]
 pub enum ServeError {
+    /// A listen address could not be bound.
     #[error("cannot listen on {addr}: {source}")]
     Bind {
+        /// The address.
         addr: String,
+        /// Why not.
         #[source]
         source: std::io::Error,
     },
+    /// The gRPC server failed.
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
+    /// The reflection service could not be built.
     #[error("reflection: {0}")]
     Reflection(String),
+    /// The TLS settings could not be applied.
     #[error("TLS: {0}")]
     Tls(String),
+    /// An open listener nobody asked for: anyone who reaches it could lease, complete and read
+    /// meshes.
+    #[error(
+        "refusing to listen on {addr} without a token or client certificates: give --token \
+         (or UOP_TOKEN), --tls-client-ca, a loopback address, or --insecure to accept an \
+         unauthenticated farm on the network"
+    )]
+    Insecure {
+        /// The address asked for.
+        addr: SocketAddr,
+    },
 }
 
+/// How the coordinator serves: addresses, token, message size, TLS.
 pub struct ServeConfig {
+    /// The gRPC listen address.
     pub listen: SocketAddr,
+    /// Where `/metrics` and `/healthz` are served (none: not served).
     pub metrics_listen: Option<SocketAddr>,
+    /// The bearer token every Farm call must carry (none: no token).
     pub token: Option<String>,
     /// Maximum size of one gRPC message, bytes (workers use [`uop_proto::rpc::MAX_MESSAGE_BYTES`]).
     pub max_message_bytes: usize,
@@ -40,13 +63,41 @@ pub struct ServeConfig {
     /// A plain-text listener that serves only `grpc.health.v1`: Kubernetes' native gRPC
     /// probes cannot speak TLS, and it reveals nothing but SERVING / NOT_SERVING.
     pub health_listen: Option<SocketAddr>,
+    /// Whether `tls` requires client certificates (which authenticate workers as a token does).
+    pub client_auth: bool,
+    /// Serve a non-loopback address without a token or client certificates anyway.
+    pub insecure: bool,
+    /// The output: completions are checked against it, and the manifest is written to it.
+    pub commits: Arc<dyn CommitStore>,
+}
+
+impl ServeConfig {
+    /// Refuses an unauthenticated listener on a non-loopback address unless `insecure` says
+    /// it is meant.
+    pub fn check_exposure(&self) -> Result<(), ServeError> {
+        let token = self.token.as_deref().is_some_and(|t| !t.is_empty());
+        if self.listen.ip().is_loopback() || token || self.client_auth {
+            return Ok(());
+        }
+        if self.insecure {
+            tracing::warn!(
+                "listening on {} without a token or client certificates (--insecure)",
+                self.listen
+            );
+            return Ok(());
+        }
+        Err(ServeError::Insecure { addr: self.listen })
+    }
 }
 
 /// Where the servers ended up listening (port 0 picks a free one).
 #[derive(Debug, Clone, Copy)]
 pub struct Bound {
+    /// The gRPC listener.
     pub grpc: SocketAddr,
+    /// The metrics listener, if any.
     pub metrics: Option<SocketAddr>,
+    /// The plain-text health listener, if any.
     pub health: Option<SocketAddr>,
 }
 
@@ -58,6 +109,7 @@ pub async fn serve(
     on_bound: impl FnOnce(Bound),
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
+    cfg.check_exposure()?;
     let metrics = Arc::new(Metrics::new());
     metrics.update(&coordinator.status(now_ms()));
     let inner = Arc::new(Mutex::new(coordinator));
@@ -88,9 +140,18 @@ pub async fn serve(
         .build_v1()
         .map_err(|e| ServeError::Reflection(e.to_string()))?;
 
-    let token: Option<Arc<str>> = cfg.token.map(Arc::from);
+    let token: Option<Arc<str>> = cfg.token.filter(|t| !t.is_empty()).map(Arc::from);
+    let service = Arc::new(FarmService::new(
+        inner.clone(),
+        metrics.clone(),
+        cfg.commits,
+    ));
+    // A job that finished before this start (or whose manifest write failed) gets its manifest.
+    if service.finished() {
+        service.write_manifest().await;
+    }
     let farm = tonic::service::interceptor::InterceptedService::new(
-        FarmServer::new(FarmService::new(inner.clone(), metrics.clone()))
+        FarmServer::from_arc(service)
             .max_decoding_message_size(cfg.max_message_bytes)
             .max_encoding_message_size(cfg.max_message_bytes),
         check_token(token),
@@ -179,4 +240,45 @@ async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError>
     let l = TcpListener::bind(addr).await.map_err(err)?;
     let bound = l.local_addr().map_err(err)?;
     Ok((l, bound))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::commit::Nowhere;
+
+    fn cfg(listen: &str, token: Option<&str>, client_auth: bool, insecure: bool) -> ServeConfig {
+        ServeConfig {
+            listen: listen.parse().unwrap(),
+            metrics_listen: None,
+            token: token.map(String::from),
+            max_message_bytes: 1 << 20,
+            tls: None,
+            health_listen: None,
+            client_auth,
+            insecure,
+            commits: Arc::new(Nowhere),
+        }
+    }
+
+    #[test]
+    fn an_open_listener_needs_a_token_client_certificates_or_insecure() {
+        assert!(cfg("127.0.0.1:0", None, false, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("[::1]:0", None, false, false).check_exposure().is_ok());
+        let open = cfg("0.0.0.0:50051", None, false, false).check_exposure();
+        assert!(matches!(open, Err(ServeError::Insecure { .. })));
+        // An empty token is no token.
+        assert!(cfg("0.0.0.0:0", Some(""), false, false)
+            .check_exposure()
+            .is_err());
+        assert!(cfg("0.0.0.0:0", Some("t"), false, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("10.0.0.1:0", None, true, false)
+            .check_exposure()
+            .is_ok());
+        assert!(cfg("0.0.0.0:0", None, false, true).check_exposure().is_ok());
+    }
 }

@@ -1,18 +1,21 @@
 //! The gRPC face of the coordinator: the `uop.farm.v1.Farm` service, auth, health, metrics.
 
-use crate::catalog::CatalogEntry;
+use crate::commit::{self, CommitStore};
 use crate::error::CoordinatorError;
-use crate::jobs::{Completion, Coordinator, LeaseOutcome};
+use crate::jobs::{Completion, Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
 use crate::metrics::Metrics;
-use std::collections::HashMap;
+use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
+use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
+use uop_proto::rpc::{cap, MAX_REASON_BYTES};
 
+/// Milliseconds since the Unix epoch: the clock every lease deadline is on.
 pub fn now_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -23,28 +26,86 @@ pub fn now_ms() -> u64 {
 /// Bytes per streamed mesh chunk: well under gRPC's default 4 MiB message limit.
 const CHUNK: usize = 1 << 20;
 
+/// The `uop.farm.v1.Farm` service over one [`Coordinator`] (its state behind a lock).
 pub struct FarmService {
     pub(crate) inner: Arc<Mutex<Coordinator>>,
     pub(crate) metrics: Arc<Metrics>,
-    by_id: HashMap<String, CatalogEntry>,
+    /// The output, to check completions against and to write the manifest to.
+    commits: Arc<dyn CommitStore>,
+    /// The catalog root, resolved: every mesh served must resolve to a path under it.
+    root: Option<PathBuf>,
 }
 
 impl FarmService {
-    pub fn new(inner: Arc<Mutex<Coordinator>>, metrics: Arc<Metrics>) -> Self {
-        let by_id = match inner.lock() {
-            Ok(c) => c
-                .catalog()
-                .entries
-                .iter()
-                .map(|e| (e.object_id.clone(), e.clone()))
-                .collect(),
-            Err(_) => HashMap::new(),
-        };
+    /// The service over a job; `commits` reaches the output the job writes to.
+    pub fn new(
+        inner: Arc<Mutex<Coordinator>>,
+        metrics: Arc<Metrics>,
+        commits: Arc<dyn CommitStore>,
+    ) -> Self {
+        let root = inner
+            .lock()
+            .ok()
+            .and_then(|c| c.catalog().root.canonicalize().ok());
         Self {
             inner,
             metrics,
-            by_id,
+            commits,
+            root,
         }
+    }
+
+    /// Writes the manifest from the committed records (once the run is finished); a failure is
+    /// logged, and the next start of a finished job tries again.
+    pub async fn write_manifest(&self) {
+        let commits = self.commits.clone();
+        let shards = match self.with(|c| Ok(c.committed(|k| commits.shard_name(k)))) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::error!("manifest not written: {}", e.message());
+                return;
+            }
+        };
+        let n = shards.len();
+        match self.commits.write_manifest(shards).await {
+            Ok(at) => tracing::info!(
+                shards = n,
+                "manifest of the committed shards written to {at}"
+            ),
+            Err(e) => tracing::error!("manifest not written: {e}"),
+        }
+    }
+
+    /// Whether every shard is done or quarantined.
+    pub fn finished(&self) -> bool {
+        self.inner.lock().map(|c| c.finished()).unwrap_or(false)
+    }
+
+    /// Checks a completion against the stored object, then records it. Returns whether the
+    /// run is now finished.
+    async fn commit(
+        &self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        completion: Completion,
+    ) -> Result<bool, Status> {
+        // A stale attempt is refused before its object is read (a hash of a large shard).
+        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        let name = self.commits.shard_name(shard);
+        let not_committed =
+            |reason: String| to_status(CoordinatorError::NotCommitted { shard, reason });
+        let stored = self
+            .commits
+            .stat(&name)
+            .await
+            .map_err(|e| not_committed(format!("the stored shard cannot be read: {e}")))?;
+        commit::check(&completion, &self.commits.location(&name), &stored)
+            .map_err(not_committed)?;
+        self.with(|c| {
+            c.complete(worker, shard, attempt, completion, now_ms())?;
+            Ok(c.finished())
+        })
     }
 
     fn with<T>(
@@ -63,9 +124,12 @@ impl FarmService {
 
 fn to_status(e: CoordinatorError) -> Status {
     match &e {
-        CoordinatorError::StaleLease { .. } => Status::failed_precondition(e.to_string()),
+        CoordinatorError::StaleLease { .. } | CoordinatorError::NotCommitted { .. } => {
+            Status::failed_precondition(e.to_string())
+        }
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
         CoordinatorError::UnknownShard(_) => Status::invalid_argument(e.to_string()),
+        CoordinatorError::NotLeased { .. } => Status::failed_precondition(e.to_string()),
         _ => Status::internal(e.to_string()),
     }
 }
@@ -82,7 +146,7 @@ pub fn check_token(token: Option<Arc<str>>) -> impl tonic::service::Interceptor 
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "));
         match given {
-            Some(t) if constant_time_eq(t.as_bytes(), expected.as_bytes()) => Ok(req),
+            Some(t) if same_token(t, expected) => Ok(req),
             Some(_) => Err(Status::unauthenticated("wrong token")),
             None => Err(Status::unauthenticated(
                 "this coordinator requires a token (authorization: Bearer …)",
@@ -91,8 +155,13 @@ pub fn check_token(token: Option<Arc<str>>) -> impl tonic::service::Interceptor 
     }
 }
 
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+/// Compares tokens in constant time: both are hashed first, so neither the position of the
+/// first wrong byte nor the token's length shows in the time taken.
+fn same_token(given: &str, expected: &str) -> bool {
+    use sha2::{Digest, Sha256};
+    use subtle::ConstantTimeEq;
+    let (a, b) = (Sha256::digest(given), Sha256::digest(expected));
+    a.as_slice().ct_eq(b.as_slice()).into()
 }
 
 type MeshStream = Pin<Box<dyn Stream<Item = Result<pb::MeshChunk, Status>> + Send>>;
@@ -117,6 +186,8 @@ impl Farm for FarmService {
                     lease_ms: s.lease_ms,
                     output: s.output.clone(),
                     shards: c.plan().shards as u32,
+                    max_mesh_bytes: s.max_mesh_bytes,
+                    object_timeout_ms: s.object_timeout_ms,
                 },
             ))
         })?;
@@ -190,11 +261,32 @@ impl Farm for FarmService {
             bytes: r.bytes,
             objects: r.objects,
             views: r.views,
-            failures: r.failures,
+            // Kept in the job state and listed in the status: bounded here, whatever was sent.
+            failures: r
+                .failures
+                .into_iter()
+                .map(|f| pb::ObjectFailure {
+                    object_id: cap(&f.object_id, 64),
+                    rel_path: cap(&f.rel_path, MAX_REASON_BYTES),
+                    reason: cap(&f.reason, MAX_REASON_BYTES),
+                    kind: cap(&f.kind, 32),
+                })
+                .collect(),
+            etag: r.etag,
+            generator_version: r.generator_version,
+            audit: r.audit.map(Into::into),
         };
         let failed = completion.failures.len();
-        self.with(|c| c.complete(&r.worker_id, r.shard, r.attempt, completion, now_ms()))?;
+        let finished = self
+            .commit(&r.worker_id, r.shard, r.attempt, completion)
+            .await
+            .inspect_err(|s| {
+                tracing::warn!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, "completion refused: {}", s.message())
+            })?;
         tracing::info!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, failed, "shard committed");
+        if finished {
+            self.write_manifest().await;
+        }
         Ok(Response::new(pb::CompleteResponse {}))
     }
 
@@ -203,8 +295,14 @@ impl Farm for FarmService {
         req: Request<pb::ReleaseRequest>,
     ) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = req.into_inner();
-        self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
-        tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
+        if r.fault.is_empty() {
+            self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
+            tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
+        } else {
+            self.with(|c| c.worker_fault(&r.worker_id, r.shard, r.attempt, &r.fault, now_ms()))?;
+            let fault = cap(&r.fault, MAX_REASON_BYTES);
+            tracing::warn!(worker = %r.worker_id, shard = r.shard, %fault, "lease released by a worker fault");
+        }
         Ok(Response::new(pb::ReleaseResponse {}))
     }
 
@@ -213,7 +311,8 @@ impl Farm for FarmService {
         req: Request<pb::FailRequest>,
     ) -> Result<Response<pb::FailResponse>, Status> {
         let r = req.into_inner();
-        self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &r.error, now_ms()))?;
+        let error = cap(&r.error, MAX_REASON_BYTES);
+        self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
         Ok(Response::new(pb::FailResponse {}))
     }
@@ -225,45 +324,110 @@ impl Farm for FarmService {
         req: Request<pb::FetchMeshRequest>,
     ) -> Result<Response<MeshStream>, Status> {
         let r = req.into_inner();
-        let entry = self.by_id.get(&r.object_id).ok_or_else(|| {
-            Status::not_found(format!("no object {} in the catalog", r.object_id))
-        })?;
-        let path = self
-            .inner
-            .lock()
-            .map_err(|_| Status::internal("coordinator state poisoned"))?
-            .catalog()
-            .path_of(entry);
-        let bytes = tokio::fs::read(&path)
-            .await
-            .map_err(|e| Status::not_found(format!("{}: {e}", entry.rel_path)))?;
-        let total = bytes.len() as u64;
-        let chunks: Vec<Result<pb::MeshChunk, Status>> = if bytes.is_empty() {
-            vec![Ok(pb::MeshChunk {
-                data: Vec::new(),
-                total_bytes: 0,
-            })]
-        } else {
-            bytes
-                .chunks(CHUNK)
-                .enumerate()
-                .map(|(i, c)| {
-                    Ok(pb::MeshChunk {
-                        data: c.to_vec(),
-                        total_bytes: if i == 0 { total } else { 0 },
-                    })
-                })
-                .collect()
+        let (entry, path, max_bytes) = {
+            let c = self
+                .inner
+                .lock()
+                .map_err(|_| Status::internal("coordinator state poisoned"))?;
+            let entry = c
+                .leased_object(&r.worker_id, &r.object_id, now_ms())
+                .map_err(to_status)?
+                .clone();
+            let path = c.catalog().path_of(&entry);
+            (entry, path, c.spec().max_mesh_bytes)
         };
-        Ok(Response::new(Box::pin(tokio_stream::iter(chunks))))
+        let rel = entry.rel_path;
+        // Resolved now, not only at the scan: a link swapped since must not lead out of the root.
+        let resolved = tokio::fs::canonicalize(&path)
+            .await
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => Status::not_found(format!("{rel}: missing: {e}")),
+                _ => Status::data_loss(format!("{rel}: unreadable: {e}")),
+            })?;
+        if let Some(root) = &self.root {
+            if !resolved.starts_with(root) {
+                return Err(Status::permission_denied(format!(
+                    "{rel}: resolves outside the catalog root"
+                )));
+            }
+        }
+        let mut file = tokio::fs::File::open(&resolved)
+            .await
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::NotFound => Status::not_found(format!("{rel}: missing: {e}")),
+                _ => Status::data_loss(format!("{rel}: unreadable: {e}")),
+            })?;
+        let meta = file
+            .metadata()
+            .await
+            .map_err(|e| Status::data_loss(format!("{rel}: unreadable: {e}")))?;
+        if !meta.is_file() {
+            return Err(Status::data_loss(format!(
+                "{rel}: unreadable: not a regular file"
+            )));
+        }
+        let total = meta.len();
+        if max_bytes > 0 && total > max_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "{rel}: {total} bytes, over the job's mesh size cap of {max_bytes}"
+            )));
+        }
+        // Streamed from the file a chunk at a time: a large mesh is never held here whole.
+        let (tx, rx) = tokio::sync::mpsc::channel(2);
+        tokio::spawn(async move {
+            use tokio::io::AsyncReadExt;
+            let mut first = true;
+            loop {
+                let mut buf = vec![0u8; CHUNK];
+                let n = match file.read(&mut buf).await {
+                    Ok(n) => n,
+                    Err(e) => {
+                        let _ = tx
+                            .send(Err(Status::data_loss(format!("{rel}: unreadable: {e}"))))
+                            .await;
+                        return;
+                    }
+                };
+                if n == 0 && !first {
+                    return;
+                }
+                buf.truncate(n);
+                let chunk = pb::MeshChunk {
+                    data: buf,
+                    total_bytes: if first { total } else { 0 },
+                };
+                first = false;
+                if tx.send(Ok(chunk)).await.is_err() || n == 0 {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
     }
 
     async fn status(
         &self,
-        _req: Request<pb::StatusRequest>,
+        req: Request<pb::StatusRequest>,
     ) -> Result<Response<pb::StatusResponse>, Status> {
-        let (s, output, completions) =
-            self.with(|c| Ok((c.status(now_ms()), c.spec().output.clone(), c.completions())))?;
+        let r = req.into_inner();
+        let limit = match (r.all_failures, r.failures_limit) {
+            (true, _) => None,
+            (false, 0) => Some(DEFAULT_FAILURES_LISTED),
+            (false, n) => Some(n as usize),
+        };
+        // Only the audits of the completions: cloning their failure lists on every poll would
+        // cost as much as the failures the status is bounded to avoid.
+        let (s, output, (failures, counts), audits) = self.with(|c| {
+            let audits = c.audits();
+            Ok((
+                c.status(now_ms()),
+                c.spec().output.clone(),
+                c.failures(limit),
+                audits,
+            ))
+        })?;
         Ok(Response::new(pb::StatusResponse {
             shards_total: s.shards_total,
             pending: s.pending,
@@ -285,6 +449,9 @@ impl Farm for FarmService {
                     threads: w.threads,
                     last_seen_unix_ms: w.last_seen_ms,
                     shards_done: w.shards_done,
+                    faults: w.faults,
+                    last_fault: w.last_fault.clone(),
+                    fenced_until_unix_ms: w.fenced_until_ms,
                 })
                 .collect(),
             quarantine: s
@@ -296,10 +463,123 @@ impl Farm for FarmService {
                 })
                 .collect(),
             output,
-            failures: completions
+            failures,
+            failure_counts: counts
+                .into_iter()
+                .map(|(kind, count)| pb::FailureCount { kind, count })
+                .collect(),
+            audit: AuditCounts::sum(audits.iter().map(|(_, a)| a)).map(Into::into),
+            shard_audits: audits
                 .iter()
-                .flat_map(|(_, c)| c.failures.iter().cloned())
+                .map(|(k, a)| pb::ShardAudit {
+                    shard: *k,
+                    audit: Some((*a).into()),
+                })
                 .collect(),
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::catalog::Catalog;
+    use crate::jobs::JobSpec;
+
+    fn spec() -> JobSpec {
+        JobSpec {
+            params_json: "{}".into(),
+            params_sha256: "p".into(),
+            seed: 0,
+            shard_size: 8,
+            lease_ms: 60_000,
+            max_attempts: 3,
+            speculate: false,
+            output: "/out".into(),
+            max_mesh_bytes: 1000,
+            object_timeout_ms: 0,
+        }
+    }
+
+    async fn fetch(svc: &FarmService, worker: &str, object: &str) -> Result<Vec<u8>, Status> {
+        let mut stream = svc
+            .fetch_mesh(Request::new(pb::FetchMeshRequest {
+                worker_id: worker.into(),
+                object_id: object.into(),
+            }))
+            .await?
+            .into_inner();
+        let mut out = Vec::new();
+        use tokio_stream::StreamExt;
+        while let Some(chunk) = stream.next().await {
+            out.extend(chunk?.data);
+        }
+        Ok(out)
+    }
+
+    #[tokio::test]
+    async fn fetch_mesh_tells_missing_unreadable_too_large_and_unleased_apart() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().join("meshes");
+        std::fs::create_dir_all(&root).unwrap();
+        for name in ["ok", "gone", "dir", "big"] {
+            std::fs::write(root.join(format!("{name}.obj")), "v 0 0 0").unwrap();
+        }
+        let catalog = Catalog::scan(&root).unwrap();
+        let id = |name: &str| crate::catalog::object_id(&format!("{name}.obj"));
+        let mut c =
+            Coordinator::open(&dir.path().join("s.redb"), spec(), catalog, now_ms()).unwrap();
+        let w = c.register("w", 1, now_ms()).unwrap();
+        let other = c.register("other", 1, now_ms()).unwrap();
+        assert!(matches!(
+            c.lease(&w, now_ms()).unwrap(),
+            LeaseOutcome::Lease(_)
+        ));
+        let svc = FarmService::new(
+            Arc::new(Mutex::new(c)),
+            Arc::new(Metrics::new()),
+            Arc::new(crate::commit::Nowhere),
+        );
+        // Changed after the scan: removed, made a directory, grown past the cap.
+        std::fs::remove_file(root.join("gone.obj")).unwrap();
+        std::fs::remove_file(root.join("dir.obj")).unwrap();
+        std::fs::create_dir(root.join("dir.obj")).unwrap();
+        std::fs::write(root.join("big.obj"), vec![b' '; 2000]).unwrap();
+
+        assert_eq!(fetch(&svc, &w, &id("ok")).await.unwrap(), b"v 0 0 0");
+        let code = |r: Result<Vec<u8>, Status>| r.unwrap_err().code();
+        assert_eq!(
+            code(fetch(&svc, &w, &id("gone")).await),
+            tonic::Code::NotFound
+        );
+        assert_eq!(
+            code(fetch(&svc, &w, &id("dir")).await),
+            tonic::Code::DataLoss
+        );
+        assert_eq!(
+            code(fetch(&svc, &w, &id("big")).await),
+            tonic::Code::ResourceExhausted
+        );
+        assert_eq!(
+            code(fetch(&svc, &other, &id("ok")).await),
+            tonic::Code::FailedPrecondition
+        );
+        // A link swapped in after the scan, leading out of the root.
+        let outside = dir.path().join("secret.obj");
+        std::fs::write(&outside, "v 1 1 1").unwrap();
+        std::fs::remove_file(root.join("ok.obj")).unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("ok.obj")).unwrap();
+        assert_eq!(
+            code(fetch(&svc, &w, &id("ok")).await),
+            tonic::Code::PermissionDenied
+        );
+    }
+
+    #[test]
+    fn tokens_match_only_when_equal() {
+        assert!(same_token("s3cret", "s3cret"));
+        assert!(!same_token("s3cret", "s3creT"));
+        assert!(!same_token("s3cre", "s3cret"));
+        assert!(!same_token("", "s3cret"));
     }
 }

@@ -1,5 +1,6 @@
 //! The labelling pipeline for one object: mesh in, annotation out.
 
+use crate::audit::AUDIT_BAND_DEG;
 use crate::cluster::{candidates, Candidate};
 use crate::hull::ConvexHull;
 use crate::mass::{mass_properties, MassSource};
@@ -7,6 +8,9 @@ use crate::mesh::{Mesh, MeshError};
 use crate::params::{Params, ParamsError};
 use crate::physics::orientations::{dedupe_by_down, down_in_object, sample};
 use crate::physics::{run_trials, RigidModel, SimSettings, TrialResult};
+use crate::rocking::{
+    holding_faces, rocking_verdict, trial_start, RockingSettings, RockingVerdict,
+};
 use crate::support::{sample_surface, support_mask};
 use crate::views::{SupportLabels, SupportPlane, ViewScene};
 use glam::{DQuat, DVec3};
@@ -24,19 +28,38 @@ pub fn tilted_gravity(tilt_deg: f64) -> DVec3 {
     let th = tilt_deg.to_radians();
     DVec3::new(th.sin(), 0.0, -th.cos()) * GRAVITY
 }
+/// A tilt trial ends early once the object has turned this many times the rotation allowance:
+/// it is tipping over and cannot come back within the allowance.
+const TILT_ABORT_FACTOR: f64 = 4.0;
 /// Voxel columns across the largest side for union-of-parts mass properties.
 const VOXELS: usize = 128;
 
+/// Why an object could not be labelled.
 #[derive(Debug, Error)]
 pub enum LabelError {
+    /// The mesh could not be read or is unusable.
     #[error(transparent)]
     Mesh(#[from] MeshError),
+    /// The parameters are invalid.
     #[error(transparent)]
     Params(#[from] ParamsError),
+    /// The mesh loaded but its geometry defeats a stage (no volume, a flat hull, ...).
     #[error("{path}: {reason}")]
-    Geometry { path: String, reason: String },
+    Geometry {
+        /// The mesh, as named to the labeller.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// Labelling took longer than the time budget it was given ([`crate::budget`]).
+    #[error("{path}: timeout: labelling took longer than its time budget")]
+    Timeout {
+        /// The mesh, as named to the labeller.
+        path: String,
+    },
 }
 
+/// What the drop trials of one object came to.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct DropStats {
     /// Drops requested (each orientation of the sampling).
@@ -51,19 +74,23 @@ pub struct DropStats {
     pub mean_steps: f64,
 }
 
+/// One tilted-table trial of a candidate plane.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TiltTrial {
     /// Direction the table slopes down, relative to the plane's weakest direction, degrees.
     pub azimuth_deg: f64,
+    /// Angle the object turned from its start to the end of the trial, degrees.
     pub rotation_deg: f64,
     /// Distance slid, in metres at the normalised scale.
     pub slide_m: f64,
     /// `U` at the end of the trial; `None` when the trial was cut short because the object had
     /// already turned or slid past the limits.
     pub instability: Option<f64>,
+    /// Whether it held: at rest at the end, turned and slid less than the limits.
     pub stable: bool,
 }
 
+/// A candidate placement plane: a cluster of resting poses, with its verdicts.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Plane {
     /// Outward unit normal of the face it stands on (object → table), input frame.
@@ -72,31 +99,53 @@ pub struct Plane {
     pub drops: usize,
     /// The tilt verdict: it held on every tilted trial.
     pub stable: bool,
-    /// Analytic quasi-static tilt margin from the hull and the centre of mass, degrees.
+    /// Single-facet analytic margin `atan(d/h)` from the hull and the centre of mass, degrees:
+    /// the tilt at which the gravity line leaves the one facet it stands on.
     pub tilt_margin_deg: f64,
-    /// Whether the analytic margin exceeds the test tilt: an independent check of `stable`.
-    /// On real meshes the simulation may also hold a plane whose own facet margin is smaller,
-    /// when the object rocks onto a near-coplanar neighbouring facet within
-    /// `tilt_max_rotation_deg` and stops there.
+    /// Whether the single-facet margin exceeds the test tilt. On real meshes the simulation
+    /// may hold a plane whose own facet margin is smaller, when the object rocks onto a
+    /// near-coplanar neighbouring facet within `tilt_max_rotation_deg` and stops there: the
+    /// `rocking_*` fields follow that rocking.
     pub analytic_stable: bool,
+    /// Rocking-aware analytic margin, degrees: the largest table tilt at which the object, rolled
+    /// quasi-statically over its hull from this plane, comes to rest within
+    /// `tilt_max_rotation_deg` at every azimuth (bisection; 0 when not even on a level table).
+    pub rocking_margin_deg: f64,
+    /// The rocking-aware verdict at `tilt_deg`: the analytic counterpart of `stable`.
+    pub rocking_stable: bool,
+    /// The azimuth (degrees from `weakest_direction`) that turned the rolled object furthest at
+    /// `tilt_deg`.
+    pub rocking_azimuth_deg: f64,
+    /// Total rotation of the rolled object at that azimuth until it came to rest, degrees (past
+    /// the allowance when it does not hold); `None` when it rolls away.
+    pub rocking_rotation_deg: Option<f64>,
+    /// Outward normal (object → table, input frame) of the hull facet the rolled object finally
+    /// rests on at that azimuth; `None` when it rolls away.
+    pub rocking_rest_normal: Option<[f64; 3]>,
     /// Surface samples in its support region.
     pub support_points: usize,
     /// Whether `normal` was snapped to the hull facet it rests on.
     pub refined: bool,
     /// Weakest tipping direction (unit, input frame, in the plane).
     pub weakest_direction: [f64; 3],
+    /// The simulated tilt trials, weakest direction first.
     pub tilt_trials: Vec<TiltTrial>,
 }
 
+/// Mass properties as the annotation reports them.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct MassReport {
+    /// Mass at the normalised scale, kg.
     pub mass_kg: f64,
     /// Volume in m³ at the normalised scale.
     pub volume_m3: f64,
     /// Inertia about the centre of mass, kg·m², at the normalised scale (row-major 3×3).
     pub inertia: [[f64; 3]; 3],
+    /// Connected shells of the mesh.
     pub shells: usize,
+    /// Of those, the closed ones.
     pub closed_shells: usize,
+    /// Triangles whose winding was flipped to make closed shells consistent and outward.
     pub flipped_triangles: usize,
 }
 
@@ -107,7 +156,9 @@ pub struct MassReport {
 /// `p / scale + bbox_center`.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LabelledSurface {
+    /// Sampled surface points.
     pub points: Vec<[f32; 3]>,
+    /// Unit surface normals at those points.
     pub normals: Vec<[f32; 3]>,
     /// Per point: in the support region of a stable plane.
     pub stable: Vec<bool>,
@@ -119,15 +170,22 @@ pub struct LabelledSurface {
     pub support: Vec<Vec<u32>>,
 }
 
+/// Everything the labeller found out about one object; its JSON is `uop label --json`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Annotation {
+    /// The mesh as named to the labeller (a path).
     pub mesh: String,
+    /// SHA-256 (hex) of the mesh file's bytes.
     pub mesh_sha256: String,
+    /// Vertices of the input mesh.
     pub vertices: usize,
+    /// Triangles of the input mesh.
     pub triangles: usize,
+    /// Objects or parts in the file.
     pub parts: usize,
     /// Factor from input units to metres at the normalised size.
     pub scale: f64,
+    /// How the mass properties were computed.
     pub mass_source: MassSource,
     /// Centre of the input's bounding box, input units: the origin of the normalised frame.
     pub bbox_center: [f64; 3],
@@ -135,17 +193,30 @@ pub struct Annotation {
     pub bbox_size: [f64; 3],
     /// Centre of mass in input units and frame.
     pub center_of_mass: [f64; 3],
+    /// Mass, volume and inertia.
     pub mass: MassReport,
+    /// Vertices of the convex hull.
     pub hull_vertices: usize,
+    /// Planar facets of the convex hull (coplanar triangles merged).
     pub hull_facets: usize,
+    /// What the drop trials came to.
     pub drops: DropStats,
+    /// Every candidate plane, most drops first.
     pub planes: Vec<Plane>,
+    /// Hull faces the rocking-aware analysis holds on at `tilt_deg` plus the audit band that no
+    /// drop came to rest on (no candidate plane's normal or rest facet within
+    /// `cluster_eps_deg`): outward normals, input frame.
+    pub uncovered_faces: Vec<[f64; 3]>,
     /// Partial views rendered (`params.views.views`).
     pub views_rendered: usize,
+    /// Hash of the parameters ([`Params::hash_hex`]).
     pub params_sha256: String,
+    /// The effective parameters.
     pub params: Params,
+    /// The labelled surface cloud (not in the JSON).
     #[serde(skip)]
     pub surface: LabelledSurface,
+    /// The rendered partial views (not in the JSON).
     #[serde(skip)]
     pub views: Vec<crate::views::PartialView>,
 }
@@ -153,11 +224,19 @@ pub struct Annotation {
 /// Wall time per stage, for benchmarks. Never part of an annotation: it would break determinism.
 #[derive(Debug, Clone, Default)]
 pub struct StageTimes {
+    /// Normalisation, hull and mass properties (loading where the caller times it here).
     pub prepare: Duration,
+    /// The drop trials.
     pub drops: Duration,
+    /// Clustering the resting poses into candidate planes.
     pub cluster: Duration,
+    /// The simulated tilt trials.
     pub tilt: Duration,
+    /// The rocking-aware analytic verdicts and the uncovered faces.
+    pub analytic: Duration,
+    /// Surface sampling and support labels.
     pub support: Duration,
+    /// Rendering the partial views.
     pub views: Duration,
 }
 
@@ -192,11 +271,13 @@ pub struct PreparedObject {
     pub normalised: Mesh,
     /// Hull of `normalised`, same frame.
     pub hull: ConvexHull,
+    /// Mass properties in the normalised frame.
     pub props: crate::mass::MassProps,
     /// Hull relative to the centre of mass, mass and inertia.
     pub model: RigidModel,
     /// Bounding-box centre of the input, input units.
     pub centre: DVec3,
+    /// Factor from input units to the normalised frame.
     pub scale: f64,
     /// Largest bounding-box side after normalisation.
     pub size: f64,
@@ -259,6 +340,18 @@ pub fn prepare_object(
     })
 }
 
+/// [`LabelError::Timeout`] once this thread's labelling deadline ([`crate::budget`]) has passed:
+/// the physics loops stop stepping then, so what they returned must not be used.
+fn out_of_time(name: &str) -> Result<(), LabelError> {
+    if crate::budget::expired() {
+        Err(LabelError::Timeout {
+            path: name.to_string(),
+        })
+    } else {
+        Ok(())
+    }
+}
+
 /// Labels an already loaded and validated mesh.
 pub fn label_mesh(
     name: &str,
@@ -319,6 +412,7 @@ pub fn label_mesh(
         full_support_contacts: params.full_support_contacts,
     };
     let results = run_trials(&model, &starts, &drop_settings);
+    out_of_time(name)?;
     let mut downs = Vec::new();
     let mut settled = 0;
     for (g, r) in groups.iter().zip(&results) {
@@ -353,6 +447,22 @@ pub fn label_mesh(
     };
     let verdicts = tilt_verify(&model, &com_hull, &cands, params, size);
     times.tilt += t3.elapsed();
+    out_of_time(name)?;
+
+    // The analytic cross-check: from the hull and the centre of mass alone.
+    let t_analytic = Instant::now();
+    let rocking_settings = RockingSettings {
+        tilt_deg: params.tilt_deg,
+        max_rotation_deg: params.tilt_max_rotation_deg,
+        trial_azimuths: params.tilt_azimuths + 1,
+    };
+    let rocking: Vec<RockingVerdict> = cands
+        .iter()
+        .zip(&verdicts)
+        .map(|(c, v)| rocking_verdict(&com_hull.vertices, c.normal, v.weakest, &rocking_settings))
+        .collect();
+    let uncovered = uncovered_faces(&com_hull, &hull, &cands, &rocking, params);
+    times.analytic += t_analytic.elapsed();
 
     // Support labels on the surface, in the normalised frame.
     let t4 = Instant::now();
@@ -394,7 +504,7 @@ pub fn label_mesh(
         surface.instance.push(inst);
     }
     let mut planes = Vec::with_capacity(cands.len());
-    for (c, v) in cands.iter().zip(verdicts) {
+    for ((c, v), rock) in cands.iter().zip(verdicts).zip(rocking) {
         let mask = support_mask(
             &sample.points,
             c.normal,
@@ -408,6 +518,11 @@ pub fn label_mesh(
             stable: v.stable,
             tilt_margin_deg: v.margin_deg,
             analytic_stable: v.margin_deg > params.tilt_deg,
+            rocking_margin_deg: rock.margin_deg,
+            rocking_stable: rock.stable,
+            rocking_azimuth_deg: rock.azimuth_deg,
+            rocking_rotation_deg: rock.rotation_deg,
+            rocking_rest_normal: rock.rest_normal.map(arr),
             support_points: mask.len(),
             refined: c.refined,
             weakest_direction: arr(v.weakest),
@@ -426,6 +541,7 @@ pub fn label_mesh(
         Vec::new()
     };
     times.views += t5.elapsed();
+    out_of_time(name)?;
 
     let c = props.inertia;
     Ok(Annotation {
@@ -461,12 +577,39 @@ pub fn label_mesh(
             mean_steps,
         },
         planes,
+        uncovered_faces: uncovered.into_iter().map(arr).collect(),
         views_rendered: views.len(),
         params_sha256: params.hash_hex(),
         params: params.clone(),
         surface,
         views,
     })
+}
+
+/// The hull faces that hold at `tilt_deg + AUDIT_BAND_DEG` by the rocking analysis and that no
+/// candidate found.
+fn uncovered_faces(
+    com_hull: &ConvexHull,
+    hull: &ConvexHull,
+    cands: &[Candidate],
+    rocking: &[RockingVerdict],
+    params: &Params,
+) -> Vec<DVec3> {
+    let normals: Vec<DVec3> = hull.facets.iter().map(|f| f.normal).collect();
+    let settings = RockingSettings {
+        tilt_deg: params.tilt_deg + AUDIT_BAND_DEG,
+        max_rotation_deg: params.tilt_max_rotation_deg,
+        trial_azimuths: params.tilt_azimuths + 1,
+    };
+    let found = params.cluster_eps_deg.to_radians().cos();
+    holding_faces(com_hull, &normals, &settings, params.merge_angle_deg)
+        .into_iter()
+        .filter(|f| {
+            !cands.iter().zip(rocking).any(|(c, v)| {
+                c.normal.dot(*f) > found || v.rest_normal.is_some_and(|r| r.dot(*f) > found)
+            })
+        })
+        .collect()
 }
 
 struct Verdict {
@@ -493,12 +636,9 @@ fn tilt_verify(
         let (margin, weakest) = hull.tilt_margin(c.normal, DVec3::ZERO);
         margins.push((margin, weakest));
         // Plane normal onto −z, then yaw so the weakest direction points downhill (+x).
-        let r0 = DQuat::from_rotation_arc(c.normal, -DVec3::Z);
-        let w = r0 * weakest;
-        let w_az = w.y.atan2(w.x);
         for j in 0..k {
             let az = std::f64::consts::TAU * j as f64 / k as f64;
-            starts.push(DQuat::from_rotation_z(az - w_az) * r0);
+            starts.push(trial_start(c.normal, weakest, az));
             azimuths.push(az.to_degrees());
         }
     }
@@ -512,7 +652,14 @@ fn tilt_verify(
         eps_rest: params.eps_tilt,
         max_steps: params.tilt_steps,
         gap: 0.0,
-        abort_beyond: Some((params.tilt_max_rotation_deg, params.tilt_max_slide * size)),
+        // The allowance is judged on the pose at the end, not on the first sample past it: an
+        // object that rocks onto a neighbouring facet overshoots its resting turn for a moment
+        // (random_urdfs/005: 2.09° in flight, 1.2° at rest by the rocking analysis). Only a
+        // turn far past the allowance, which no rock comes back from, ends a trial early.
+        abort_beyond: Some((
+            params.tilt_max_rotation_deg * TILT_ABORT_FACTOR,
+            params.tilt_max_slide * size,
+        )),
         full_support_contacts: params.full_support_contacts,
     };
     let results: Vec<TrialResult> = if starts.is_empty() {

@@ -1,6 +1,7 @@
 //! `uop coordinator`: the catalog, the shard plan, leases and durable job state, served over
 //! gRPC with metrics.
 
+use super::commits::OutputCommits;
 use super::runtime::{rt, shutdown_signal};
 use crate::params_args::ParamArgs;
 use crate::tls_args::ServerTlsArgs;
@@ -9,6 +10,7 @@ use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
 use uop_coordinator::server::{serve, ServeConfig};
 use uop_coordinator::{Catalog, Coordinator, JobSpec};
 use uop_worker::output::Output;
@@ -48,12 +50,22 @@ pub struct CoordinatorArgs {
     /// Failed attempts before a shard is quarantined.
     #[arg(long, default_value_t = 3)]
     pub max_attempts: u32,
+    /// Meshes larger than this fail as objects ("too_large") without being read; 0: no cap.
+    #[arg(long, default_value_t = 1 << 30)]
+    pub max_mesh_bytes: u64,
+    /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
+    #[arg(long, default_value_t = 600)]
+    pub object_timeout_secs: u64,
     /// Do not duplicate straggling shards onto idle workers near the end.
     #[arg(long)]
     pub no_speculate: bool,
     /// Shared token every worker must present (also from UOP_TOKEN).
     #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
+    /// Listen on a non-loopback address without a token or client certificates (anyone who
+    /// reaches the port can then take part in the run).
+    #[arg(long)]
+    pub insecure: bool,
     #[command(flatten)]
     pub tls: ServerTlsArgs,
     #[command(flatten)]
@@ -94,6 +106,8 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         max_attempts: a.max_attempts,
         speculate: !a.no_speculate,
         output: a.out.clone(),
+        max_mesh_bytes: a.max_mesh_bytes,
+        object_timeout_ms: a.object_timeout_secs.saturating_mul(1000),
     };
     tracing::info!(objects = catalog.entries.len(), "catalog ready");
     Ok(Coordinator::open(
@@ -118,6 +132,9 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
         tls,
         health_listen: a.health_listen,
+        client_auth: a.tls.tls_client_ca.is_some(),
+        insecure: a.insecure,
+        commits: Arc::new(OutputCommits(Output::parse(&a.out)?)),
     };
     rt()?.block_on(async move {
         serve(

@@ -1,14 +1,17 @@
 //! `uop farm local`: a coordinator and N worker processes on this machine.
 
+use super::commits::OutputCommits;
 use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
-use super::status::{progress_bar, status_of};
+use super::status::{progress_bar, status_of, write_failures, Failures};
 use crate::params_args::ParamArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use uop_coordinator::server::{serve, ServeConfig};
+use uop_worker::output::Output;
 
 /// Flags of `uop farm local`.
 #[derive(Args)]
@@ -31,9 +34,19 @@ pub struct LocalArgs {
     /// Objects per shard.
     #[arg(long, default_value_t = 16)]
     pub shard_size: usize,
+    /// Meshes larger than this fail as objects ("too_large") without being read; 0: no cap.
+    #[arg(long, default_value_t = 1 << 30)]
+    pub max_mesh_bytes: u64,
+    /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
+    #[arg(long, default_value_t = 600)]
+    pub object_timeout_secs: u64,
     #[command(flatten)]
     pub params: ParamArgs,
 }
+
+/// How long `farm local` keeps asking a coordinator whose status calls all fail before it gives
+/// up: its own coordinator, on loopback, so anything longer is not a hiccup.
+const STATUS_GIVE_UP: Duration = Duration::from_secs(60);
 
 /// The worker processes, killed if the run ends early.
 struct Workers(Vec<Child>);
@@ -79,13 +92,17 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         shard_size: a.shard_size,
         lease_secs: 30,
         max_attempts: 3,
+        max_mesh_bytes: a.max_mesh_bytes,
+        object_timeout_secs: a.object_timeout_secs,
         no_speculate: false,
         token: None,
+        insecure: false,
         health_listen: None,
         tls: Default::default(),
         params: a.params.clone(),
     };
     let coordinator = build_coordinator(&cargs)?;
+    let out_dir = a.out.clone();
     let total = coordinator.catalog().entries.len() as u64;
 
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -104,6 +121,9 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
                 tls: None,
                 health_listen: None,
+                client_auth: false,
+                insecure: false,
+                commits: Arc::new(OutputCommits(Output::Dir(out_dir))),
             },
             move |b| {
                 let _ = bound_tx.send(b);
@@ -153,22 +173,32 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let bar = progress_bar(total);
     let started = Instant::now();
     let final_status = rt.block_on(async {
+        let mut failing_since: Option<Instant> = None;
         loop {
             tokio::time::sleep(Duration::from_millis(500)).await;
-            let s = match status_of(&url).await {
-                Ok(s) => s,
+            // Asked for the full list only once finished: a progress poll stays small.
+            match status_of(&url, Failures::First(1)).await {
+                Ok(s) if s.finished => {
+                    break status_of(&url, Failures::All).await;
+                }
+                Ok(s) => {
+                    failing_since = None;
+                    bar.set_position(s.objects_done);
+                    bar.set_message(format!(
+                        "{} shards done, {} leased, {} failed objects",
+                        s.done, s.leased, s.objects_failed
+                    ));
+                }
                 Err(e) => {
                     bar.suspend(|| eprintln!("status: {e:#}"));
-                    continue;
+                    let since = *failing_since.get_or_insert_with(Instant::now);
+                    if since.elapsed() > STATUS_GIVE_UP {
+                        break Err(e.context(format!(
+                            "the coordinator's status failed for {} s",
+                            STATUS_GIVE_UP.as_secs()
+                        )));
+                    }
                 }
-            };
-            bar.set_position(s.objects_done);
-            bar.set_message(format!(
-                "{} shards done, {} leased, {} failed objects",
-                s.done, s.leased, s.objects_failed
-            ));
-            if s.finished {
-                break Ok::<_, anyhow::Error>(s);
             }
             let alive = workers
                 .0
@@ -196,20 +226,24 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let _ = rt.block_on(server);
 
     if !final_status.failures.is_empty() {
-        let report: Vec<_> = final_status
-            .failures
-            .iter()
-            .map(|f| serde_json::json!({"object_id": f.object_id, "path": f.rel_path, "reason": f.reason}))
-            .collect();
         let path = a.out.join("failures.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&report)?)
-            .with_context(|| format!("writing {}", path.display()))?;
-        for f in &final_status.failures {
+        write_failures(&path, &final_status.failures)?;
+        // The first few on the terminal; the file has them all.
+        const SHOWN: usize = 20;
+        for f in final_status.failures.iter().take(SHOWN) {
             eprintln!("failed object {}: {}", f.rel_path, f.reason);
         }
+        if final_status.failures.len() > SHOWN {
+            eprintln!(
+                "... and {} more failed objects, all in {}",
+                final_status.failures.len() - SHOWN,
+                path.display()
+            );
+        }
     }
-    let manifest = uop_dataset::Manifest::scan(&a.out)?;
-    let manifest_path = manifest.write(&a.out)?;
+    // The coordinator wrote the manifest from its committed records when the last shard was
+    // committed; verification then holds the shards on disk against it.
+    let manifest_path = a.out.join(uop_dataset::MANIFEST_FILE);
     let problems = uop_dataset::verify_dir(&a.out)?;
     eprintln!(
         "labelled {} objects ({} failed) into {} shards in {:.1} s; manifest {}",
@@ -219,16 +253,29 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         started.elapsed().as_secs_f64(),
         manifest_path.display()
     );
+    if let Some(a) = final_status.audit {
+        eprintln!(
+            "labels: {} (per shard: manifest.json, uop farm status)",
+            uop_proto::audit::AuditCounts::from(a).summary()
+        );
+    }
     for q in &final_status.quarantine {
         eprintln!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }
-    if problems.is_empty() {
+    for p in &problems {
+        eprintln!("verify: {p}");
+    }
+    let missing = final_status.shards_total.saturating_sub(final_status.done);
+    if !problems.is_empty() {
+        Ok(ExitCode::FAILURE)
+    } else if missing > 0 {
+        eprintln!(
+            "incomplete: {missing} of {} shards not committed ({} quarantined)",
+            final_status.shards_total, final_status.quarantined
+        );
+        Ok(ExitCode::FAILURE)
+    } else {
         eprintln!("verified: dataset in {} is complete", a.out.display());
         Ok(ExitCode::SUCCESS)
-    } else {
-        for p in &problems {
-            eprintln!("verify: {p}");
-        }
-        Ok(ExitCode::FAILURE)
     }
 }
