@@ -51,6 +51,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Placement planes and rotation for a point cloud from a trained UOP-Net.
     Predict(train::PredictArgs),
+    /// Choose a trained UOP-Net's stable-point threshold on the validation split.
+    Calibrate(train::CalibrateArgs),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Train(a) => train::run_train(a),
         Command::Predict(a) => train::run_predict(a),
+        Command::Calibrate(a) => train::run_calibrate(a),
         Command::Bench(b) => bench::run(b),
     };
     match result {

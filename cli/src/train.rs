@@ -8,7 +8,7 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use uop_trainer::infer::{Prediction, Predictor};
-use uop_trainer::run::{train_dir, DeviceKind};
+use uop_trainer::run::{calibrate_checkpoint, train_dir, DeviceKind};
 use uop_trainer::train::{RunOptions, TrainConfig};
 
 #[derive(Args)]
@@ -113,6 +113,71 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
             ""
         },
         summary.best.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `uop calibrate`: the stable threshold that places the most validation views.
+#[derive(Args)]
+pub struct CalibrateArgs {
+    /// A checkpoint written by `uop train` (best.safetensors).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// The dataset the model was trained on: its split.json's validation objects are used.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Where to write the calibrated checkpoint [default: over --model].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Partial views per validation object at most [default: all].
+    #[arg(long)]
+    pub max_views: Option<usize>,
+    /// Point counts to try resampling each cloud to, comma-separated [default: the count the
+    /// model was trained with].
+    #[arg(long, value_delimiter = ',')]
+    pub points: Vec<usize>,
+}
+
+pub fn run_calibrate(a: CalibrateArgs) -> Result<ExitCode> {
+    let out = a.out.clone().unwrap_or_else(|| a.model.clone());
+    let bar = ProgressBar::new(0);
+    let cal = calibrate_checkpoint(&a.model, &a.data, &out, a.max_views, &a.points, &bar)
+        .with_context(|| {
+            format!(
+                "calibrating {} on the validation split of {}",
+                a.model.display(),
+                a.data.display()
+            )
+        })?;
+    bar.finish_and_clear();
+    println!(
+        "points  threshold  placed  with fallback  no plane  (of {} validation views; placed = best plane within {}° of a visible stable plane)",
+        cal.clouds, cal.success_deg
+    );
+    let pct = |n: usize| 100.0 * n as f64 / cal.clouds.max(1) as f64;
+    for s in &cal.grid {
+        let chosen = if s.threshold != cal.threshold || s.points != cal.points {
+            ""
+        } else if cal.fallback {
+            "  <- chosen, with fallback"
+        } else {
+            "  <- chosen"
+        };
+        println!(
+            "{:6}  {:9.2}  {:5.1}%  {:12.1}%  {:7.1}%{chosen}",
+            s.points,
+            s.threshold,
+            pct(s.placed),
+            pct(s.placed_with_fallback),
+            pct(s.no_plane),
+        );
+    }
+    println!(
+        "{} points, stable threshold {:.2}{}; wrote {}",
+        cal.points,
+        cal.threshold,
+        if cal.fallback { ", with fallback" } else { "" },
+        out.display()
     );
     Ok(ExitCode::SUCCESS)
 }

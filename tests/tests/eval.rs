@@ -188,8 +188,39 @@ fn eval_runs_a_trained_uop_net_beside_the_baselines() {
         "--k",
         "8",
     ]));
-    let model = model_dir.join("best.safetensors");
-    assert!(model.is_file(), "training wrote no best.safetensors");
+    let trained = model_dir.join("best.safetensors");
+    assert!(trained.is_file(), "training wrote no best.safetensors");
+    // The researcher calibrates before evaluating: the printed grid marks its choice, and a
+    // missing dataset is said, not a panic.
+    let model = model_dir.join("calibrated.safetensors");
+    let o = uop(&[
+        "calibrate",
+        "--model",
+        trained.to_str().unwrap(),
+        "--data",
+        data,
+        "--out",
+        model.to_str().unwrap(),
+        "--points",
+        "128,256",
+    ]);
+    ok(&o);
+    let printed = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(printed.matches("<- chosen").count(), 1, "{printed}");
+    assert!(model.is_file(), "calibration wrote no checkpoint");
+    let o = uop(&[
+        "calibrate",
+        "--model",
+        trained.to_str().unwrap(),
+        "--data",
+        dir.path().join("absent").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("calibrating"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let run = |out: &str, threads: &str| {
         let out = dir.path().join(out);
         let o = uop(&[

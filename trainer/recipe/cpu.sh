@@ -7,12 +7,14 @@
 #   WORK     where data, runs and tables go (default: /tmp/uop-recipe)
 #   SHARED   the shared meshes (default: ../shared/meshes; without it, generated meshes only)
 #   EPOCHS, POINTS, K, BATCH, SYNTH_VIEWS, SEED   training knobs (defaults below)
+#   CALIBRATION_VIEWS   validation views per object `uop calibrate` tries (default 2)
 #
 # Objects the model never sees, from categories it never sees:
 # - generated meshes of three whole shape kinds (HELDOUT_KINDS) go to the test set only;
 # - random_urdfs 100-149 and the mug go to the test set, 000-099 and the other shared objects
 #   to training.
-# The training set is split 8:2 into train and validation by `uop dataset split`.
+# The training set is split 8:2 into train and validation by `uop dataset split`; after training,
+# `uop calibrate` chooses the stable-point threshold on the validation part.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -23,12 +25,13 @@ WORK="${WORK:-/tmp/uop-recipe}"
 SHARED="${SHARED:-../shared/meshes}"
 SYNTH_COUNT="${SYNTH_COUNT:-1200}"
 HELDOUT_KINDS="${HELDOUT_KINDS:-bottle,chair,torus}"
-EPOCHS="${EPOCHS:-1}"
+EPOCHS="${EPOCHS:-7}"
 POINTS="${POINTS:-256}"
 K="${K:-16}"
 BATCH="${BATCH:-16}"
 SYNTH_VIEWS="${SYNTH_VIEWS:-1}"
 SEED="${SEED:-15}"
+CALIBRATION_VIEWS="${CALIBRATION_VIEWS:-2}"
 
 if [ ! -x "$UOP" ]; then
   echo "recipe: no uop binary at $UOP (build it with: cargo build --workspace, or set UOP)" >&2
@@ -83,6 +86,11 @@ train() {
   "$UOP" train --data "$WORK/train" --out "$WORK/model" --epochs "$EPOCHS" --points "$POINTS" \
     --k "$K" --batch-size "$BATCH" --micro-batch "$BATCH" --synth-views "$SYNTH_VIEWS" \
     --seed "$SEED" --patience "$EPOCHS" --source-revision "$rev"
+  # The stable threshold is chosen on the validation split, never on the test objects.
+  # Resampling to more points than training saw is tried too (the neighbourhoods are local).
+  "$UOP" calibrate --model "$WORK/model/best.safetensors" --data "$WORK/train" \
+    --points "$POINTS,$((2 * POINTS)),$((4 * POINTS))" --max-views "$CALIBRATION_VIEWS" \
+    | tee "$WORK/model/calibration.txt"
 }
 
 evaluate() {

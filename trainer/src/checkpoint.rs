@@ -8,7 +8,7 @@ use burn::prelude::*;
 use burn_store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
-use crate::infer::params::InferParams;
+use crate::infer::params::{InferParams, ThresholdCalibration};
 use crate::model::{ModelConfig, UopNet};
 use crate::TrainerError;
 
@@ -55,6 +55,10 @@ pub struct Provenance {
     pub trainer_version: String,
     /// The whole training configuration (`TrainConfig` as JSON, seed included).
     pub recipe: serde_json::Value,
+    /// How `uop calibrate` chose the stable threshold on the validation split; `None` when the
+    /// threshold is the training default.
+    #[serde(default)]
+    pub calibration: Option<ThresholdCalibration>,
 }
 
 /// Writes `model` to `path` (atomically: a temporary file renamed into place).

@@ -14,6 +14,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::checkpoint::Provenance;
 use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
+use crate::infer::calibrate::{calibrate_threshold, threshold_grid, LabelledView};
+use crate::infer::ThresholdCalibration;
 use crate::model::UopBackend;
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
@@ -83,6 +85,89 @@ pub fn train_dir(
         DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
     }
 }
+
+/// Chooses the stable threshold of the checkpoint `model` on the partial views of the validation
+/// split of `data` (its split.json, else the default split: the same objects training held out)
+/// and writes the checkpoint with it, and the whole grid in its provenance, to `out` (which may
+/// be `model`). At most `max_views` views per object are used, each resampled to every count of
+/// `point_counts` (empty: the checkpoint's own); `progress` gets its length and
+/// advances by one per view.
+pub fn calibrate_checkpoint(
+    model: &Path,
+    data: &Path,
+    out: &Path,
+    max_views: Option<usize>,
+    point_counts: &[usize],
+    progress: &indicatif::ProgressBar,
+) -> Result<ThresholdCalibration, TrainerError> {
+    let device = Default::default();
+    let (net, mut meta) = crate::checkpoint::load_model::<crate::CpuBackend>(model, &device)?;
+    let (_, val) = split_objects(data, load_dir(data)?)?;
+    let views: Vec<LabelledView> = val
+        .iter()
+        .flat_map(|o| {
+            o.views
+                .iter()
+                .take(max_views.unwrap_or(usize::MAX))
+                .map(|v| {
+                    let mut seen: Vec<usize> = v
+                        .instance
+                        .iter()
+                        .filter_map(|&l| usize::try_from(l).ok())
+                        .collect();
+                    seen.sort_unstable();
+                    seen.dedup();
+                    LabelledView {
+                        points: v.points.clone(),
+                        stable_normals: seen
+                            .iter()
+                            .filter_map(|&l| o.plane_normals.get(l))
+                            .map(|n| glam::DVec3::from_array(*n))
+                            .collect(),
+                    }
+                })
+        })
+        .collect();
+    if views.iter().all(|v| v.stable_normals.is_empty()) {
+        return Err(TrainerError::NoData(format!(
+            "no validation view of {} shows a stable plane: nothing to calibrate on",
+            data.display()
+        )));
+    }
+    let own = [meta.infer.points];
+    let point_counts = if point_counts.is_empty() {
+        &own[..]
+    } else {
+        point_counts
+    };
+    let predictor = crate::infer::Predictor::from_model(net.clone(), meta.infer.clone());
+    progress.set_length(
+        views
+            .iter()
+            .filter(|v| !v.stable_normals.is_empty())
+            .count() as u64,
+    );
+    let calibration = calibrate_threshold(
+        &predictor,
+        &views,
+        point_counts,
+        &threshold_grid(),
+        SUCCESS_DEG,
+        progress,
+    )
+    .map_err(|e| TrainerError::NoData(format!("a validation view: {e}")))?;
+    meta.infer.stable_threshold = calibration.threshold;
+    meta.infer.fallback = calibration.fallback;
+    meta.infer.points = calibration.points;
+    meta.provenance
+        .get_or_insert_with(Provenance::default)
+        .calibration = Some(calibration.clone());
+    crate::checkpoint::save_model(&net, &meta, out)?;
+    Ok(calibration)
+}
+
+/// The evaluation's success angle: a placement succeeds when the object turns less than this.
+const SUCCESS_DEG: f64 = 10.0;
 
 /// SHA-256 (hex) of a file, `None` when it does not exist.
 fn file_sha256(path: &Path) -> Result<Option<String>, TrainerError> {

@@ -5,7 +5,7 @@ use glam::{DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use uop_trainer::infer::{
-    extract_planes, InferError, InferParams, PointEvidence, Prediction, Predictor,
+    extract_planes, planes_of, InferError, InferParams, PointEvidence, Prediction, Predictor,
 };
 use uop_trainer::model::ModelConfig;
 use uop_trainer::train::init_model;
@@ -159,4 +159,43 @@ fn bad_clouds_give_clear_errors() {
         .collect();
     let pred = p.predict(&ok).expect("an answer");
     assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
+}
+
+/// The fallback lowers the threshold only when nothing clears it: probabilities scaled down to
+/// a fifth give no plane at 0.5, and the same bottom face once the threshold is halved enough.
+#[test]
+fn fallback_finds_the_plane_a_timid_network_points_at() {
+    let s = synthetic();
+    let timid: Vec<f64> = s.prob.iter().map(|p| p / 5.0).collect();
+    let e = PointEvidence {
+        points: &s.points,
+        stable_prob: &timid,
+        embeddings: &s.emb,
+        dim: 4,
+    };
+    let strict = InferParams::default();
+    assert!(planes_of(&e, &strict).is_empty());
+    let lenient = InferParams {
+        fallback: true,
+        ..InferParams::default()
+    };
+    let planes = planes_of(&e, &lenient);
+    let best = DVec3::from_array(planes.first().expect("a plane").normal);
+    assert!(best.angle_between(s.bottom).to_degrees() < 3.0, "{best}");
+    // Where the threshold is cleared, the fallback changes nothing.
+    let full = PointEvidence {
+        stable_prob: &s.prob,
+        ..e
+    };
+    assert_eq!(planes_of(&full, &lenient), extract_planes(&full, &strict));
+    // Nothing near stable anywhere: still no plane, after the last halving.
+    let none = vec![0.01; s.points.len()];
+    assert!(planes_of(
+        &PointEvidence {
+            stable_prob: &none,
+            ..e
+        },
+        &lenient
+    )
+    .is_empty());
 }

@@ -85,6 +85,57 @@ fn overfits_a_handful_of_objects_and_resumes() {
     let pred = predictor.predict(&view).expect("prediction");
     assert_eq!(pred.rotation.is_some(), !pred.planes.is_empty());
 
+    // Calibration picks the grid's best threshold for these (validation = training) views,
+    // writes it into the metadata with the whole grid, and leaves every tensor as it was.
+    let calibrated = out.path().join("calibrated.safetensors");
+    let cal = uop_trainer::run::calibrate_checkpoint(
+        &s.best,
+        data.path(),
+        &calibrated,
+        None,
+        &[128, 256],
+        &indicatif::ProgressBar::hidden(),
+    )
+    .expect("calibration");
+    assert_eq!(
+        cal.clouds,
+        records.len() * 2,
+        "every view shows a stable plane"
+    );
+    assert_eq!(cal.grid.len(), 2 * 18);
+    let most = cal
+        .grid
+        .iter()
+        .map(|g| g.placed.max(g.placed_with_fallback))
+        .max()
+        .unwrap();
+    let chosen = cal
+        .grid
+        .iter()
+        .find(|g| g.threshold == cal.threshold)
+        .unwrap();
+    let chosen_placed = if cal.fallback {
+        chosen.placed_with_fallback
+    } else {
+        chosen.placed
+    };
+    assert_eq!(chosen_placed, most);
+    for g in &cal.grid {
+        // The fallback only adds planes where there were none.
+        assert!(g.placed_with_fallback >= g.placed, "{g:?}");
+    }
+    assert!(
+        2 * most >= cal.clouds,
+        "an overfitted model places {most} of {} views",
+        cal.clouds
+    );
+    let cal_meta = uop_trainer::checkpoint::read_meta(&calibrated).expect("calibrated metadata");
+    assert_eq!(cal_meta.infer.stable_threshold, cal.threshold);
+    assert_eq!(cal_meta.infer.fallback, cal.fallback);
+    assert_eq!(cal_meta.infer.points, cal.points);
+    assert_eq!(cal_meta.provenance.unwrap().calibration, Some(cal));
+    assert_eq!(tensors(&s.best), tensors(&calibrated));
+
     // The checkpoint records its inputs: the split it trained on and the whole recipe.
     let meta = uop_trainer::checkpoint::read_meta(&s.best).expect("metadata");
     let prov = meta.provenance.expect("provenance");

@@ -1,6 +1,7 @@
 //! Inference: network → stable points → mean-shift on their embeddings → a RANSAC plane per
 //! cluster → scored planes → the rotation that puts the best one on the table.
 
+pub mod calibrate;
 pub mod meanshift;
 pub mod params;
 pub mod plane;
@@ -18,7 +19,7 @@ use serde::Serialize;
 use crate::data::normalise::Normalisation;
 use crate::model::UopNet;
 use crate::{CpuBackend, TrainerError};
-pub use params::InferParams;
+pub use params::{InferParams, ThresholdCalibration, ThresholdScore};
 
 /// Why a cloud cannot be predicted on.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -162,6 +163,27 @@ pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predic
     planes
 }
 
+/// [`extract_planes`] at the parameters' threshold and, with `fallback`, at half of it and so
+/// on down to a sixteenth until some plane is found.
+pub fn planes_of(e: &PointEvidence<'_>, params: &InferParams) -> Vec<PredictedPlane> {
+    let tries = if params.fallback { 5 } else { 1 };
+    let mut threshold = params.stable_threshold;
+    for _ in 0..tries {
+        let planes = extract_planes(
+            e,
+            &InferParams {
+                stable_threshold: threshold,
+                ..params.clone()
+            },
+        );
+        if !planes.is_empty() {
+            return planes;
+        }
+        threshold /= 2.0;
+    }
+    Vec::new()
+}
+
 /// A trained UOP-Net on the CPU backend with its post-processing parameters.
 pub struct Predictor {
     model: UopNet<CpuBackend>,
@@ -210,6 +232,26 @@ impl Predictor {
 
     /// Points in any frame; the result is in the same frame.
     pub fn predict(&self, points: &[[f32; 3]]) -> Result<Prediction, InferError> {
+        let evidence = self.evidence(points)?;
+        Ok(Prediction::from_planes(planes_of(
+            &evidence.as_point_evidence(),
+            &self.params,
+        )))
+    }
+
+    /// The network's verdict on each point of the resampled cloud, before any post-processing
+    /// (so that post-processing parameters can be tried without running the network again).
+    pub fn evidence(&self, points: &[[f32; 3]]) -> Result<CloudEvidence, InferError> {
+        self.evidence_at(points, self.params.points)
+    }
+
+    /// [`Predictor::evidence`] with the cloud resampled to `resample_to` points instead of the
+    /// parameters' count (calibration tries several).
+    pub fn evidence_at(
+        &self,
+        points: &[[f32; 3]],
+        resample_to: usize,
+    ) -> Result<CloudEvidence, InferError> {
         if points.is_empty() {
             return Err(InferError::EmptyCloud);
         }
@@ -223,7 +265,7 @@ impl Predictor {
                 min,
             });
         }
-        let chosen = resample(points.len(), self.params.points, self.params.seed);
+        let chosen = resample(points.len(), resample_to, self.params.seed);
         let sample: Vec<[f32; 3]> = chosen.iter().map(|&i| points[i]).collect();
         let norm = Normalisation::of(&sample);
         let flat: Vec<f32> = sample.iter().flat_map(|p| norm.apply(*p)).collect();
@@ -238,21 +280,39 @@ impl Predictor {
             .unwrap_or_default();
         let dim = out.embeddings.dims()[2];
         let embeddings: Vec<f32> = out.embeddings.into_data().to_vec().unwrap_or_default();
-        let pts: Vec<DVec3> = sample
-            .iter()
-            .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
-            .collect();
-        let prob: Vec<f64> = prob.into_iter().map(f64::from).collect();
-        let planes = extract_planes(
-            &PointEvidence {
-                points: &pts,
-                stable_prob: &prob,
-                embeddings: &embeddings,
-                dim,
-            },
-            &self.params,
-        );
-        Ok(Prediction::from_planes(planes))
+        Ok(CloudEvidence {
+            points: sample
+                .iter()
+                .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+                .collect(),
+            stable_prob: prob.into_iter().map(f64::from).collect(),
+            embeddings,
+            dim,
+        })
+    }
+}
+
+/// [`PointEvidence`] that owns its arrays: what [`Predictor::evidence`] returns.
+pub struct CloudEvidence {
+    /// The resampled points, input frame.
+    pub points: Vec<DVec3>,
+    /// Probability that each point is stable.
+    pub stable_prob: Vec<f64>,
+    /// `points.len()` embeddings of `dim` values, row after row.
+    pub embeddings: Vec<f32>,
+    /// Values per embedding.
+    pub dim: usize,
+}
+
+impl CloudEvidence {
+    /// The borrowed form [`extract_planes`] takes.
+    pub fn as_point_evidence(&self) -> PointEvidence<'_> {
+        PointEvidence {
+            points: &self.points,
+            stable_prob: &self.stable_prob,
+            embeddings: &self.embeddings,
+            dim: self.dim,
+        }
     }
 }
 

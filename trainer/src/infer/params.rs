@@ -22,6 +22,11 @@ pub struct InferParams {
     pub ransac_threshold: f64,
     /// Seed of the resampling and of RANSAC.
     pub seed: u64,
+    /// When no plane clears `stable_threshold`, try again at half of it, down to a sixteenth,
+    /// so that a view gets the network's best plane rather than none. Off in checkpoints
+    /// written before it existed; `uop calibrate` turns it on when it places more views.
+    #[serde(default)]
+    pub fallback: bool,
 }
 
 impl Default for InferParams {
@@ -34,6 +39,48 @@ impl Default for InferParams {
             ransac_iterations: 200,
             ransac_threshold: 0.02,
             seed: 0,
+            fallback: false,
         }
     }
+}
+
+/// How a checkpoint's `stable_threshold` was chosen: every threshold of a grid tried on the
+/// partial views of the validation split at a few resampling sizes, and the setting that placed
+/// the most of them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThresholdCalibration {
+    /// The threshold chosen (the grid's best; ties go to the one nearest 0.5, then to no
+    /// fallback).
+    pub threshold: f64,
+    /// Whether the chosen setting lowers the threshold when no plane clears it.
+    #[serde(default)]
+    pub fallback: bool,
+    /// Points the chosen setting resamples each cloud to (training's count or a multiple:
+    /// the network's neighbourhoods are local, and more points show flat faces better).
+    #[serde(default)]
+    pub points: usize,
+    /// Validation views tried: those in which some stable plane is visible.
+    pub clouds: usize,
+    /// A view counts as placed when its best plane is within this many degrees of a stable
+    /// plane seen in it (the evaluation's success angle).
+    pub success_deg: f64,
+    /// Every threshold tried, in increasing order.
+    pub grid: Vec<ThresholdScore>,
+}
+
+/// One threshold's result on the validation views.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ThresholdScore {
+    /// Points each cloud was resampled to.
+    #[serde(default)]
+    pub points: usize,
+    /// The stable-probability threshold.
+    pub threshold: f64,
+    /// Views whose best plane was within the success angle of a visible stable plane.
+    pub placed: usize,
+    /// Views where no plane was found at all.
+    pub no_plane: usize,
+    /// `placed` with the fallback on (it finds a plane in every view that has any).
+    #[serde(default)]
+    pub placed_with_fallback: usize,
 }
