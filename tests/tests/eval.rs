@@ -29,12 +29,17 @@ fn dataset(dir: &Path) {
         "--count",
         "2",
     ]));
-    let params = dir.join("params.toml");
-    std::fs::write(
-        &params,
+    label(
+        &meshes,
         "surface_points = 1500\n[views]\nviews = 2\npoints = 512\n",
-    )
-    .unwrap();
+        dir,
+    );
+}
+
+/// `uop label` of `meshes` with the parameters `params_toml` into `dir/shard-00000.mcap`.
+fn label(meshes: &Path, params_toml: &str, dir: &Path) -> std::path::PathBuf {
+    let params = dir.join("params.toml");
+    std::fs::write(&params, params_toml).unwrap();
     let shard = dir.join("shard-00000.mcap");
     ok(&uop(&[
         "label",
@@ -44,6 +49,7 @@ fn dataset(dir: &Path) {
         "--params",
         params.to_str().unwrap(),
     ]));
+    shard
 }
 
 #[test]
@@ -221,6 +227,21 @@ fn eval_runs_a_trained_uop_net_beside_the_baselines() {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
+    let o = uop(&[
+        "calibrate",
+        "--model",
+        trained.to_str().unwrap(),
+        "--data",
+        data,
+        "--points",
+        "4",
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("cannot resample to 4 points"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let run = |out: &str, threads: &str| {
         let out = dir.path().join(out);
         let o = uop(&[
@@ -317,17 +338,7 @@ fn shipped_model_scores_as_recorded() {
     manifest["count"] = objects.len().into();
     manifest["objects"] = objects.into();
     std::fs::write(meshes.join("synth.json"), manifest.to_string()).unwrap();
-    let params = dir.path().join("params.toml");
-    std::fs::write(&params, &check.params_toml).unwrap();
-    let shard = dir.path().join("shard-00000.mcap");
-    ok(&uop(&[
-        "label",
-        meshes.to_str().unwrap(),
-        "--out",
-        shard.to_str().unwrap(),
-        "--params",
-        params.to_str().unwrap(),
-    ]));
+    let shard = label(&meshes, &check.params_toml, dir.path());
     let out = dir.path().join("eval");
     ok(&uop(&[
         "eval",

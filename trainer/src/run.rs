@@ -134,6 +134,12 @@ pub fn calibrate_checkpoint(
             data.display()
         )));
     }
+    if let Some(&bad) = point_counts.iter().find(|&&p| p < meta.model.k.max(3)) {
+        return Err(TrainerError::Config(format!(
+            "cannot resample to {bad} points: the network's neighbourhoods need at least {}",
+            meta.model.k.max(3)
+        )));
+    }
     let own = [meta.infer.points];
     let point_counts = if point_counts.is_empty() {
         &own[..]
