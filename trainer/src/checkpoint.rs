@@ -55,8 +55,8 @@ pub struct Provenance {
     pub trainer_version: String,
     /// The whole training configuration (`TrainConfig` as JSON, seed included).
     pub recipe: serde_json::Value,
-    /// How `uop calibrate` chose the stable threshold on the validation split; `None` when the
-    /// threshold is the training default.
+    /// How `uop calibrate` chose the inference setting on the validation split; `None` when
+    /// the setting is the training default.
     #[serde(default)]
     pub calibration: Option<ThresholdCalibration>,
 }

@@ -1,8 +1,9 @@
-//! Choosing the stable-point threshold on the validation split. The network's stable
-//! probabilities are not calibrated: a model trained for an epoch or a few rarely says more
-//! than 0.5 about anything, and at 0.5 finds no plane in most views. The threshold is an
-//! inference parameter like mean-shift's bandwidth, so it is chosen on validation views and
-//! stored in the checkpoint, never on the objects a model is evaluated on.
+//! Choosing the inference setting on the validation split: the stable-point threshold, the
+//! points a cloud is resampled to, and whether to fall back to lower thresholds. The network's
+//! stable probabilities are not calibrated: a model trained for an epoch or a few rarely says
+//! more than 0.5 about anything, and at 0.5 finds no plane in most views. These are inference
+//! parameters like mean-shift's bandwidth, so they are chosen on validation views and stored in
+//! the checkpoint, never on the objects a model is evaluated on.
 
 use glam::DVec3;
 use indicatif::ProgressBar;
