@@ -9,7 +9,7 @@ use glam::DVec3;
 use indicatif::ProgressBar;
 
 use super::params::{ThresholdCalibration, ThresholdScore};
-use super::{extract_planes, planes_of, InferError, InferParams, Predictor};
+use super::{extract_planes, fallback_planes, InferError, InferParams, Predictor};
 
 /// The thresholds tried: 0.05, 0.10, …, 0.90.
 pub fn threshold_grid() -> Vec<f64> {
@@ -72,13 +72,7 @@ pub fn calibrate_threshold(
                 score.no_plane += usize::from(planes.is_empty());
                 score.placed += usize::from(placed(&planes));
                 let with_fallback = if planes.is_empty() {
-                    planes_of(
-                        &evidence,
-                        &InferParams {
-                            fallback: true,
-                            ..params
-                        },
-                    )
+                    fallback_planes(&evidence, &params)
                 } else {
                     planes
                 };

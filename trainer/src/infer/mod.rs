@@ -163,25 +163,33 @@ pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predic
     planes
 }
 
-/// [`extract_planes`] at the parameters' threshold and, with `fallback`, at half of it and so
-/// on down to a sixteenth until some plane is found.
+/// [`extract_planes`] at the parameters' threshold and, with `fallback` and no plane found
+/// there, [`fallback_planes`].
 pub fn planes_of(e: &PointEvidence<'_>, params: &InferParams) -> Vec<PredictedPlane> {
-    let tries = if params.fallback { 5 } else { 1 };
-    let mut threshold = params.stable_threshold;
-    for _ in 0..tries {
-        let planes = extract_planes(
-            e,
-            &InferParams {
-                stable_threshold: threshold,
-                ..params.clone()
-            },
-        );
-        if !planes.is_empty() {
-            return planes;
-        }
-        threshold /= 2.0;
+    let planes = extract_planes(e, params);
+    if planes.is_empty() && params.fallback {
+        fallback_planes(e, params)
+    } else {
+        planes
     }
-    Vec::new()
+}
+
+/// The fallback alone: [`extract_planes`] at half the parameters' threshold, then a quarter, an
+/// eighth and a sixteenth; the first that finds a plane.
+pub fn fallback_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<PredictedPlane> {
+    (1..=4)
+        .map(|i| params.stable_threshold / f64::from(1u32 << i))
+        .find_map(|stable_threshold| {
+            let planes = extract_planes(
+                e,
+                &InferParams {
+                    stable_threshold,
+                    ..params.clone()
+                },
+            );
+            (!planes.is_empty()).then_some(planes)
+        })
+        .unwrap_or_default()
 }
 
 /// A trained UOP-Net on the CPU backend with its post-processing parameters.
