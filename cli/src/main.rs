@@ -51,8 +51,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Placement planes and rotation for a point cloud from a trained UOP-Net.
     Predict(train::PredictArgs),
-    /// Choose a trained UOP-Net's inference setting (stable threshold, points, fallback) on the
-    /// validation split.
+    /// Choose a trained UOP-Net's inference setting (stable threshold, points, fallback, resting
+    /// on the cloud's hull) on the validation split.
     Calibrate(train::CalibrateArgs),
     /// Benchmarks that print throughput figures.
     #[command(subcommand)]

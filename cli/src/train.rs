@@ -117,7 +117,8 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// `uop calibrate`: the stable threshold that places the most validation views.
+/// `uop calibrate`: the stable threshold, point count, fallback and resting step that place the
+/// most validation views.
 #[derive(Args)]
 pub struct CalibrateArgs {
     /// A checkpoint written by `uop train` (best.safetensors).
@@ -151,32 +152,48 @@ pub fn run_calibrate(a: CalibrateArgs) -> Result<ExitCode> {
         })?;
     bar.finish_and_clear();
     println!(
-        "points  threshold  placed  with fallback  no plane  (of {} validation views; placed = best plane within {}° of a visible stable plane)",
+        "points  threshold  placed  with fallback  rested  fallback+rested  no plane  (of {} validation views; placed = best plane within {}° of a visible stable plane; rested = set down on the cloud's hull)",
         cal.clouds, cal.success_deg
     );
     let pct = |n: usize| 100.0 * n as f64 / cal.clouds.max(1) as f64;
     for s in &cal.grid {
         let chosen = if s.threshold != cal.threshold || s.points != cal.points {
-            ""
-        } else if cal.fallback {
-            "  <- chosen, with fallback"
+            String::new()
         } else {
-            "  <- chosen"
+            let mut with = Vec::new();
+            if cal.fallback {
+                with.push("fallback");
+            }
+            if cal.settle {
+                with.push("rested");
+            }
+            if with.is_empty() {
+                "  <- chosen".to_string()
+            } else {
+                format!("  <- chosen, {}", with.join(" + "))
+            }
         };
         println!(
-            "{:6}  {:9.2}  {:5.1}%  {:12.1}%  {:7.1}%{chosen}",
+            "{:6}  {:9.2}  {:5.1}%  {:12.1}%  {:5.1}%  {:14.1}%  {:7.1}%{chosen}",
             s.points,
             s.threshold,
             pct(s.placed),
             pct(s.placed_with_fallback),
+            pct(s.placed_settled),
+            pct(s.placed_with_fallback_settled),
             pct(s.no_plane),
         );
     }
     println!(
-        "{} points, stable threshold {:.2}{}; wrote {}",
+        "{} points, stable threshold {:.2}{}{}; wrote {}",
         cal.points,
         cal.threshold,
         if cal.fallback { ", with fallback" } else { "" },
+        if cal.settle {
+            ", planes rested on the cloud's hull"
+        } else {
+            ""
+        },
         out.display()
     );
     Ok(ExitCode::SUCCESS)
@@ -311,6 +328,16 @@ fn table(input: &Input, p: &Prediction) -> String {
             pl.point[1],
             pl.point[2]
         );
+        if pl.normal != pl.fitted_normal {
+            let turn = glam::DVec3::from_array(pl.normal)
+                .angle_between(glam::DVec3::from_array(pl.fitted_normal))
+                .to_degrees();
+            let _ = writeln!(
+                out,
+                "       rested on the cloud's hull from the fitted normal ({:+.3}, {:+.3}, {:+.3}), {turn:.1}° away",
+                pl.fitted_normal[0], pl.fitted_normal[1], pl.fitted_normal[2]
+            );
+        }
     }
     if let Some(q) = p.rotation {
         let _ = writeln!(

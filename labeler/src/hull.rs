@@ -87,6 +87,22 @@ impl ConvexHull {
         })
     }
 
+    /// Centre of mass of the solid the hull bounds, at uniform density; `None` when it has no
+    /// volume. A cloud's hull stands in for the object where only points are known (CHSA,
+    /// UOP-Net's resting step).
+    pub fn solid_centroid(&self) -> Option<DVec3> {
+        let r = self.vertices.iter().copied().sum::<DVec3>() / self.vertices.len().max(1) as f64;
+        let mut vol = 0.0;
+        let mut moment = DVec3::ZERO;
+        for t in &self.triangles {
+            let [a, b, c] = t.map(|i| self.vertices[i as usize]);
+            let v = (a - r).dot((b - r).cross(c - r)) / 6.0;
+            vol += v;
+            moment += v * (r + a + b + c) / 4.0;
+        }
+        (vol.abs() > 0.0).then(|| moment / vol)
+    }
+
     /// Support height: the largest `n · v` over hull vertices.
     pub fn support(&self, n: DVec3) -> f64 {
         self.vertices

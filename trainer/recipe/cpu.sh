@@ -14,7 +14,9 @@
 # - random_urdfs 100-149 and the mug go to the test set, 000-099 and the other shared objects
 #   to training.
 # The training set is split 8:2 into train and validation by `uop dataset split`; after training,
-# `uop calibrate` chooses the stable-point threshold on the validation part.
+# `uop calibrate` chooses the inference setting on the validation part: the stable-point
+# threshold, the point count, the fallback and the resting step (planes rested on the cloud's
+# hull).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -86,7 +88,7 @@ train() {
   "$UOP" train --data "$WORK/train" --out "$WORK/model" --epochs "$EPOCHS" --points "$POINTS" \
     --k "$K" --batch-size "$BATCH" --micro-batch "$BATCH" --synth-views "$SYNTH_VIEWS" \
     --seed "$SEED" --patience "$EPOCHS" --source-revision "$rev"
-  # The stable threshold is chosen on the validation split, never on the test objects.
+  # The inference setting is chosen on the validation split, never on the test objects.
   # Resampling to more points than training saw is tried too (the neighbourhoods are local).
   "$UOP" calibrate --model "$WORK/model/best.safetensors" --data "$WORK/train" \
     --points "$POINTS,$((2 * POINTS)),$((4 * POINTS))" --max-views "$CALIBRATION_VIEWS" \

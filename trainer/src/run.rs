@@ -164,6 +164,7 @@ pub fn calibrate_checkpoint(
     .map_err(|e| TrainerError::NoData(format!("a validation view: {e}")))?;
     meta.infer.stable_threshold = calibration.threshold;
     meta.infer.fallback = calibration.fallback;
+    meta.infer.settle = calibration.settle;
     meta.infer.points = calibration.points;
     meta.provenance
         .get_or_insert_with(Provenance::default)

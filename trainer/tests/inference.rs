@@ -4,8 +4,10 @@
 use glam::{DQuat, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use uop_trainer::infer::settle::RestingHull;
 use uop_trainer::infer::{
-    extract_planes, planes_of, InferError, InferParams, PointEvidence, Prediction, Predictor,
+    extract_planes, planes_of, rest_planes, InferError, InferParams, PointEvidence, Prediction,
+    Predictor,
 };
 use uop_trainer::model::ModelConfig;
 use uop_trainer::train::init_model;
@@ -198,4 +200,101 @@ fn fallback_finds_the_plane_a_timid_network_points_at() {
         &lenient
     )
     .is_empty());
+}
+
+/// Points on the surface of a box of half-extents `h`, centred on the origin, posed by `pose`.
+fn box_surface(h: DVec3, pose: DQuat, n: usize, seed: u64) -> Vec<DVec3> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|i| {
+            let mut p = DVec3::new(
+                rng.gen_range(-h.x..h.x),
+                rng.gen_range(-h.y..h.y),
+                rng.gen_range(-h.z..h.z),
+            );
+            // Push one coordinate onto a face, cycling through the six.
+            let axis = i % 3;
+            let sign = if (i / 3) % 2 == 0 { 1.0 } else { -1.0 };
+            p[axis] = sign * h[axis];
+            pose * p
+        })
+        .collect()
+}
+
+/// A box set down on a plane 15° off its bottom rocks back onto the bottom face: the resting step
+/// returns the face's normal exactly, where the tilted plane would have failed the 10° success
+/// angle.
+#[test]
+fn resting_step_rocks_a_tilted_plane_back_onto_the_face() {
+    let pose = DQuat::from_euler(glam::EulerRot::XYZ, 0.4, -0.7, 1.1);
+    let cloud = box_surface(DVec3::new(0.1, 0.05, 0.03), pose, 3000, 7);
+    let hull = RestingHull::of(&cloud).expect("a box spans a volume");
+    let bottom = pose * DVec3::NEG_Z;
+    for axis in [DVec3::X, DVec3::Y, DVec3::new(1.0, 1.0, 0.0).normalize()] {
+        let tilted = pose * (DQuat::from_axis_angle(axis, 15f64.to_radians()) * DVec3::NEG_Z);
+        let rested = hull.rest(tilted).expect("a box comes to rest");
+        assert!(
+            rested.angle_between(bottom).to_degrees() < 0.01,
+            "from {tilted}: {rested}"
+        );
+    }
+}
+
+/// A tall, thin box (2 × 2 × 20 cm) cannot stand 40° off its base: the centre of mass is far
+/// outside the edge it lands on, so it falls onto the side it leans towards, as the analytic
+/// tipping angle atan(1/10) = 5.7° says.
+#[test]
+fn resting_step_lets_a_tall_box_fall_onto_its_side() {
+    let cloud = box_surface(DVec3::new(0.01, 0.01, 0.1), DQuat::IDENTITY, 3000, 8);
+    let hull = RestingHull::of(&cloud).expect("a volume");
+    // Leaning towards +x: the bottom normal turned 40° about −y moves it towards +x.
+    let lean = DQuat::from_axis_angle(DVec3::NEG_Y, 40f64.to_radians()) * DVec3::NEG_Z;
+    assert!(lean.x > 0.0);
+    let rested = hull.rest(lean).expect("it comes to rest on a side");
+    assert!(
+        rested.angle_between(DVec3::X).to_degrees() < 0.01,
+        "{rested}"
+    );
+    // Within the tipping angle it rocks back onto its base.
+    let near = DQuat::from_axis_angle(DVec3::NEG_Y, 4f64.to_radians()) * DVec3::NEG_Z;
+    let back = hull.rest(near).expect("it rests on its base");
+    assert!(
+        back.angle_between(DVec3::NEG_Z).to_degrees() < 0.01,
+        "{back}"
+    );
+}
+
+/// Resting keeps each plane's fitted normal and the order of the planes, and replaces the
+/// placement normal with the face's; without a hull (a flat cloud) nothing changes.
+#[test]
+fn rest_planes_snaps_fitted_planes_onto_hull_faces() {
+    let s = synthetic();
+    let e = PointEvidence {
+        points: &s.points,
+        stable_prob: &s.prob,
+        embeddings: &s.emb,
+        dim: 4,
+    };
+    let planes = extract_planes(&e, &InferParams::default());
+    assert!(!planes.is_empty());
+    let hull = RestingHull::of(&s.points);
+    let rested = rest_planes(planes.clone(), hull.as_ref());
+    assert_eq!(rested.len(), planes.len());
+    for (r, p) in rested.iter().zip(&planes) {
+        assert_eq!(r.fitted_normal, p.fitted_normal);
+        assert_eq!(r.score, p.score);
+    }
+    // The best plane rests on the hull facet of the (noisy) bottom: an extreme facet of the
+    // cloud, not the fitted plane, so it is exactly a facet normal and within the noise of the
+    // bottom.
+    let best = DVec3::from_array(rested[0].normal);
+    assert!(best.angle_between(s.bottom).to_degrees() < 1.0, "{best}");
+    let facet = hull.as_ref().and_then(|h| h.rest(best)).expect("a facet");
+    assert!(
+        facet.angle_between(best) < 1e-9,
+        "a facet normal rests on itself"
+    );
+    let flat: Vec<DVec3> = s.points.iter().map(|p| DVec3::new(p.x, p.y, 0.0)).collect();
+    assert!(RestingHull::of(&flat).is_none());
+    assert_eq!(rest_planes(planes.clone(), None), planes);
 }

@@ -106,23 +106,30 @@ fn overfits_a_handful_of_objects_and_resumes() {
     let most = cal
         .grid
         .iter()
-        .map(|g| g.placed.max(g.placed_with_fallback))
+        .map(|g| {
+            g.placed
+                .max(g.placed_with_fallback)
+                .max(g.placed_settled)
+                .max(g.placed_with_fallback_settled)
+        })
         .max()
         .unwrap();
     let chosen = cal
         .grid
         .iter()
-        .find(|g| g.threshold == cal.threshold)
+        .find(|g| g.threshold == cal.threshold && g.points == cal.points)
         .unwrap();
-    let chosen_placed = if cal.fallback {
-        chosen.placed_with_fallback
-    } else {
-        chosen.placed
+    let chosen_placed = match (cal.fallback, cal.settle) {
+        (false, false) => chosen.placed,
+        (true, false) => chosen.placed_with_fallback,
+        (false, true) => chosen.placed_settled,
+        (true, true) => chosen.placed_with_fallback_settled,
     };
     assert_eq!(chosen_placed, most);
     for g in &cal.grid {
         // The fallback only adds planes where there were none.
         assert!(g.placed_with_fallback >= g.placed, "{g:?}");
+        assert!(g.placed_with_fallback_settled >= g.placed_settled, "{g:?}");
     }
     assert!(
         2 * most >= cal.clouds,
@@ -132,6 +139,7 @@ fn overfits_a_handful_of_objects_and_resumes() {
     let cal_meta = uop_trainer::checkpoint::read_meta(&calibrated).expect("calibrated metadata");
     assert_eq!(cal_meta.infer.stable_threshold, cal.threshold);
     assert_eq!(cal_meta.infer.fallback, cal.fallback);
+    assert_eq!(cal_meta.infer.settle, cal.settle);
     assert_eq!(cal_meta.infer.points, cal.points);
     assert_eq!(cal_meta.provenance.unwrap().calibration, Some(cal));
     assert_eq!(tensors(&s.best), tensors(&calibrated));

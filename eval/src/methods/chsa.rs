@@ -35,20 +35,6 @@ pub struct HullAnalysis {
     pub poses: Vec<StablePose>,
 }
 
-/// Centre of mass of the solid bounded by the hull's triangles (outward or inward wound alike).
-pub fn solid_centroid(hull: &ConvexHull) -> Option<DVec3> {
-    let r = hull.vertices.iter().copied().sum::<DVec3>() / hull.vertices.len().max(1) as f64;
-    let mut vol = 0.0;
-    let mut moment = DVec3::ZERO;
-    for t in &hull.triangles {
-        let [a, b, c] = t.map(|i| hull.vertices[i as usize]);
-        let v = (a - r).dot((b - r).cross(c - r)) / 6.0;
-        vol += v;
-        moment += v * (r + a + b + c) / 4.0;
-    }
-    (vol.abs() > 0.0).then(|| moment / vol)
-}
-
 /// Solid angle of triangle `a b c` seen from the origin (Van Oosterom & Strackee).
 fn solid_angle(a: DVec3, b: DVec3, c: DVec3) -> f64 {
     let (la, lb, lc) = (a.length(), b.length(), c.length());
@@ -60,7 +46,7 @@ fn solid_angle(a: DVec3, b: DVec3, c: DVec3) -> f64 {
 /// Hull, centre of mass, per-facet probabilities and resting poses of a point set.
 pub fn analyse(points: &[DVec3]) -> Option<HullAnalysis> {
     let hull = ConvexHull::new(points).ok()?;
-    let com = solid_centroid(&hull)?;
+    let com = hull.solid_centroid()?;
     let nf = hull.facets.len();
     if nf == 0 {
         return None;

@@ -1,5 +1,6 @@
 //! Choosing the inference setting on the validation split: the stable-point threshold, the
-//! points a cloud is resampled to, and whether to fall back to lower thresholds. The network's
+//! points a cloud is resampled to, whether to fall back to lower thresholds, and whether to rest
+//! the planes on the cloud's hull ([`super::settle`]). The network's
 //! stable probabilities are not calibrated: a model trained for an epoch or a few rarely says
 //! more than 0.5 about anything, and at 0.5 finds no plane in most views. These are inference
 //! parameters like mean-shift's bandwidth, so they are chosen on validation views and stored in
@@ -9,7 +10,11 @@ use glam::DVec3;
 use indicatif::ProgressBar;
 
 use super::params::{ThresholdCalibration, ThresholdScore};
-use super::{extract_planes, fallback_planes, InferError, InferParams, Predictor};
+use super::settle::RestingHull;
+use super::{
+    cloud_points, extract_planes, fallback_planes, InferError, InferParams, PredictedPlane,
+    Predictor,
+};
 
 /// The thresholds tried: 0.05, 0.10, …, 0.90.
 pub fn threshold_grid() -> Vec<f64> {
@@ -25,7 +30,7 @@ pub struct LabelledView {
 }
 
 /// Runs the network once per view and point count of `point_counts`, and the post-processing at
-/// every threshold of `grid`;
+/// every threshold of `grid`, with and without the fallback and the resting step;
 /// views without a visible stable plane are skipped (no threshold can place them right).
 /// `progress` advances by one per view tried.
 pub fn calibrate_threshold(
@@ -45,18 +50,27 @@ pub fn calibrate_threshold(
             placed: 0,
             no_plane: 0,
             placed_with_fallback: 0,
+            placed_settled: 0,
+            placed_with_fallback_settled: 0,
         })
         .collect();
     let mut clouds = 0;
     for view in views.iter().filter(|v| !v.stable_normals.is_empty()) {
         clouds += 1;
         progress.inc(1);
+        let hull = RestingHull::of(&cloud_points(&view.points));
         for &points in point_counts {
             let evidence = predictor.evidence_at(&view.points, points)?;
             let evidence = evidence.as_point_evidence();
-            let placed = |planes: &[super::PredictedPlane]| {
+            // Only the best plane is placed, so only it is rested.
+            let placed = |planes: &[PredictedPlane], settle: bool| {
                 planes.first().is_some_and(|best| {
-                    let n = DVec3::from_array(best.normal);
+                    let fitted = DVec3::from_array(best.fitted_normal);
+                    let n = if settle {
+                        hull.as_ref().and_then(|h| h.rest(fitted)).unwrap_or(fitted)
+                    } else {
+                        fitted
+                    };
                     view.stable_normals
                         .iter()
                         .any(|t| n.angle_between(*t).to_degrees() <= success_deg)
@@ -70,53 +84,76 @@ pub fn calibrate_threshold(
                 };
                 let planes = extract_planes(&evidence, &params);
                 score.no_plane += usize::from(planes.is_empty());
-                score.placed += usize::from(placed(&planes));
+                score.placed += usize::from(placed(&planes, false));
+                score.placed_settled += usize::from(placed(&planes, true));
                 let with_fallback = if planes.is_empty() {
                     fallback_planes(&evidence, &params)
                 } else {
                     planes
                 };
-                score.placed_with_fallback += usize::from(placed(&with_fallback));
+                score.placed_with_fallback += usize::from(placed(&with_fallback, false));
+                score.placed_with_fallback_settled += usize::from(placed(&with_fallback, true));
             }
         }
     }
     // Candidates in order of preference on a tie: fewer points (faster) first, then nearer 0.5,
-    // then no fallback.
-    let mut candidates: Vec<(usize, f64, bool, usize)> = scores
+    // then no fallback, then no resting step.
+    let mut candidates: Vec<Candidate> = scores
         .iter()
         .flat_map(|s| {
             [
-                (s.points, s.threshold, false, s.placed),
-                (s.points, s.threshold, true, s.placed_with_fallback),
+                (false, false, s.placed),
+                (true, false, s.placed_with_fallback),
+                (false, true, s.placed_settled),
+                (true, true, s.placed_with_fallback_settled),
             ]
+            .map(|(fallback, settle, placed)| Candidate {
+                points: s.points,
+                threshold: s.threshold,
+                fallback,
+                settle,
+                placed,
+            })
         })
         .collect();
     candidates.sort_by(|a, b| {
-        a.0.cmp(&b.0)
-            .then((a.1 - 0.5).abs().total_cmp(&(b.1 - 0.5).abs()))
-            .then(a.2.cmp(&b.2))
+        a.points
+            .cmp(&b.points)
+            .then(
+                (a.threshold - 0.5)
+                    .abs()
+                    .total_cmp(&(b.threshold - 0.5).abs()),
+            )
+            .then(a.fallback.cmp(&b.fallback))
+            .then(a.settle.cmp(&b.settle))
     });
-    let best = candidates.iter().fold(
-        None,
-        |best: Option<&(usize, f64, bool, usize)>, c| match best {
-            Some(b) if b.3 >= c.3 => Some(b),
+    let best = candidates
+        .iter()
+        .fold(None, |best: Option<&Candidate>, c| match best {
+            Some(b) if b.placed >= c.placed => Some(b),
             _ => Some(c),
-        },
-    );
-    let (points, threshold, fallback) = best.map_or(
-        (
-            predictor.params.points,
-            predictor.params.stable_threshold,
-            predictor.params.fallback,
-        ),
-        |b| (b.0, b.1, b.2),
-    );
+        });
+    let p = &predictor.params;
+    let (points, threshold, fallback, settle) = best
+        .map_or((p.points, p.stable_threshold, p.fallback, p.settle), |b| {
+            (b.points, b.threshold, b.fallback, b.settle)
+        });
     Ok(ThresholdCalibration {
         threshold,
         fallback,
+        settle,
         points,
         clouds,
         success_deg,
         grid: scores,
     })
+}
+
+/// One setting of the grid with what it placed.
+struct Candidate {
+    points: usize,
+    threshold: f64,
+    fallback: bool,
+    settle: bool,
+    placed: usize,
 }

@@ -1,10 +1,12 @@
 //! Inference: network → stable points → mean-shift on their embeddings → a RANSAC plane per
-//! cluster → scored planes → the rotation that puts the best one on the table.
+//! cluster → scored planes → (optionally) each rested on the cloud's hull → the rotation that puts
+//! the best one on the table.
 
 pub mod calibrate;
 pub mod meanshift;
 pub mod params;
 pub mod plane;
+pub mod settle;
 
 use std::path::Path;
 
@@ -47,9 +49,12 @@ pub enum InferError {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PredictedPlane {
     /// Unit, outward from the object, input frame: the object rests on this plane when this
-    /// normal points down.
+    /// normal points down. With the resting step on, the normal of the hull facet it rocks onto
+    /// from `fitted_normal`; otherwise `fitted_normal` itself.
     pub normal: [f64; 3],
-    /// A point on the plane, input frame.
+    /// Unit, outward: the normal of the plane RANSAC fitted to the cluster.
+    pub fitted_normal: [f64; 3],
+    /// A point on the fitted plane, input frame.
     pub point: [f64; 3],
     /// Semantic confidence × cluster membership × inlier count.
     pub score: f64,
@@ -153,6 +158,7 @@ pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predic
         let membership = members.len() as f64 / stable.len() as f64;
         planes.push(PredictedPlane {
             normal: normal.to_array(),
+            fitted_normal: normal.to_array(),
             point: fit.point.to_array(),
             score: confidence * membership * fit.inliers as f64,
             inliers: fit.inliers,
@@ -190,6 +196,32 @@ pub fn fallback_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predi
             (!planes.is_empty()).then_some(planes)
         })
         .unwrap_or_default()
+}
+
+/// `planes` with each normal replaced by where the object comes to rest from it on `hull`
+/// ([`settle::RestingHull::rest`]); a plane from which the roll does not come to rest keeps its
+/// fitted normal. The order (by score) is kept.
+pub fn rest_planes(
+    mut planes: Vec<PredictedPlane>,
+    hull: Option<&settle::RestingHull>,
+) -> Vec<PredictedPlane> {
+    let Some(hull) = hull else {
+        return planes;
+    };
+    for p in &mut planes {
+        if let Some(n) = hull.rest(DVec3::from_array(p.fitted_normal)) {
+            p.normal = n.to_array();
+        }
+    }
+    planes
+}
+
+/// The cloud as `DVec3`s, the frame the resting hull is built in.
+pub fn cloud_points(points: &[[f32; 3]]) -> Vec<DVec3> {
+    points
+        .iter()
+        .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+        .collect()
 }
 
 /// A trained UOP-Net on the CPU backend with its post-processing parameters.
@@ -241,10 +273,17 @@ impl Predictor {
     /// Points in any frame; the result is in the same frame.
     pub fn predict(&self, points: &[[f32; 3]]) -> Result<Prediction, InferError> {
         let evidence = self.evidence(points)?;
-        Ok(Prediction::from_planes(planes_of(
-            &evidence.as_point_evidence(),
-            &self.params,
-        )))
+        let planes = planes_of(&evidence.as_point_evidence(), &self.params);
+        // The hull of every input point, not only of the resampled ones: it is cheap and exact.
+        let planes = if self.params.settle && !planes.is_empty() {
+            rest_planes(
+                planes,
+                settle::RestingHull::of(&cloud_points(points)).as_ref(),
+            )
+        } else {
+            planes
+        };
+        Ok(Prediction::from_planes(planes))
     }
 
     /// The network's verdict on each point of the resampled cloud, before any post-processing
@@ -289,10 +328,7 @@ impl Predictor {
         let dim = out.embeddings.dims()[2];
         let embeddings: Vec<f32> = out.embeddings.into_data().to_vec().unwrap_or_default();
         Ok(CloudEvidence {
-            points: sample
-                .iter()
-                .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
-                .collect(),
+            points: cloud_points(&sample),
             stable_prob: prob.into_iter().map(f64::from).collect(),
             embeddings,
             dim,

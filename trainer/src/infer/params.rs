@@ -27,6 +27,12 @@ pub struct InferParams {
     /// written before it existed; `uop calibrate` turns it on when it places more views.
     #[serde(default)]
     pub fallback: bool,
+    /// Rest each plane on the cloud's convex hull ([`super::settle`]): the normal becomes that
+    /// of the hull facet the object rocks onto when set down on the fitted plane. Off in
+    /// checkpoints written before it existed; `uop calibrate` turns it on when it places more
+    /// views.
+    #[serde(default)]
+    pub settle: bool,
 }
 
 impl Default for InferParams {
@@ -40,6 +46,7 @@ impl Default for InferParams {
             ransac_threshold: 0.02,
             seed: 0,
             fallback: false,
+            settle: false,
         }
     }
 }
@@ -49,12 +56,15 @@ impl Default for InferParams {
 /// the most of them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ThresholdCalibration {
-    /// The threshold chosen (the grid's best; ties go to the one nearest 0.5, then to no
-    /// fallback).
+    /// The threshold chosen (the grid's best; ties go to fewer points, then to the threshold
+    /// nearest 0.5, then to no fallback, then to no resting step).
     pub threshold: f64,
     /// Whether the chosen setting lowers the threshold when no plane clears it.
     #[serde(default)]
     pub fallback: bool,
+    /// Whether the chosen setting rests the planes on the cloud's hull.
+    #[serde(default)]
+    pub settle: bool,
     /// Points the chosen setting resamples each cloud to (training's count or a multiple:
     /// the network's neighbourhoods are local, and more points show flat faces better).
     #[serde(default)]
@@ -83,4 +93,10 @@ pub struct ThresholdScore {
     /// `placed` with the fallback on (it finds a plane in every view that has any).
     #[serde(default)]
     pub placed_with_fallback: usize,
+    /// `placed` with the planes rested on the cloud's hull.
+    #[serde(default)]
+    pub placed_settled: usize,
+    /// `placed` with the fallback and the resting step.
+    #[serde(default)]
+    pub placed_with_fallback_settled: usize,
 }
