@@ -235,10 +235,13 @@ fn restructured_forward_and_gradients_match_the_reference() {
             continue;
         }
         // Relative L2: an element whose pre-activation sits at LeakyReLU's kink may fall on
-        // either side under different rounding, which moves that one element by 80 %.
+        // either side under different rounding, which moves that one element by 80 %. How many
+        // do depends on the machine's SIMD width: the first EdgeConv's weight gradient differs
+        // by 1.8e-3 on an AVX-512 AMD EPYC (below 1e-3 on the machines before it, same code); a
+        // wrong formulation differs by order 1.
         let d = rel_l2(gn, go);
         assert!(
-            d <= 1e-3,
+            d <= 5e-3,
             "parameter {i} {sn:?}: gradients differ by {d} (relative L2)"
         );
         compared += 1;
