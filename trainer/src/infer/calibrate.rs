@@ -10,7 +10,7 @@ use glam::DVec3;
 use indicatif::ProgressBar;
 
 use super::params::{ThresholdCalibration, ThresholdScore};
-use super::settle::RestingHull;
+use super::settle::{placement_normal, RestingHull};
 use super::{
     cloud_points, extract_planes, fallback_planes, InferError, InferParams, PredictedPlane,
     Predictor,
@@ -62,18 +62,20 @@ pub fn calibrate_threshold(
         for &points in point_counts {
             let evidence = predictor.evidence_at(&view.points, points)?;
             let evidence = evidence.as_point_evidence();
-            // Only the best plane is placed, so only it is rested.
-            let placed = |planes: &[PredictedPlane], settle: bool| {
-                planes.first().is_some_and(|best| {
+            let placed = |n: DVec3| {
+                view.stable_normals
+                    .iter()
+                    .any(|t| n.angle_between(*t).to_degrees() <= success_deg)
+            };
+            // (placed as fitted, placed rested). Only the best plane is placed, so only it is
+            // rested.
+            let verdict = |planes: &[PredictedPlane]| {
+                planes.first().map_or((false, false), |best| {
                     let fitted = DVec3::from_array(best.fitted_normal);
-                    let n = if settle {
-                        hull.as_ref().and_then(|h| h.rest(fitted)).unwrap_or(fitted)
-                    } else {
-                        fitted
-                    };
-                    view.stable_normals
-                        .iter()
-                        .any(|t| n.angle_between(*t).to_degrees() <= success_deg)
+                    (
+                        placed(fitted),
+                        placed(placement_normal(hull.as_ref(), fitted)),
+                    )
                 })
             };
             for score in scores.iter_mut().filter(|s| s.points == points) {
@@ -84,15 +86,17 @@ pub fn calibrate_threshold(
                 };
                 let planes = extract_planes(&evidence, &params);
                 score.no_plane += usize::from(planes.is_empty());
-                score.placed += usize::from(placed(&planes, false));
-                score.placed_settled += usize::from(placed(&planes, true));
+                let plain = verdict(&planes);
+                // The fallback changes only views without a plane.
                 let with_fallback = if planes.is_empty() {
-                    fallback_planes(&evidence, &params)
+                    verdict(&fallback_planes(&evidence, &params))
                 } else {
-                    planes
+                    plain
                 };
-                score.placed_with_fallback += usize::from(placed(&with_fallback, false));
-                score.placed_with_fallback_settled += usize::from(placed(&with_fallback, true));
+                score.placed += usize::from(plain.0);
+                score.placed_settled += usize::from(plain.1);
+                score.placed_with_fallback += usize::from(with_fallback.0);
+                score.placed_with_fallback_settled += usize::from(with_fallback.1);
             }
         }
     }

@@ -205,12 +205,10 @@ pub fn rest_planes(
     mut planes: Vec<PredictedPlane>,
     hull: Option<&settle::RestingHull>,
 ) -> Vec<PredictedPlane> {
-    let Some(hull) = hull else {
-        return planes;
-    };
-    for p in &mut planes {
-        if let Some(n) = hull.rest(DVec3::from_array(p.fitted_normal)) {
-            p.normal = n.to_array();
+    if hull.is_some() {
+        for p in &mut planes {
+            p.normal =
+                settle::placement_normal(hull, DVec3::from_array(p.fitted_normal)).to_array();
         }
     }
     planes

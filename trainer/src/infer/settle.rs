@@ -45,3 +45,9 @@ impl RestingHull {
             .and_then(DVec3::try_normalize)
     }
 }
+
+/// The normal a plane fitted with `fitted` is placed on: where it comes to rest on `hull`, or
+/// `fitted` itself without a hull or when the roll does not come to rest.
+pub fn placement_normal(hull: Option<&RestingHull>, fitted: DVec3) -> DVec3 {
+    hull.and_then(|h| h.rest(fitted)).unwrap_or(fitted)
+}
