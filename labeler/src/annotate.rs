@@ -325,6 +325,7 @@ pub fn prepare_object(
     let com = props.com;
     let model = RigidModel {
         hull: hull.vertices.iter().map(|v| *v - com).collect(),
+        triangles: hull.triangles.clone(),
         mass: props.mass,
         inertia: props.inertia,
         size,
@@ -595,14 +596,13 @@ fn uncovered_faces(
     rocking: &[RockingVerdict],
     params: &Params,
 ) -> Vec<DVec3> {
-    let normals: Vec<DVec3> = hull.facets.iter().map(|f| f.normal).collect();
     let settings = RockingSettings {
         tilt_deg: params.tilt_deg + AUDIT_BAND_DEG,
         max_rotation_deg: params.tilt_max_rotation_deg,
         trial_azimuths: params.tilt_azimuths + 1,
     };
     let found = params.cluster_eps_deg.to_radians().cos();
-    holding_faces(com_hull, &normals, &settings, params.merge_angle_deg)
+    holding_faces(com_hull, &hull.facets, &settings, params.merge_angle_deg)
         .into_iter()
         .filter(|f| {
             !cands.iter().zip(rocking).any(|(c, v)| {

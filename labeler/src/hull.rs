@@ -23,6 +23,8 @@ pub struct Facet {
     pub offset: f64,
     /// Area of the facet.
     pub area: f64,
+    /// One hull vertex on the facet (an index into the hull's vertices).
+    pub vertex: u32,
 }
 
 /// The convex hull of an object, with its triangles merged into planar facets.
@@ -77,6 +79,7 @@ impl ConvexHull {
                     normal: n,
                     offset: off,
                     area,
+                    vertex: t[0],
                 }),
             }
         }
@@ -151,27 +154,107 @@ impl ConvexHull {
     /// Also returns the weakest direction (unit, in the object frame, in the plane): the way the
     /// object tips first.
     pub fn tilt_margin(&self, n: DVec3, com: DVec3) -> (f64, DVec3) {
-        let extent = bbox_diag(&self.vertices);
-        let poly = self.support_polygon(n, extent * 1e-4);
-        let (u, v) = plane_basis(n);
-        let height = self.support(n) - n.dot(com);
-        let c = DVec2::new(u.dot(com), v.dot(com));
-        if poly.len() < 3 || height <= 0.0 {
-            // Resting on an edge or a vertex: no area to stand on.
-            let dir = poly
-                .first()
-                .map(|p| (*p - c).normalize_or_zero())
-                .unwrap_or(DVec2::X);
-            return (-90.0, u * dir.x + v * dir.y);
+        tilt_margin_among(&self.vertices, bbox_diag(&self.vertices), n, com)
+    }
+}
+
+/// [`ConvexHull::tilt_margin`] over `vertices`, a subset of a hull's vertices (`extent` the
+/// hull's [`bbox_diag`]) that holds every vertex within `extent · 1e-4` of the top along `n`:
+/// the same result as over the whole hull.
+pub fn tilt_margin_among(vertices: &[DVec3], extent: f64, n: DVec3, com: DVec3) -> (f64, DVec3) {
+    let top = vertices
+        .iter()
+        .map(|v| n.dot(*v))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (u, v) = plane_basis(n);
+    let tol = extent * 1e-4;
+    let poly = convex_hull_2d(
+        vertices
+            .iter()
+            .filter(|p| n.dot(**p) >= top - tol)
+            .map(|p| DVec2::new(u.dot(*p), v.dot(*p)))
+            .collect(),
+    );
+    let height = top - n.dot(com);
+    let c = DVec2::new(u.dot(com), v.dot(com));
+    if poly.len() < 3 || height <= 0.0 {
+        // Resting on an edge or a vertex: no area to stand on.
+        let dir = poly
+            .first()
+            .map(|p| (*p - c).normalize_or_zero())
+            .unwrap_or(DVec2::X);
+        return (-90.0, u * dir.x + v * dir.y);
+    }
+    let (dist, nearest) = signed_distance_to_polygon(&poly, c);
+    let margin = dist.atan2(height).to_degrees();
+    let dir2 = if dist >= 0.0 {
+        (nearest - c).normalize_or_zero()
+    } else {
+        (c - nearest).normalize_or_zero()
+    };
+    (margin, u * dir2.x + v * dir2.y)
+}
+
+/// The edge graph of a convex hull: for every vertex, its neighbours along hull edges.
+#[derive(Debug, Clone, Default)]
+pub struct HullGraph {
+    /// `neighbours[start[v]..start[v + 1]]` are the neighbours of vertex `v`, ascending.
+    start: Vec<u32>,
+    neighbours: Vec<u32>,
+    /// Vertices that no triangle uses: always looked at, since the graph cannot reach them.
+    isolated: Vec<u32>,
+}
+
+impl HullGraph {
+    /// The graph of `vertices` hull vertices joined by the edges of `triangles`.
+    pub fn new(vertices: usize, triangles: &[[u32; 3]]) -> Self {
+        let mut adj: Vec<Vec<u32>> = vec![Vec::new(); vertices];
+        for t in triangles {
+            for (a, b) in [(t[0], t[1]), (t[1], t[2]), (t[2], t[0])] {
+                if (a as usize) < vertices && (b as usize) < vertices && a != b {
+                    adj[a as usize].push(b);
+                    adj[b as usize].push(a);
+                }
+            }
         }
-        let (dist, nearest) = signed_distance_to_polygon(&poly, c);
-        let margin = dist.atan2(height).to_degrees();
-        let dir2 = if dist >= 0.0 {
-            (nearest - c).normalize_or_zero()
-        } else {
-            (c - nearest).normalize_or_zero()
-        };
-        (margin, u * dir2.x + v * dir2.y)
+        let mut start = Vec::with_capacity(vertices + 1);
+        let mut neighbours = Vec::new();
+        let mut isolated = Vec::new();
+        start.push(0);
+        for (v, n) in adj.iter_mut().enumerate() {
+            n.sort_unstable();
+            n.dedup();
+            if n.is_empty() {
+                isolated.push(v as u32);
+            }
+            neighbours.extend_from_slice(n);
+            start.push(neighbours.len() as u32);
+        }
+        Self {
+            start,
+            neighbours,
+            isolated,
+        }
+    }
+
+    /// Number of vertices.
+    pub fn len(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+
+    /// Whether the graph has no vertices.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Vertices that no triangle uses.
+    pub fn isolated(&self) -> &[u32] {
+        &self.isolated
+    }
+
+    /// The neighbours of vertex `v`.
+    pub fn neighbours(&self, v: usize) -> &[u32] {
+        &self.neighbours[self.start[v] as usize..self.start[v + 1] as usize]
     }
 }
 

@@ -15,7 +15,10 @@
 //!
 //! [`ConvexHull::tilt_margin`]: crate::hull::ConvexHull::tilt_margin
 
-use crate::hull::{bbox_diag, convex_hull_2d, signed_distance_to_polygon, ConvexHull};
+use crate::hull::{
+    bbox_diag, convex_hull_2d, signed_distance_to_polygon, tilt_margin_among, ConvexHull, Facet,
+    HullGraph,
+};
 use glam::{DQuat, DVec2, DVec3};
 
 /// Azimuths evenly spaced from the plane's weakest direction at which every plane is rolled, on
@@ -55,25 +58,182 @@ pub fn roll(
     max_rotation_rad: f64,
     follow: bool,
 ) -> Roll {
+    roll_within(
+        &RollHull::new(hull),
+        None,
+        start,
+        tilt_rad,
+        max_rotation_rad,
+        follow,
+    )
+}
+
+/// The height above the lowest vertex that counts as touching the table.
+fn contact_tolerance(hull: &[DVec3]) -> f64 {
+    // Coplanar hull vertices differ by f32 rounding (≈ 1e-8 of the size); 1e-7 of the size is
+    // "on the table" and far below any real rocking (0.5° over 1 cm is 90 µm).
+    bbox_diag(hull) * 1e-7
+}
+
+/// The vertices a roll looks at: those at most `WINDOW_BAND · ρ` above the table at the
+/// orientation `at` (`ρ` the hull's radius about the centre of mass).
+///
+/// Why that is enough: turned by θ from `at`, a vertex that was `h` above the lowest one is at
+/// least `h − 4 sin(θ/2)·ρ` above the new lowest, so while that stays above the contact
+/// tolerance a vertex outside the window is never lowest, never a contact and never a pivot.
+/// It may still be the first a pivot brings down; that turn is at least `atan2(h', 2ρ)` for
+/// its height `h'` (no vertex is more than `2ρ` beyond a pivot), so a step shorter than that
+/// bound over the window's vertices is the step over all of them. A longer step rebuilds the
+/// window where the roll is, or, in a fresh window, is taken over every vertex.
+struct Window<'w> {
+    vertices: std::borrow::Cow<'w, [DVec3]>,
+    /// The orientation the heights were measured at.
+    at: DQuat,
+    /// Whether the window holds every vertex (then every step is exact).
+    whole: bool,
+}
+
+/// Height of the window above the lowest vertex, as a fraction of the hull's radius.
+const WINDOW_BAND: f64 = 0.25;
+
+impl Window<'_> {
+    fn build(hull: &[DVec3], at: DQuat, band: f64) -> Self {
+        let zmin = hull
+            .iter()
+            .map(|v| (at * *v).z)
+            .fold(f64::INFINITY, f64::min);
+        let vertices: Vec<DVec3> = hull
+            .iter()
+            .copied()
+            .filter(|v| (at * *v).z - zmin <= band)
+            .collect();
+        Self {
+            whole: vertices.len() == hull.len(),
+            vertices: vertices.into(),
+            at,
+        }
+    }
+}
+
+/// The hull a roll needs: its vertices, the contact tolerance, its radius and window band,
+/// measured once for every plane of an object.
+pub struct RollHull<'a> {
+    vertices: &'a [DVec3],
+    diag: f64,
+    tol: f64,
+    rho: f64,
+    band: f64,
+}
+
+impl<'a> RollHull<'a> {
+    /// The hull of these vertices (relative to the centre of mass).
+    pub fn new(vertices: &'a [DVec3]) -> Self {
+        let rho = vertices.iter().map(|v| v.length()).fold(0.0, f64::max);
+        let diag = bbox_diag(vertices);
+        let tol = contact_tolerance(vertices);
+        // A hull too small for a window to mean anything is looked at whole.
+        let band = if WINDOW_BAND * rho > 4.0 * tol {
+            WINDOW_BAND * rho
+        } else {
+            f64::INFINITY
+        };
+        Self {
+            vertices,
+            diag,
+            tol,
+            rho,
+            band,
+        }
+    }
+}
+
+/// [`roll`] over `hull`, starting from the window `window` (measured at `start`) when given.
+/// The result is the roll over every vertex, bit for bit (see [`Window`]).
+fn roll_within(
+    hull: &RollHull,
+    window: Option<&[DVec3]>,
+    start: DQuat,
+    tilt_rad: f64,
+    max_rotation_rad: f64,
+    follow: bool,
+) -> Roll {
     let not_at_rest = Roll {
         held: false,
         rotation_deg: None,
         rest_normal: None,
     };
-    if hull.is_empty() {
+    if hull.vertices.is_empty() {
         return not_at_rest;
     }
-    // Coplanar hull vertices differ by f32 rounding (≈ 1e-8 of the size); 1e-7 of the size is
-    // "on the table" and far below any real rocking (0.5° over 1 cm is 90 µm).
-    let tol = bbox_diag(hull) * 1e-7;
     let gravity = DVec3::new(tilt_rad.sin(), 0.0, -tilt_rad.cos());
+    let win = match window {
+        Some(v) => Window {
+            whole: v.len() == hull.vertices.len(),
+            vertices: v.into(),
+            at: start,
+        },
+        None => Window::build(hull.vertices, start, hull.band),
+    };
+    SCRATCH.with_borrow_mut(|scratch| {
+        let (pts, contacts, arms) = scratch;
+        roll_steps(
+            hull,
+            win,
+            start,
+            gravity,
+            max_rotation_rad,
+            follow,
+            pts,
+            contacts,
+            arms,
+        )
+    })
+}
+
+/// Buffers of [`roll_steps`], kept per thread: a plane's verdict is hundreds of short rolls.
+type RollScratch = (Vec<DVec3>, Vec<DVec2>, Vec<(f64, f64)>);
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<RollScratch> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new()))
+    };
+}
+
+/// The pivots of [`roll_within`].
+#[allow(clippy::too_many_arguments)]
+fn roll_steps(
+    hull: &RollHull,
+    mut win: Window,
+    start: DQuat,
+    gravity: DVec3,
+    max_rotation_rad: f64,
+    follow: bool,
+    pts: &mut Vec<DVec3>,
+    contacts: &mut Vec<DVec2>,
+    arms: &mut Vec<(f64, f64)>,
+) -> Roll {
+    let not_at_rest = Roll {
+        held: false,
+        rotation_deg: None,
+        rest_normal: None,
+    };
+    let tol = hull.tol;
     let mut r = start;
     let mut swept = 0.0;
-    let mut pts: Vec<DVec3> = Vec::with_capacity(hull.len());
-    let mut contacts: Vec<DVec2> = Vec::new();
-    for _ in 0..MAX_PIVOTS {
+    let mut pivots = 0;
+    while pivots < MAX_PIVOTS {
+        // How far the vertices outside the window may have come down since it was measured.
+        let lift = if win.whole {
+            0.0
+        } else {
+            4.0 * (turned_rad(r, win.at) / 2.0).sin() * hull.rho
+        };
+        if !win.whole && hull.band - lift <= 2.0 * tol {
+            win = Window::build(hull.vertices, r, hull.band);
+            continue;
+        }
         pts.clear();
-        pts.extend(hull.iter().map(|v| r * *v));
+        pts.extend(win.vertices.iter().map(|v| r * *v));
         let zmin = pts.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
         // Where the gravity line through the centre of mass (the origin) meets the table.
         let foot = gravity * (zmin / gravity.z);
@@ -84,7 +244,7 @@ pub fn roll(
                 .filter(|p| p.z - zmin <= tol)
                 .map(|p| DVec2::new(p.x, p.y)),
         );
-        let poly = convex_hull_2d(std::mem::take(&mut contacts));
+        let poly = convex_hull_2d(std::mem::take(contacts));
         let turned = turned_rad(r, start);
         let pivot = match poly.len() {
             0 => return not_at_rest,
@@ -102,7 +262,7 @@ pub fn roll(
                 nearest
             }
         };
-        contacts = poly;
+        *contacts = poly;
         // The object tips over the pivot towards the foot of the gravity line.
         let mut dir = foot - pivot;
         if dir.length() <= tol * 1e-3 {
@@ -125,12 +285,23 @@ pub fn roll(
         // Turned by α about the horizontal axis z × dir through the pivot, a vertex at height h
         // and distance s beyond the pivot (along dir) is at h·cos α − s·sin α: it reaches the
         // table at α = atan2(h, s). The first to reach it stops the pivot.
-        let mut step = f64::INFINITY;
-        for p in &pts {
-            let h = p.z - zmin;
-            if h > tol {
-                let s = dir.dot(DVec2::new(p.x - pivot.x, p.y - pivot.y));
-                step = step.min(h.atan2(s));
+        let mut step = first_to_touch(pts, zmin, tol, pivot, dir, arms);
+        if !win.whole {
+            // The least turn that could bring a vertex outside the window down.
+            let bound = (hull.band - lift - tol).atan2(2.0 * hull.rho);
+            if !(step < bound * (1.0 - 1e-9)) {
+                if !follow && bound - turned >= max_rotation_rad + 1e-6 {
+                    // Whichever vertex comes down first, this step turns the object past the
+                    // allowance, where a roll that does not follow stops.
+                    return not_at_rest;
+                }
+                if win.at != r {
+                    win = Window::build(hull.vertices, r, hull.band);
+                    continue;
+                }
+                pts.clear();
+                pts.extend(hull.vertices.iter().map(|v| r * *v));
+                step = first_to_touch(pts, zmin, tol, pivot, dir, arms);
             }
         }
         if !step.is_finite() {
@@ -139,6 +310,7 @@ pub fn roll(
         let axis = DVec3::new(-dir.y, dir.x, 0.0);
         r = (DQuat::from_axis_angle(axis, step) * r).normalize();
         swept += step;
+        pivots += 1;
         if !follow && turned_rad(r, start) >= max_rotation_rad {
             return not_at_rest;
         }
@@ -147,6 +319,51 @@ pub fn roll(
         }
     }
     not_at_rest
+}
+
+/// The smallest turn `atan2(h, s)` over the vertices above the table (`h > tol`), `s` a vertex's
+/// distance beyond the pivot along `dir`: the turn at which the first of them reaches the table.
+/// Infinite when none is above it.
+///
+/// The same value as the minimum of `atan2` over every vertex, with `atan2` evaluated only for
+/// the nearest few: the vertex of least angle is found by cross products (exact comparisons of
+/// the angles of `(s, h)`, `h > 0`), then the minimum is taken over the `atan2` of every vertex
+/// within 1e-9 rad of it, which holds every vertex that rounding could put first.
+fn first_to_touch(
+    pts: &[DVec3],
+    zmin: f64,
+    tol: f64,
+    pivot: DVec2,
+    dir: DVec2,
+    arms: &mut Vec<(f64, f64)>,
+) -> f64 {
+    arms.clear();
+    let mut best: Option<(f64, f64)> = None;
+    for p in pts {
+        let h = p.z - zmin;
+        if h > tol {
+            let s = dir.dot(DVec2::new(p.x - pivot.x, p.y - pivot.y));
+            arms.push((s, h));
+            // (s, h) turns less far than (bs, bh) when it lies clockwise of it.
+            if best.is_none_or(|(bs, bh)| s * bh - h * bs > 0.0) {
+                best = Some((s, h));
+            }
+        }
+    }
+    let Some((bs, bh)) = best else {
+        return f64::INFINITY;
+    };
+    let blen2 = bs * bs + bh * bh;
+    let mut step = bh.atan2(bs);
+    for &(s, h) in arms.iter() {
+        // |b||v| sin of the angle by which (s, h) turns further than the best one, against
+        // 1e-9 |b||v| (squared, to spare the square roots).
+        let c = bs * h - bh * s;
+        if c <= 0.0 || c * c <= 1e-18 * blen2 * (s * s + h * h) {
+            step = step.min(h.atan2(s));
+        }
+    }
+    step
 }
 
 /// The angle of `r · start⁻¹`, radians: how far the object turned, as the tilt trials measure it.
@@ -216,15 +433,124 @@ pub struct RockingSettings {
     pub trial_azimuths: usize,
 }
 
-/// Whether the plane holds at `tilt_deg` at every azimuth (stops at the first that fails).
-fn holds(hull: &[DVec3], starts: &[DQuat], tilt_deg: f64, max_rot: f64) -> bool {
+/// The rolls of one plane: the hull and the window of vertices near the table with the plane
+/// down, measured once and shared by every azimuth and tilt (a turn about the table normal
+/// changes no height).
+pub struct PlaneRolls<'a> {
+    hull: &'a RollHull<'a>,
+    window: Vec<DVec3>,
+    /// The plane put down without a turn about the table normal.
+    down: DQuat,
+    /// The lowest height with the plane down (`down`), and the support polygon of the vertices
+    /// surely within the contact tolerance of it, in that frame.
+    zmin: f64,
+    inner: Vec<DVec2>,
+    /// How far inside `inner` the gravity line must meet the table to be surely inside the
+    /// support polygon a roll computes.
+    margin: f64,
+}
+
+impl<'a> PlaneRolls<'a> {
+    /// The rolls of `hull` set on plane `normal` (object → table, unit).
+    pub fn new(hull: &'a RollHull<'a>, normal: DVec3) -> Self {
+        Self::with_window(hull, normal, hull.vertices)
+    }
+
+    /// The same as [`PlaneRolls::new`], the window taken from `near`: vertices of the hull, in
+    /// hull order, among them every one within the window band of the top along `normal`.
+    fn with_window(hull: &'a RollHull<'a>, normal: DVec3, near: &[DVec3]) -> Self {
+        let top = near
+            .iter()
+            .map(|v| normal.dot(*v))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let window: Vec<DVec3> = near
+            .iter()
+            .copied()
+            .filter(|v| top - normal.dot(*v) <= hull.band)
+            .collect();
+        let down = DQuat::from_rotation_arc(normal, -DVec3::Z);
+        let pts: Vec<DVec3> = window.iter().map(|v| down * *v).collect();
+        let zmin = pts.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        // A turn about the table normal changes heights by rounding alone (1e-17 of the size):
+        // the vertices this much inside the tolerance are contacts in every roll of the plane.
+        let rounding = 1e-12 * hull.diag;
+        let inner = convex_hull_2d(
+            pts.iter()
+                .filter(|p| p.z - zmin <= hull.tol - rounding)
+                .map(|p| DVec2::new(p.x, p.y))
+                .collect(),
+        );
+        Self {
+            margin: 1e3 * rounding,
+            hull,
+            window,
+            down,
+            zmin,
+            inner,
+        }
+    }
+
+    /// Whether a roll from `start` ends where it starts: the gravity line meets the table
+    /// surely inside the support polygon. Then the roll's first look returns, and its result
+    /// needs no vertex.
+    fn rests_at_start(&self, start: DQuat, tilt_rad: f64) -> bool {
+        if self.inner.len() < 3 {
+            return false;
+        }
+        let gravity = DVec3::new(tilt_rad.sin(), 0.0, -tilt_rad.cos());
+        let foot = gravity * (self.zmin / gravity.z);
+        // The foot in the frame of `down`: undo the turn about the table normal.
+        let f = (self.down * start.inverse()) * foot;
+        let (dist, _) = signed_distance_to_polygon(&self.inner, DVec2::new(f.x, f.y));
+        dist > self.margin
+    }
+
+    /// [`roll`] from `start`, an orientation that puts the plane down.
+    pub fn roll(&self, start: DQuat, tilt_rad: f64, max_rotation_rad: f64, follow: bool) -> Roll {
+        if self.rests_at_start(start, tilt_rad) {
+            // What the roll's first look returns, computed the same way.
+            let turned = turned_rad(start, start);
+            return Roll {
+                held: turned < max_rotation_rad,
+                rotation_deg: Some(turned.to_degrees()),
+                rest_normal: Some(start.inverse() * -DVec3::Z),
+            };
+        }
+        roll_within(
+            self.hull,
+            Some(&self.window),
+            start,
+            tilt_rad,
+            max_rotation_rad,
+            follow,
+        )
+    }
+}
+
+/// Whether the plane holds at `tilt_deg` at every azimuth. The answer does not depend on the
+/// order the azimuths are tried in, so the one that failed last (`first`) goes first: a
+/// bisection mostly fails where it failed before, after one roll.
+fn holds(
+    near: &PlaneRolls,
+    starts: &[DQuat],
+    tilt_deg: f64,
+    max_rot: f64,
+    first: &mut usize,
+) -> bool {
     if tilt_deg <= 0.0 {
         // On a level table the azimuth does not matter.
-        return roll(hull, starts[0], 0.0, max_rot, false).held;
+        return near.roll(starts[0], 0.0, max_rot, false).held;
     }
-    starts
-        .iter()
-        .all(|s| roll(hull, *s, tilt_deg.to_radians(), max_rot, false).held)
+    let tilt = tilt_deg.to_radians();
+    let f = (*first).min(starts.len().saturating_sub(1));
+    let order = std::iter::once(f).chain((0..starts.len()).filter(|&i| i != f));
+    for i in order {
+        if !near.roll(starts[i], tilt, max_rot, false).held {
+            *first = i;
+            return false;
+        }
+    }
+    true
 }
 
 /// The rocking-aware verdict for resting on plane `normal` (object → table, unit) with the
@@ -242,10 +568,19 @@ pub fn rocking_verdict(
         .collect();
     let max_rot = s.max_rotation_deg.to_radians();
     let tilt = s.tilt_deg.to_radians();
-    // At the configured tilt, follow every azimuth to its rest to report the worst one.
+    let rolling = RollHull::new(hull);
+    let near = PlaneRolls::new(&rolling, normal);
+    // At the configured tilt the worst azimuth is reported: the first that fails (followed to
+    // where it rests, or rolls away), else the held one that turned furthest. A roll that comes
+    // to rest within the allowance is the same followed or not, so only the first failure is
+    // followed, over the whole hull, and the azimuths after it cannot change the report.
     let mut worst: Option<(usize, Roll)> = None;
+    let mut first_failure = 0;
     for (i, st) in starts.iter().enumerate() {
-        let r = roll(hull, *st, tilt, max_rot, true);
+        let mut r = near.roll(*st, tilt, max_rot, false);
+        if !r.held {
+            r = near.roll(*st, tilt, max_rot, true);
+        }
         let worse = match &worst {
             None => true,
             Some((_, w)) if w.held && !r.held => true,
@@ -257,6 +592,10 @@ pub fn rocking_verdict(
         if worse {
             worst = Some((i, r));
         }
+        if !r.held {
+            first_failure = i;
+            break;
+        }
     }
     let stable = worst.as_ref().is_some_and(|(_, r)| r.held);
     // Bisect on the side of the configured tilt the verdict puts the margin, so the margin and
@@ -266,14 +605,15 @@ pub fn rocking_verdict(
     } else {
         (0.0, s.tilt_deg)
     };
-    let margin_deg = if stable && holds(hull, &starts, hi, max_rot) {
+    let mut first = first_failure;
+    let margin_deg = if stable && holds(&near, &starts, hi, max_rot, &mut first) {
         hi
-    } else if !stable && !holds(hull, &starts, 0.0, max_rot) {
+    } else if !stable && !holds(&near, &starts, 0.0, max_rot, &mut first) {
         0.0
     } else {
         for _ in 0..BISECTION_STEPS {
             let mid = 0.5 * (lo + hi);
-            if holds(hull, &starts, mid, max_rot) {
+            if holds(&near, &starts, mid, max_rot, &mut first) {
                 lo = mid;
             } else {
                 hi = mid;
@@ -298,31 +638,71 @@ pub fn rocking_verdict(
     }
 }
 
-/// The hull faces the rolled object holds on at `s.tilt_deg`: for every facet normal it holds on
-/// at every azimuth, the facet it comes to rest on at the weakest one, deduplicated within
-/// `merge_deg` (first facet first). `hull` is relative to the centre of mass.
+/// The hull faces the rolled object holds on at `s.tilt_deg`: for every facet it holds on at
+/// every azimuth, the facet it comes to rest on at the weakest one, deduplicated within
+/// `merge_deg` (first facet first). `hull` is relative to the centre of mass; `facets` are its
+/// facets (normals and a vertex of each).
+///
+/// A smooth mesh has hundreds of facets and vertices, and each facet looks only at the vertices
+/// near it: those within the window band of its plane, found by a search of the hull's edge
+/// graph from the facet's vertex (on a convex hull the vertices above any level along a
+/// direction are joined by edges among themselves, so the search finds exactly the vertices a
+/// scan finds; it looks a little further than the band, past rounding and the facet merge
+/// tolerance).
 pub fn holding_faces(
     hull: &ConvexHull,
-    facet_normals: &[DVec3],
+    facets: &[Facet],
     s: &RockingSettings,
     merge_deg: f64,
 ) -> Vec<DVec3> {
     let azimuths = rocking_azimuths(s.trial_azimuths);
     let (tilt, max_rot) = (s.tilt_deg.to_radians(), s.max_rotation_deg.to_radians());
     let merge_cos = merge_deg.to_radians().cos();
+    let rolling = RollHull::new(&hull.vertices);
+    let graph = HullGraph::new(hull.vertices.len(), &hull.triangles);
+    let searchable = !graph.is_empty() && graph.isolated().is_empty() && rolling.band.is_finite();
+    // Past the band: a facet's vertex lies on one of its merged triangles, whose normals differ
+    // from the facet's by up to 1e-3 rad, so it may sit that much of the size below the top.
+    let slack = 2e-3 * rolling.diag;
+    let mut mark = vec![false; hull.vertices.len()];
+    let mut queue: Vec<u32> = Vec::new();
+    let mut near: Vec<DVec3> = Vec::new();
     let mut faces: Vec<DVec3> = Vec::new();
-    for n in facet_normals {
-        let (_, weakest) = hull.tilt_margin(*n, DVec3::ZERO);
+    for f in facets {
+        let n = f.normal;
+        let rolls = if searchable && (f.vertex as usize) < hull.vertices.len() {
+            let level = n.dot(hull.vertices[f.vertex as usize]) - rolling.band - slack;
+            queue.clear();
+            queue.push(f.vertex);
+            mark[f.vertex as usize] = true;
+            let mut head = 0;
+            while head < queue.len() {
+                let v = queue[head] as usize;
+                head += 1;
+                for &w in graph.neighbours(v) {
+                    if !mark[w as usize] && n.dot(hull.vertices[w as usize]) >= level {
+                        mark[w as usize] = true;
+                        queue.push(w);
+                    }
+                }
+            }
+            queue.sort_unstable();
+            near.clear();
+            for &v in &queue {
+                mark[v as usize] = false;
+                near.push(hull.vertices[v as usize]);
+            }
+            PlaneRolls::with_window(&rolling, n, &near)
+        } else {
+            near.clear();
+            near.extend_from_slice(&hull.vertices);
+            PlaneRolls::new(&rolling, n)
+        };
+        let (_, weakest) = tilt_margin_among(&near, rolling.diag, n, DVec3::ZERO);
         let mut rest = None;
         // The weakest azimuth comes first, so most facets are done after one short roll.
         for (j, az) in azimuths.iter().enumerate() {
-            let r = roll(
-                &hull.vertices,
-                trial_start(*n, weakest, *az),
-                tilt,
-                max_rot,
-                false,
-            );
+            let r = rolls.roll(trial_start(n, weakest, *az), tilt, max_rot, false);
             if !r.held {
                 rest = None;
                 break;

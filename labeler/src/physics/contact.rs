@@ -12,27 +12,128 @@
 //! starting), so we can only fill as many slots as parry produced; the world uses a prediction
 //! distance larger than the object, which makes parry always emit the whole (≤ 4 vertex)
 //! feature. `SolverContact` has a private field, so new contacts are copies of existing ones.
+//!
+//! Only the vertices near the table are looked at. The lowest predicted height is found by
+//! descending the hull's edge graph from the vertex that was lowest at the body's last step, and
+//! the candidates by a search over the graph that never leaves the band: on a convex polytope a
+//! linear height has no local minimum but the global one, and every sublevel set is connected, so
+//! this finds exactly the vertices a scan of the whole hull finds (see [`SupportContacts`]). A
+//! smooth generated mesh has hundreds of hull vertices and touches the table with a few dozen.
 
+use crate::hull::HullGraph;
 use rapier3d::geometry::{ColliderHandle, SolverContact, NEW_CONTACT_BIT};
-use rapier3d::math::Vector;
+use rapier3d::math::{Pose, Vector};
 use rapier3d::pipeline::{ContactModificationContext, PhysicsHooks};
+use std::sync::Mutex;
 
 /// rapier's contact hook that puts the object's contacts on the hull vertices of its support
 /// polygon (see the module documentation).
+///
+/// The candidates are the vertices whose predicted height `h = z + min(v_z, 0)·dt` is at most
+/// `max(lowest, 0) + band`. `h` is the smaller of two heights linear in the vertex (`z`, and
+/// `z + v_z·dt`): each has its minimum at the end of a descent of the edge graph, and every
+/// vertex at most `L` high in one of them is joined to that minimum by vertices at most `L` high
+/// in it. The search therefore starts from both descents' ends and keeps every vertex up to the
+/// band plus a slack (`SEARCH_SLACK` of the size) that covers rounding and the hull's own
+/// flatness errors; among the vertices it reached, the lowest and the candidates are chosen by
+/// the same arithmetic, in the same (index) order, as a scan of every vertex, so the contacts,
+/// and the simulation, are the same bits.
 pub struct SupportContacts {
     /// The table's collider: only its contacts are modified.
     pub table: ColliderHandle,
     /// Hull vertices in the collider's frame.
     pub hull: Vec<Vector>,
+    /// The hull's edge graph, over the vertices of `hull`.
+    pub graph: HullGraph,
     /// Vertices within this height of the lowest predicted one are contact candidates. It must
     /// be tiny (≈ 0.05 mm at 0.2 m): a wide band places contacts on vertices that are not
     /// touching, which props the object up on a lever and lets it slide.
     pub band: f32,
+    /// How far past the band the search looks (metres): far above rounding, far below the band.
+    pub slack: f32,
     /// The simulation's time step, s.
     pub dt: f32,
+    /// Per body (by handle index): the vertex that was lowest at its last step, where the next
+    /// descent starts. Only speed depends on it, never the result.
+    hints: Mutex<Vec<u32>>,
+    scratch: Mutex<Scratch>,
+}
+
+/// Reused buffers of the search: per vertex, the step at which it was evaluated and its
+/// world position and predicted heights.
+#[derive(Default)]
+struct Scratch {
+    stamp: Vec<u32>,
+    /// The epoch at which a vertex joined the search.
+    queued: Vec<u32>,
+    epoch: u32,
+    pos: Vec<Vector>,
+    /// `z` and `z + v_z·dt`.
+    heights: Vec<(f32, f32)>,
+    queue: Vec<u32>,
+    reached: Vec<u32>,
+}
+
+/// The search looks this fraction of the object's size beyond the band.
+pub const SEARCH_SLACK: f64 = 1e-4;
+
+impl SupportContacts {
+    /// The hook for the table collider `table` and an object with these hull vertices (collider
+    /// frame) and hull graph.
+    pub fn new(
+        table: ColliderHandle,
+        hull: Vec<Vector>,
+        graph: HullGraph,
+        band: f32,
+        slack: f32,
+        dt: f32,
+    ) -> Self {
+        Self {
+            table,
+            hull,
+            graph,
+            band,
+            slack,
+            dt,
+            hints: Mutex::new(Vec::new()),
+            scratch: Mutex::new(Scratch::default()),
+        }
+    }
 }
 
 const MAX_SLOTS: usize = 4;
+
+impl Scratch {
+    /// World position and the two predicted heights of vertex `i`, computed once per call.
+    fn eval(
+        &mut self,
+        i: usize,
+        hull: &[Vector],
+        pose: &Pose,
+        rb: &rapier3d::dynamics::RigidBody,
+        dt: f32,
+    ) -> (f32, f32) {
+        if self.stamp[i] != self.epoch {
+            let p = *pose * hull[i];
+            let vz = rb.velocity_at_point(p).z;
+            self.stamp[i] = self.epoch;
+            self.pos[i] = p;
+            self.heights[i] = (p.z, p.z + vz * dt);
+        }
+        self.heights[i]
+    }
+}
+
+/// The predicted height the contact rule uses: `z + min(v_z, 0)·dt`, from the two heights.
+fn predicted((z, zv): (f32, f32)) -> f32 {
+    // z + min(vz, 0)·dt written as in the full scan: zv = z + vz·dt, and min(vz, 0)·dt = 0
+    // exactly when vz ≥ 0, when zv ≥ z.
+    if zv < z {
+        zv
+    } else {
+        z
+    }
+}
 
 impl PhysicsHooks for SupportContacts {
     fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
@@ -44,7 +145,10 @@ impl PhysicsHooks for SupportContacts {
             return;
         };
         let (colliders, bodies) = (ctx.colliders, ctx.bodies);
-        let (Some(co), Some(rb)) = (colliders.get(object), body.and_then(|b| bodies.get(b))) else {
+        let Some(body) = body else {
+            return;
+        };
+        let (Some(co), Some(rb)) = (colliders.get(object), bodies.get(body)) else {
             return;
         };
         let pose = *co.position();
@@ -52,30 +156,134 @@ impl PhysicsHooks for SupportContacts {
             return;
         };
         let slots = rigid.manifold.points.len().min(MAX_SLOTS);
-        if slots == 0 || rigid.solver_contacts.is_empty() {
+        if slots == 0 || rigid.solver_contacts.is_empty() || self.hull.is_empty() {
             return;
         }
 
-        // Predicted heights one step ahead, so a vertex about to hit the table is caught now.
-        let mut lowest = f32::INFINITY;
-        let mut world: Vec<(Vector, f32)> = Vec::with_capacity(self.hull.len());
-        for v in &self.hull {
-            let p = pose * *v;
-            let vz = rb.velocity_at_point(p).z;
-            let h = p.z + vz.min(0.0) * self.dt;
-            lowest = lowest.min(h);
-            world.push((p, h));
+        let n = self.hull.len();
+        let body_index = body.into_raw_parts().0 as usize;
+        let hint = {
+            let hints = self.hints.lock().unwrap_or_else(|e| e.into_inner());
+            hints.get(body_index).map_or(0, |&h| h as usize).min(n - 1)
+        };
+        let mut guard = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
+        let s = &mut *guard;
+        if s.stamp.len() != n {
+            s.stamp = vec![0; n];
+            s.queued = vec![0; n];
+            s.pos = vec![Vector::ZERO; n];
+            s.heights = vec![(0.0, 0.0); n];
+            s.epoch = 0;
         }
+        s.epoch = s.epoch.wrapping_add(1);
+        if s.epoch == 0 {
+            s.stamp.fill(0);
+            s.queued.fill(0);
+            s.epoch = 1;
+        }
+        let graph_usable = self.graph.len() == n;
+        let (hull, dt) = (&self.hull[..], self.dt);
+
+        s.reached.clear();
+        if graph_usable {
+            // Descend each of the two linear heights from the hint.
+            let mut seeds = [hint, hint];
+            for (k, seed) in seeds.iter_mut().enumerate() {
+                let key = |h: (f32, f32)| if k == 0 { h.0 } else { h.1 };
+                let mut v = hint;
+                let mut hv = key(s.eval(v, hull, &pose, rb, dt));
+                loop {
+                    let mut next = None;
+                    for &w in self.graph.neighbours(v) {
+                        let hw = key(s.eval(w as usize, hull, &pose, rb, dt));
+                        if hw < hv {
+                            hv = hw;
+                            next = Some(w as usize);
+                        }
+                    }
+                    match next {
+                        Some(w) => v = w,
+                        None => break,
+                    }
+                }
+                *seed = v;
+            }
+            let found = seeds
+                .iter()
+                .map(|&v| predicted(s.heights[v]))
+                .fold(f32::INFINITY, f32::min);
+            let level = found.max(0.0) + self.band + self.slack;
+            // Breadth-first over the vertices at most `level` high.
+            s.queue.clear();
+            let epoch = s.epoch;
+            for &v in &seeds {
+                if predicted(s.heights[v]) <= level && s.queued[v] != epoch {
+                    s.queued[v] = epoch;
+                    s.queue.push(v as u32);
+                }
+            }
+            for &v in self.graph.isolated() {
+                if s.queued[v as usize] != epoch {
+                    s.queued[v as usize] = epoch;
+                    s.eval(v as usize, hull, &pose, rb, dt);
+                    s.reached.push(v);
+                }
+            }
+            let mut head = 0;
+            while head < s.queue.len() {
+                let v = s.queue[head] as usize;
+                head += 1;
+                s.reached.push(v as u32);
+                for &w in self.graph.neighbours(v) {
+                    if s.queued[w as usize] == epoch {
+                        continue;
+                    }
+                    let hw = predicted(s.eval(w as usize, hull, &pose, rb, dt));
+                    if hw <= level {
+                        s.queued[w as usize] = epoch;
+                        s.queue.push(w);
+                    }
+                }
+            }
+            s.reached.sort_unstable();
+        } else {
+            for i in 0..n {
+                s.eval(i, hull, &pose, rb, dt);
+                s.reached.push(i as u32);
+            }
+        }
+
+        let lowest = s
+            .reached
+            .iter()
+            .map(|&i| predicted(s.heights[i as usize]))
+            .fold(f32::INFINITY, f32::min);
         // Every penetrating vertex is a candidate, so a face that sank a little under the
         // solver's slop is held by all its corners, not by whichever one is deepest.
         let limit = lowest.max(0.0) + self.band;
-        let cand: Vec<usize> = (0..world.len()).filter(|&i| world[i].1 <= limit).collect();
-        let chosen = spread(&world, &cand, slots);
+        let cand: Vec<usize> = s
+            .reached
+            .iter()
+            .map(|&i| i as usize)
+            .filter(|&i| predicted(s.heights[i]) <= limit)
+            .collect();
+        if let Some(&low) = s
+            .reached
+            .iter()
+            .find(|&&i| predicted(s.heights[i as usize]) == lowest)
+        {
+            let mut hints = self.hints.lock().unwrap_or_else(|e| e.into_inner());
+            if hints.len() <= body_index {
+                hints.resize(body_index + 1, 0);
+            }
+            hints[body_index] = low;
+        }
+        let chosen = spread(&s.pos, &cand, slots);
 
         let template = rigid.solver_contacts[0];
         let old: Vec<SolverContact> = std::mem::take(rigid.solver_contacts);
         for (slot, &vi) in chosen.iter().enumerate() {
-            let p = world[vi].0;
+            let p = s.pos[vi];
             let on_table = Vector::new(p.x, p.y, 0.0);
             let mut sc = old
                 .iter()
@@ -110,11 +318,11 @@ impl PhysicsHooks for SupportContacts {
 /// the other side. The choice depends only on where the candidates are, not on which is deepest,
 /// and near-ties go to the lowest vertex index: a resting face then keeps the same contacts
 /// from step to step, where re-picking among equally low vertices would make it vibrate.
-fn spread(world: &[(Vector, f32)], cand: &[usize], k: usize) -> Vec<usize> {
+fn spread(world: &[Vector], cand: &[usize], k: usize) -> Vec<usize> {
     if cand.len() <= k {
         return cand.to_vec();
     }
-    let xy = |i: usize| (world[i].0.x, world[i].0.y);
+    let xy = |i: usize| (world[i].x, world[i].y);
     let n = cand.len() as f32;
     let (cx, cy) = cand.iter().fold((0.0, 0.0), |(sx, sy), &i| {
         let (x, y) = xy(i);

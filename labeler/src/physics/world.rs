@@ -1,7 +1,8 @@
 //! One rapier world holding a batch of independent trials of the same object.
 
-use super::contact::SupportContacts;
+use super::contact::{SupportContacts, SEARCH_SLACK};
 use super::instability::InstabilityTracker;
+use crate::hull::HullGraph;
 use glam::{DMat3, DQuat, DVec3};
 use rapier3d::prelude::*;
 
@@ -10,6 +11,9 @@ use rapier3d::prelude::*;
 pub struct RigidModel {
     /// Hull vertices relative to the centre of mass (metres).
     pub hull: Vec<DVec3>,
+    /// Hull triangles, indices into `hull` (the contact hook walks their edges); empty makes
+    /// the hook scan every vertex.
+    pub triangles: Vec<[u32; 3]>,
     /// Mass, kg.
     pub mass: f64,
     /// Inertia tensor about the centre of mass.
@@ -179,12 +183,14 @@ pub fn run_trials_observed(
         observe(i, 0, *q, DVec3::ZERO);
     }
 
-    let hooks = SupportContacts {
+    let hooks = SupportContacts::new(
         table,
-        hull: hull32,
-        band: (2.5e-4 * model.size) as f32,
-        dt: s.dt as f32,
-    };
+        hull32,
+        HullGraph::new(model.hull.len(), &model.triangles),
+        (2.5e-4 * model.size) as f32,
+        (SEARCH_SLACK * model.size) as f32,
+        s.dt as f32,
+    );
     let mut trackers: Vec<InstabilityTracker> = starts
         .iter()
         .map(|_| InstabilityTracker::new(s.window))
