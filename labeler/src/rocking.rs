@@ -289,7 +289,9 @@ fn roll_steps(
         if !win.whole {
             // The least turn that could bring a vertex outside the window down.
             let bound = (hull.band - lift - tol).atan2(2.0 * hull.rho);
-            if !(step < bound * (1.0 - 1e-9)) {
+            // An infinite step (no vertex above the table in the window) is not certified.
+            let certified = step < bound * (1.0 - 1e-9);
+            if !certified {
                 if !follow && bound - turned >= max_rotation_rad + 1e-6 {
                     // Whichever vertex comes down first, this step turns the object past the
                     // allowance, where a roll that does not follow stops.
@@ -766,5 +768,97 @@ mod tests {
             false,
         );
         assert!(!r.held && r.rest_normal.is_none());
+    }
+
+    /// Hull vertices (about the centre of mass), triangles and facets of generated meshes with
+    /// hundreds of hull vertices: the smooth kinds the windows and searches are for.
+    fn smooth_hulls() -> Vec<(String, ConvexHull)> {
+        let params = crate::params::Params::default();
+        let mut out = Vec::new();
+        for i in 0..40 {
+            let o = crate::synth::generate(0, i);
+            let p = crate::annotate::prepare_object(&o.name, &o.mesh, &params).unwrap();
+            if p.hull.vertices.len() < 150 {
+                continue;
+            }
+            let com = p.props.com;
+            let hull = ConvexHull {
+                vertices: p.hull.vertices.iter().map(|v| *v - com).collect(),
+                triangles: p.hull.triangles.clone(),
+                facets: p.hull.facets.clone(),
+            };
+            out.push((o.name, hull));
+            if out.len() == 6 {
+                break;
+            }
+        }
+        assert!(out.len() >= 3, "generated meshes with large hulls: {}", out.len());
+        out
+    }
+
+    /// The roll over every vertex, as the module computed it before windows existed.
+    fn roll_over_all(hull: &[DVec3], start: DQuat, tilt: f64, max_rot: f64, follow: bool) -> Roll {
+        let mut rolling = RollHull::new(hull);
+        rolling.band = f64::INFINITY;
+        roll_within(&rolling, Some(hull), start, tilt, max_rot, follow)
+    }
+
+    #[test]
+    fn windowed_rolls_are_the_rolls_over_every_vertex_bit_for_bit() {
+        let mut rolls = 0;
+        let mut pivoted = 0;
+        for (name, hull) in smooth_hulls() {
+            let rolling = RollHull::new(&hull.vertices);
+            assert!(rolling.band.is_finite());
+            for f in hull.facets.iter().step_by(7).take(40) {
+                let (_, weakest) = hull.tilt_margin(f.normal, DVec3::ZERO);
+                let plane = PlaneRolls::new(&rolling, f.normal);
+                assert!(plane.window.len() < hull.vertices.len(), "{name}: window is everything");
+                for az in [0.0, 1.3, 2.9, 4.4] {
+                    let start = trial_start(f.normal, weakest, az);
+                    for tilt_deg in [0.0, 6.0, 10.0, 12.0, 35.0] {
+                        let tilt = f64::to_radians(tilt_deg);
+                        for (max_deg, follow) in [(2.0, false), (2.0, true), (180.0, true)] {
+                            let max_rot = f64::to_radians(max_deg);
+                            let want = roll_over_all(&hull.vertices, start, tilt, max_rot, follow);
+                            let got = plane.roll(start, tilt, max_rot, follow);
+                            assert_eq!(
+                                got, want,
+                                "{name}: facet {:?}, azimuth {az}, tilt {tilt_deg}°, allowance \
+                                 {max_deg}°, follow {follow}",
+                                f.normal
+                            );
+                            let plain = roll(&hull.vertices, start, tilt, max_rot, follow);
+                            assert_eq!(plain, want, "{name}: roll() over its own window");
+                            rolls += 1;
+                            if want.rotation_deg.is_none_or(|r| r > 1e-6) {
+                                pivoted += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // The comparison covers rolls that pivot, not only objects resting where set down.
+        assert!(pivoted * 4 > rolls, "{pivoted} of {rolls} rolls pivoted");
+    }
+
+    #[test]
+    fn holding_faces_found_by_search_are_those_found_by_a_scan() {
+        let settings = RockingSettings {
+            tilt_deg: 12.0,
+            max_rotation_deg: 2.0,
+            trial_azimuths: 5,
+        };
+        for (name, hull) in smooth_hulls() {
+            let searched = holding_faces(&hull, &hull.facets, &settings, 6.0);
+            // The scan: every facet's plane from every vertex (an empty edge graph).
+            let scan_hull = ConvexHull {
+                triangles: Vec::new(),
+                ..hull.clone()
+            };
+            let scanned = holding_faces(&scan_hull, &hull.facets, &settings, 6.0);
+            assert_eq!(searched, scanned, "{name}");
+        }
     }
 }

@@ -200,3 +200,52 @@ fn same_input_same_bytes() {
     .unwrap();
     assert_ne!(a, other, "the seed reaches the annotation");
 }
+
+/// The contact hook finds the vertices near the table by a search of the hull's edge graph; a
+/// model without triangles makes it scan every vertex. Both must give the same simulation, bit
+/// for bit, on the smooth generated meshes where the search skips most of the hull.
+#[test]
+fn contact_search_simulates_exactly_what_a_full_scan_does() {
+    use glam::DQuat;
+    use uop_labeler::physics::{run_trials, SimSettings};
+    let params = Params::default();
+    let mut checked = 0;
+    for i in 0..40 {
+        let o = uop_labeler::synth::generate(0, i);
+        let p = uop_labeler::annotate::prepare_object(&o.name, &o.mesh, &params).unwrap();
+        if p.model.hull.len() < 150 {
+            continue;
+        }
+        let starts: Vec<DQuat> = (0..6)
+            .map(|k| DQuat::from_euler(glam::EulerRot::XYZ, 0.7 * k as f64, 0.4 * k as f64, 0.1))
+            .collect();
+        for gravity in [
+            glam::DVec3::new(0.0, 0.0, -9.81),
+            uop_labeler::annotate::tilted_gravity(10.0),
+        ] {
+            let settings = SimSettings {
+                dt: params.dt,
+                gravity,
+                friction: params.friction,
+                solver_iterations: params.solver_iterations,
+                window: params.window,
+                stop_at_rest: true,
+                eps_rest: params.eps_rest,
+                max_steps: 600,
+                gap: params.release_gap * p.size,
+                abort_beyond: None,
+                full_support_contacts: true,
+            };
+            let searched = run_trials(&p.model, &starts, &settings);
+            let mut scan = p.model.clone();
+            scan.triangles.clear();
+            let scanned = run_trials(&scan, &starts, &settings);
+            assert_eq!(searched, scanned, "{}", o.name);
+        }
+        checked += 1;
+        if checked == 4 {
+            break;
+        }
+    }
+    assert!(checked >= 3, "generated meshes with large hulls: {checked}");
+}
