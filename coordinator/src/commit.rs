@@ -32,6 +32,18 @@ pub struct CommittedShard {
     pub params_sha256: String,
 }
 
+/// Why the output gives no [`StoredObject`] for a name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StatError {
+    /// Nothing is stored under the name (no such file, no such key): a worker that reported it
+    /// published somewhere else.
+    #[error("{0}")]
+    Missing(String),
+    /// The store could not say (unreadable, refused, unreachable).
+    #[error("{0}")]
+    Unreadable(String),
+}
+
 /// The output as the coordinator sees it.
 #[tonic::async_trait]
 pub trait CommitStore: Send + Sync {
@@ -39,8 +51,8 @@ pub trait CommitStore: Send + Sync {
     fn shard_name(&self, shard: u32) -> String;
     /// Where `name` is, as workers report it (a path or an object-store URL).
     fn location(&self, name: &str) -> String;
-    /// What is stored under `name`; an error (the object is missing or unreadable) in words.
-    async fn stat(&self, name: &str) -> Result<StoredObject, String>;
+    /// What is stored under `name`, or whether it is missing or unreadable.
+    async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
     /// Writes the run's manifest from the committed shards; returns where it went.
     async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, String>;
 }
@@ -95,8 +107,8 @@ impl CommitStore for Nowhere {
     fn location(&self, name: &str) -> String {
         name.to_string()
     }
-    async fn stat(&self, name: &str) -> Result<StoredObject, String> {
-        Err(format!("{name}: not here"))
+    async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
+        Err(StatError::Missing(format!("{name}: not here")))
     }
     async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, String> {
         Err("not here".into())

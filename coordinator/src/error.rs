@@ -63,6 +63,16 @@ pub enum CoordinatorError {
         /// What does not match.
         reason: String,
     },
+    /// A completion whose shard the coordinator does not find at the shard's location in the
+    /// job's output (or that names another location): the worker published into an output
+    /// that is not the coordinator's. Its lease has been given back as a fault of the worker.
+    #[error("shard {shard} is not in the coordinator's output: {reason}")]
+    NotInOutput {
+        /// The shard.
+        shard: u32,
+        /// Where the coordinator looked, and what it found.
+        reason: String,
+    },
     /// The job's settings cannot work (a zero shard size, attempts or lease time).
     #[error("invalid job: {0}")]
     InvalidJob(String),

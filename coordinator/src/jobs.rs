@@ -9,7 +9,7 @@ use crate::error::{CoordinatorError, StaleReason};
 use crate::plan::ShardPlan;
 use crate::store::{Batch, Store};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 use uop_proto::rpc::{cap, MAX_NAME_BYTES, MAX_REASON_BYTES};
 
@@ -258,7 +258,14 @@ pub struct Coordinator {
     /// How long each shard committed since then took, lease to commit: what a straggler is
     /// measured against.
     shard_ms: Vec<u64>,
+    /// When workers reached this coordinator (any call of a registered worker) over the last
+    /// two lease times, oldest first: whether the coordinator itself was reachable while a
+    /// lease ran out (see [`Coordinator::expire`]).
+    heard_ms: VecDeque<u64>,
 }
+
+/// Most worker calls remembered in [`Coordinator`]'s `heard_ms` (a bound on its memory).
+const MAX_HEARD: usize = 1 << 16;
 
 /// Added to the fresh deadline a restarted coordinator gives live leases: longer than a
 /// worker's longest backoff between retries (10 s), so a worker that lost its lease during the
@@ -364,6 +371,7 @@ impl Coordinator {
             workers,
             opened_ms: now_ms,
             shard_ms: Vec::new(),
+            heard_ms: VecDeque::new(),
         })
     }
 
@@ -405,6 +413,7 @@ impl Coordinator {
         b.worker(&id, &info);
         self.store.commit(b)?;
         self.workers.insert(id.clone(), info);
+        self.heard(now_ms);
         Ok(id)
     }
 
@@ -412,30 +421,77 @@ impl Coordinator {
         match self.workers.get_mut(worker) {
             Some(w) => {
                 w.last_seen_ms = now_ms;
+                self.heard(now_ms);
                 Ok(())
             }
             None => Err(CoordinatorError::UnknownWorker(worker.to_string())),
         }
     }
 
+    /// A worker reached the coordinator at `now_ms`.
+    fn heard(&mut self, now_ms: u64) {
+        let keep_from = now_ms.saturating_sub(2 * self.spec.lease_ms);
+        while self
+            .heard_ms
+            .front()
+            .is_some_and(|&t| t < keep_from || self.heard_ms.len() >= MAX_HEARD)
+        {
+            self.heard_ms.pop_front();
+        }
+        self.heard_ms.push_back(now_ms);
+    }
+
     /// Drops expired leases; a shard left without one is pending again. Returns touched shards.
+    ///
+    /// An expiry counts as a failed attempt of the shard only when some worker reached this
+    /// coordinator in the second half of the lease's last lease time, by when its holder (which
+    /// renews every third of a lease) should have renewed: then the coordinator was reachable
+    /// and the holder went silent (killed, cut off, frozen). When no worker at all got through
+    /// then, the likelier cause is that this coordinator was cut off from every worker (its own
+    /// network, a partition around it): the lease is dropped all the same, but no attempt is
+    /// counted against the shard. (A lone worker that dies is then not charged either: with a
+    /// single worker there is no telling the two apart.)
     fn expire(&mut self, now_ms: u64) -> Vec<u32> {
         let mut touched = Vec::new();
+        let (heard, lease_ms) = (&self.heard_ms, self.spec.lease_ms);
+        let reachable_before = |deadline: u64| {
+            let from = deadline.saturating_sub(lease_ms / 2);
+            heard.iter().rev().any(|&t| t > from && t <= deadline)
+        };
         for (k, s) in self.shards.iter_mut().enumerate() {
             if s.state != ShardState::Leased {
                 continue;
             }
             let before = s.active.len();
-            s.active.retain(|l| l.deadline_ms > now_ms);
+            let mut charged = false;
+            s.active.retain(|l| {
+                let live = l.deadline_ms > now_ms;
+                if !live && reachable_before(l.deadline_ms) {
+                    charged = true;
+                }
+                live
+            });
             if s.active.len() != before {
                 if s.active.is_empty() {
                     s.state = ShardState::Pending;
-                    s.failed += 1;
-                    s.errors
-                        .push(format!("lease expired at attempt {}", s.attempts));
-                    if s.failed >= self.spec.max_attempts {
-                        s.state = ShardState::Quarantined;
-                        tracing::warn!(shard = k, "quarantined after {} failed attempts", s.failed);
+                    if charged {
+                        s.failed += 1;
+                        s.errors
+                            .push(format!("lease expired at attempt {}", s.attempts));
+                        if s.failed >= self.spec.max_attempts {
+                            s.state = ShardState::Quarantined;
+                            tracing::warn!(
+                                shard = k,
+                                "quarantined after {} failed attempts",
+                                s.failed
+                            );
+                        }
+                    } else {
+                        tracing::warn!(
+                            shard = k,
+                            "lease expired while no worker reached this coordinator: \
+                             not counted as an attempt"
+                        );
                     }
                 }
                 touched.push(k as u32);
@@ -676,6 +732,35 @@ impl Coordinator {
         reason: &str,
         now_ms: u64,
     ) -> Result<(), CoordinatorError> {
+        self.fault(worker, shard, attempt, reason, true, now_ms)
+    }
+
+    /// A completion whose shard is not in the job's output (the worker published into an
+    /// output that is not this coordinator's): a fault of the worker alone. Like
+    /// [`worker_fault`](Self::worker_fault) the lease goes back at once, no attempt is counted
+    /// and the worker's faults in a row grow (and fence it), but the shard is not marked as
+    /// having had a fault on this worker either, so no number of such workers, or of restarts
+    /// of one under new ids, can quarantine it.
+    pub fn output_fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.fault(worker, shard, attempt, reason, false, now_ms)
+    }
+
+    fn fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        may_be_the_shards: bool,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
         self.touch(worker, now_ms)?;
         self.active_mut(shard, attempt, worker)?;
         let reason = cap(reason, MAX_REASON_BYTES);
@@ -683,12 +768,14 @@ impl Coordinator {
         let s = &mut self.shards[shard as usize];
         s.active
             .retain(|l| !(l.attempt == attempt && l.worker == worker));
-        push_error(
-            &mut s.errors,
-            format!("attempt {attempt} on {worker} (worker fault): {reason}"),
-        );
-        if !s.fault_workers.iter().any(|w| w == worker) {
-            s.fault_workers.push(worker.to_string());
+        if may_be_the_shards {
+            push_error(
+                &mut s.errors,
+                format!("attempt {attempt} on {worker} (worker fault): {reason}"),
+            );
+            if !s.fault_workers.iter().any(|w| w == worker) {
+                s.fault_workers.push(worker.to_string());
+            }
         }
         if s.active.is_empty() {
             s.state = if s.fault_workers.len() as u32 >= max {
@@ -1191,6 +1278,40 @@ mod tests {
     }
 
     #[test]
+    fn an_expiry_while_no_worker_got_through_counts_no_attempt() {
+        let dir = tempfile::tempdir().unwrap();
+        let one_try = JobSpec {
+            max_attempts: 1,
+            ..spec()
+        };
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), one_try, catalog(8), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let b = c.register("b", 1, 0).unwrap();
+        let la = lease(&mut c, &a, 0);
+        let lb = lease(&mut c, &b, 0);
+        c.renew(&a, la.shard, la.attempt, 300).unwrap();
+        c.renew(&b, lb.shard, lb.attempt, 300).unwrap();
+        // The coordinator hears from nobody from 300 to 2500 (two lease times): both leases
+        // lapse; the first call after that drops them without counting an attempt.
+        let l = lease(&mut c, &a, 2500);
+        let s = c.status(2500);
+        assert_eq!((s.quarantined, s.leased), (0, 1), "{s:?}");
+        assert!(l.shard == la.shard || l.shard == lb.shard);
+        for k in [la.shard, lb.shard] {
+            assert_eq!(c.shards[k as usize].failed, 0);
+        }
+        // A worker that goes silent while another keeps renewing is charged: with one
+        // attempt allowed, its shard is quarantined.
+        let lb2 = lease(&mut c, &b, 2500);
+        for t in [2800, 3100, 3400, 3700] {
+            c.renew(&a, l.shard, l.attempt, t).unwrap();
+        }
+        c.renew(&a, l.shard, l.attempt, 4000).unwrap();
+        assert_eq!(c.shards[lb2.shard as usize].failed, 1);
+        assert_eq!(c.status(4000).quarantined, 1);
+    }
+
+    #[test]
     fn committed_records_list_the_objects_written() {
         let dir = tempfile::tempdir().unwrap();
         let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
@@ -1275,6 +1396,36 @@ mod tests {
         assert_eq!(s.quarantined, 1);
         assert_eq!(s.quarantine[0].1.len(), 3);
         assert!(c.finished());
+    }
+
+    #[test]
+    fn output_faults_on_any_number_of_workers_never_quarantine_the_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        // Twice max_attempts (3) workers, each (as a restarted container would) under a new id.
+        for i in 0..6u64 {
+            let w = c.register("unshared", 1, i).unwrap();
+            let l = lease(&mut c, &w, i);
+            c.output_fault(&w, l.shard, l.attempt, "output: no shard at /out/x", i)
+                .unwrap();
+            let s = c.status(i);
+            assert_eq!((s.pending, s.leased, s.quarantined), (2, 0, 0), "round {i}");
+            let me = s.workers.iter().find(|x| x.id == w).unwrap();
+            assert_eq!(me.faults, 1);
+            assert!(me.last_fault.contains("no shard at /out/x"), "{me:?}");
+        }
+        let good = c.register("good", 1, 10).unwrap();
+        for t in 10..12 {
+            let l = lease(&mut c, &good, t);
+            // No expiry or failure was counted against the shard, and no worker fault either.
+            let rec = &c.shards[l.shard as usize];
+            assert_eq!(rec.failed, 0);
+            assert!(rec.fault_workers.is_empty() && rec.errors.is_empty());
+            c.complete(&good, l.shard, l.attempt, done(), t).unwrap();
+        }
+        let s = c.status(20);
+        assert_eq!((s.done, s.quarantined), (2, 0));
+        assert!(s.quarantine.is_empty());
     }
 
     #[test]

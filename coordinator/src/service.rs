@@ -1,6 +1,6 @@
 //! The gRPC face of the coordinator: the `uop.farm.v1.Farm` service, auth, health, metrics.
 
-use crate::commit::{self, CommitStore};
+use crate::commit::{self, CommitStore, StatError};
 use crate::error::CoordinatorError;
 use crate::jobs::{Completion, Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
 use crate::metrics::Metrics;
@@ -13,7 +13,7 @@ use tonic::{Request, Response, Status};
 use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
-use uop_proto::rpc::{cap, MAX_REASON_BYTES};
+use uop_proto::rpc::{cap, Refusal, MAX_REASON_BYTES};
 
 /// Milliseconds since the Unix epoch: the clock every lease deadline is on.
 pub fn now_ms() -> u64 {
@@ -93,19 +93,60 @@ impl FarmService {
         // A stale attempt is refused before its object is read (a hash of a large shard).
         self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
         let name = self.commits.shard_name(shard);
+        let location = self.commits.location(&name);
         let not_committed =
             |reason: String| to_status(CoordinatorError::NotCommitted { shard, reason });
-        let stored = self
-            .commits
-            .stat(&name)
-            .await
-            .map_err(|e| not_committed(format!("the stored shard cannot be read: {e}")))?;
-        commit::check(&completion, &self.commits.location(&name), &stored)
-            .map_err(not_committed)?;
+        if completion.location != location {
+            let reason = format!(
+                "the completion names {:?}, the shard's location is {location}",
+                completion.location
+            );
+            return Err(self.not_in_output(worker, shard, attempt, reason));
+        }
+        let stored = match self.commits.stat(&name).await {
+            Ok(s) => s,
+            Err(StatError::Missing(e)) => {
+                let reason = format!("nothing at {location} ({e})");
+                return Err(self.not_in_output(worker, shard, attempt, reason));
+            }
+            Err(StatError::Unreadable(e)) => {
+                return Err(not_committed(format!(
+                    "the stored shard cannot be read: {e}"
+                )))
+            }
+        };
+        commit::check(&completion, &location, &stored).map_err(not_committed)?;
         self.with(|c| {
             c.complete(worker, shard, attempt, completion, now_ms())?;
             Ok(c.finished())
         })
+    }
+
+    /// A completion of a shard that is not where the job's output keeps it: the worker
+    /// published into an output that is not this coordinator's (a volume it does not share,
+    /// another bucket or endpoint). That is the worker's fault, not the shard's: the lease goes
+    /// back now, with no attempt counted and the worker's fault recorded (so the status names
+    /// it), and the worker is told so in a typed way ([`Refusal::NotInOutput`]) to stop.
+    fn not_in_output(&self, worker: &str, shard: u32, attempt: u32, found: String) -> Status {
+        let e = CoordinatorError::NotInOutput {
+            shard,
+            reason: format!(
+                "{found}; the worker's output is not the coordinator's (a volume or bucket \
+                 it does not share?)"
+            ),
+        };
+        let fault = e.to_string();
+        if let Err(s) = self.with(|c| c.output_fault(worker, shard, attempt, &fault, now_ms())) {
+            // The lease was lost meanwhile: the shard is someone else's now.
+            return s;
+        }
+        tracing::warn!(
+            worker,
+            shard,
+            attempt,
+            "lease released by a worker fault: {fault}"
+        );
+        to_status(e)
     }
 
     fn with<T>(
@@ -127,6 +168,7 @@ fn to_status(e: CoordinatorError) -> Status {
         CoordinatorError::StaleLease { .. } | CoordinatorError::NotCommitted { .. } => {
             Status::failed_precondition(e.to_string())
         }
+        CoordinatorError::NotInOutput { .. } => Refusal::NotInOutput.status(e.to_string()),
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
         CoordinatorError::UnknownShard(_) => Status::invalid_argument(e.to_string()),
         CoordinatorError::NotLeased { .. } => Status::failed_precondition(e.to_string()),

@@ -54,6 +54,49 @@ pub fn status_chain(s: &tonic::Status) -> String {
     chain(s.message().to_string(), Error::source(s))
 }
 
+/// The metadata key of a refusal's kind: a refusal the other end must act on in its own way
+/// carries it, so it is told apart by a value, not by the words of its message.
+pub const REFUSAL_KEY: &str = "uop-refusal";
+
+/// A refusal of the coordinator that is not about the call's shard but about the worker that
+/// made it. It travels as `FAILED_PRECONDITION` (what an older worker treats as "drop the
+/// shard") with [`REFUSAL_KEY`] set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// A completion named a shard that the coordinator does not find at the shard's location
+    /// in the job's output (or named another location): the worker published into an output
+    /// that is not the coordinator's (an unshared volume, another bucket or endpoint). The
+    /// coordinator has already given the lease back as a fault of the worker, with no attempt
+    /// counted against the shard.
+    NotInOutput,
+}
+
+impl Refusal {
+    /// The value of [`REFUSAL_KEY`] for this refusal.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Refusal::NotInOutput => "not-in-output",
+        }
+    }
+
+    /// A `FAILED_PRECONDITION` status with `message` that carries this refusal.
+    pub fn status(self, message: impl Into<String>) -> tonic::Status {
+        let mut s = tonic::Status::failed_precondition(message);
+        s.metadata_mut().insert(
+            REFUSAL_KEY,
+            tonic::metadata::MetadataValue::from_static(self.as_str()),
+        );
+        s
+    }
+
+    /// The refusal a status carries, if any.
+    pub fn of(s: &tonic::Status) -> Option<Refusal> {
+        let v = s.metadata().get(REFUSAL_KEY)?.to_str().ok()?;
+        (s.code() == tonic::Code::FailedPrecondition && v == Refusal::NotInOutput.as_str())
+            .then_some(Refusal::NotInOutput)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -69,6 +112,21 @@ mod tests {
         fn source(&self) -> Option<&(dyn Error + 'static)> {
             self.1.as_deref().map(|l| l as &(dyn Error + 'static))
         }
+    }
+
+    #[test]
+    fn a_refusal_survives_as_metadata_and_nothing_else_reads_as_one() {
+        let s = Refusal::NotInOutput.status("shard 3 is not in /data/out");
+        assert_eq!(s.code(), tonic::Code::FailedPrecondition);
+        assert_eq!(Refusal::of(&s), Some(Refusal::NotInOutput));
+        assert_eq!(Refusal::of(&tonic::Status::failed_precondition("x")), None);
+        // The key on another code is not this refusal.
+        let mut other = tonic::Status::not_found("x");
+        other.metadata_mut().insert(
+            REFUSAL_KEY,
+            tonic::metadata::MetadataValue::from_static("not-in-output"),
+        );
+        assert_eq!(Refusal::of(&other), None);
     }
 
     #[test]

@@ -79,6 +79,33 @@ pub enum WorkerError {
         /// What is wrong with it.
         reason: String,
     },
+    /// The coordinator does not find a shard this worker published where the job's output
+    /// keeps it: this worker's output is not the coordinator's. The coordinator has given the
+    /// lease back as this worker's fault (no attempt counted); the worker stops.
+    #[error(
+        "this worker's output is not the coordinator's: shard {shard} was published here at \
+         {published}, and the coordinator says: {reason}. Give this worker the job's output \
+         {output} itself: the coordinator's volume mounted there (or at --out-root), or the same \
+         bucket and AWS_ENDPOINT_URL"
+    )]
+    NotInOutput {
+        /// The job's output, as the coordinator names it.
+        output: String,
+        /// The shard.
+        shard: u32,
+        /// Where this worker published it.
+        published: String,
+        /// What the coordinator found.
+        reason: String,
+    },
+    /// `--out-root` was given for a job whose output is not a directory.
+    #[error("--out-root {root}: the job's output {output} is not a directory")]
+    OutRootNotADirectory {
+        /// The worker's `--out-root`.
+        root: String,
+        /// The job's output.
+        output: String,
+    },
     /// The worker gave up after failing shard after shard by faults of its own.
     #[error("giving up after {faults} faults of this worker in a row; the last: {last}")]
     Faulty {

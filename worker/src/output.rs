@@ -47,6 +47,20 @@ pub enum OutputError {
     },
 }
 
+impl OutputError {
+    /// Whether the error says that nothing is stored under the name (no such file or key), as
+    /// opposed to a store that could not answer.
+    pub fn is_not_found(&self) -> bool {
+        match self {
+            OutputError::Io { source, .. } => source.kind() == std::io::ErrorKind::NotFound,
+            OutputError::Store { source, .. } => {
+                matches!(source, object_store::Error::NotFound { .. })
+            }
+            OutputError::Config { .. } | OutputError::Exists { .. } => false,
+        }
+    }
+}
+
 /// A shard in its final place.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Published {
@@ -449,7 +463,12 @@ mod tests {
     async fn stat_of_a_missing_object_is_an_error() {
         let d = tempfile::tempdir().unwrap();
         let out = Output::parse(d.path().to_str().unwrap()).unwrap();
-        assert!(out.stat("shard-00009.mcap").await.is_err());
+        let e = out.stat("shard-00009.mcap").await.unwrap_err();
+        assert!(e.is_not_found(), "{e}");
+        // A name that is there but cannot be read as a file is not "missing".
+        std::fs::create_dir_all(d.path().join("shard-00008.mcap")).unwrap();
+        let e = out.stat("shard-00008.mcap").await.unwrap_err();
+        assert!(!e.is_not_found(), "{e}");
         let loc = out.write("manifest.json", b"{}".to_vec()).await.unwrap();
         assert_eq!(std::fs::read(loc).unwrap(), b"{}");
         out.write("manifest.json", b"[]".to_vec()).await.unwrap();

@@ -13,7 +13,7 @@ use tokio::sync::watch;
 use tonic::transport::ClientTlsConfig;
 use tonic::Code;
 use uop_proto::farm::v1 as pb;
-use uop_proto::rpc::{cap, error_chain, status_chain, MAX_REASON_BYTES};
+use uop_proto::rpc::{cap, error_chain, status_chain, Refusal, MAX_REASON_BYTES};
 
 /// Shards in a row this worker may give back by faults of its own before it stops: a worker
 /// that cannot write, publish or label anything is better gone, with its reason, than cycling.
@@ -36,6 +36,9 @@ pub struct WorkerConfig {
     pub retry_for: Duration,
     /// Read meshes from here instead of fetching them from the coordinator.
     pub mesh_root: Option<PathBuf>,
+    /// Where this machine mounts the job's directory output, when not at the path the
+    /// coordinator names: shards are published here and reported at the coordinator's path.
+    pub out_root: Option<PathBuf>,
     /// TLS settings for an `https://` coordinator (trusted CA, client certificate, name).
     pub tls: Option<ClientTlsConfig>,
 }
@@ -94,7 +97,19 @@ pub async fn run(
     let params: uop_labeler::Params =
         serde_json::from_str(&job.params_json).map_err(WorkerError::ParamsJson)?;
     params.validate()?;
+    // `output` names shards as the coordinator sees them; `publish_to` is where this machine
+    // writes them (the same, unless --out-root maps a directory output elsewhere).
     let output = Output::parse(&job.output)?;
+    let publish_to = match (&cfg.out_root, &output) {
+        (None, _) => output.clone(),
+        (Some(root), Output::Dir(_)) => Output::Dir(root.clone()),
+        (Some(root), Output::Store { .. }) => {
+            return Err(WorkerError::OutRootNotADirectory {
+                root: root.display().to_string(),
+                output: output.describe(),
+            })
+        }
+    };
     std::fs::create_dir_all(&cfg.scratch).map_err(|source| WorkerError::Scratch {
         path: cfg.scratch.display().to_string(),
         source,
@@ -117,7 +132,7 @@ pub async fn run(
             .build()
             .map_err(|source| WorkerError::Pool { threads, source })?,
     );
-    tracing::info!(worker = %worker_id, output = %output.describe(), "registered");
+    tracing::info!(worker = %worker_id, output = %output.describe(), publish_to = %publish_to.describe(), "registered");
 
     let mut faults = 0u32;
     loop {
@@ -215,8 +230,12 @@ pub async fn run(
             })
         };
 
+        let outputs = Outputs {
+            named: &output,
+            publish_to: &publish_to,
+        };
         let result = work_on(
-            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, &output, &lease, &cancel, &clock,
+            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, outputs, &lease, &cancel, &clock,
         )
         .await;
         hb.abort();
@@ -237,17 +256,37 @@ pub async fn run(
             }
         };
         match result {
-            Ok(ShardEnd::Commit(req)) => {
+            Ok(ShardEnd::Commit(req, published)) => {
                 let r = with_retry(&link, "complete", || {
                     let mut c = c.clone();
                     let req = (*req).clone();
-                    async move { c.complete(req).await }
+                    async move {
+                        match c.complete(req).await {
+                            Ok(_) => Ok(None),
+                            // Not the shard's fault but this worker's: its output is not the
+                            // coordinator's. The coordinator has already given the lease back.
+                            Err(s) if Refusal::of(&s) == Some(Refusal::NotInOutput) => {
+                                Ok(Some(s.message().to_string()))
+                            }
+                            Err(s) => Err(s),
+                        }
+                    }
                 })
                 .await;
                 match r {
-                    Ok(_) => {
+                    Ok(None) => {
                         faults = 0;
                         tracing::info!(shard, "committed")
+                    }
+                    Ok(Some(reason)) => {
+                        let e = WorkerError::NotInOutput {
+                            output: output.describe(),
+                            shard,
+                            published,
+                            reason,
+                        };
+                        tracing::error!("{e}");
+                        return Err(e);
                     }
                     // A duplicate or a lease lost while paused: the shard is someone else's.
                     Err(WorkerError::Refused(e)) => {
@@ -314,8 +353,8 @@ pub async fn run(
 /// How working on a lease ended, short of an error that ends the run.
 enum ShardEnd {
     /// Written and published: the completion to report (boxed: it carries the audit and the
-    /// failures, much larger than the other variants).
-    Commit(Box<pb::CompleteRequest>),
+    /// failures, much larger than the other variants), and where this worker published it.
+    Commit(Box<pb::CompleteRequest>, String),
     /// Cancelled (lease lost, or shutting down): nothing published.
     Dropped,
     /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
@@ -408,6 +447,13 @@ async fn acquire(
     })
 }
 
+/// The job's output as the coordinator names it, and where this worker publishes into it.
+#[derive(Clone, Copy)]
+struct Outputs<'a> {
+    named: &'a Output,
+    publish_to: &'a Output,
+}
+
 #[allow(clippy::too_many_arguments)]
 async fn work_on(
     cfg: &WorkerConfig,
@@ -417,7 +463,7 @@ async fn work_on(
     job: &pb::Job,
     params: &uop_labeler::Params,
     pool: &Arc<rayon::ThreadPool>,
-    output: &Output,
+    outputs: Outputs<'_>,
     lease: &pb::LeaseResponse,
     cancel: &Arc<AtomicBool>,
     clock: &LeaseClock,
@@ -502,7 +548,8 @@ async fn work_on(
         return Ok(ShardEnd::Dropped);
     }
     let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
-    let published = match output
+    let published = match outputs
+        .publish_to
         .publish(&info.path, &name, &attempt_tag, &info.sha256)
         .await
     {
@@ -512,20 +559,24 @@ async fn work_on(
             return Ok(ShardEnd::Fault(error_chain(&e)));
         }
     };
-    Ok(ShardEnd::Commit(Box::new(pb::CompleteRequest {
-        worker_id: worker_id.to_string(),
-        shard,
-        attempt: lease.attempt,
-        location: published.location,
-        etag: published.etag.unwrap_or_default(),
-        generator_version: info.generator_version,
-        sha256: info.sha256,
-        bytes: info.bytes,
-        objects: info.objects as u32,
-        views: info.views as u32,
-        failures: written.failures,
-        audit: info.audit.map(Into::into),
-    })))
+    Ok(ShardEnd::Commit(
+        Box::new(pb::CompleteRequest {
+            worker_id: worker_id.to_string(),
+            shard,
+            attempt: lease.attempt,
+            // Where the coordinator finds it (the same place, unless --out-root maps it).
+            location: outputs.named.location(&name),
+            etag: published.etag.unwrap_or_default(),
+            generator_version: info.generator_version,
+            sha256: info.sha256,
+            bytes: info.bytes,
+            objects: info.objects as u32,
+            views: info.views as u32,
+            failures: written.failures,
+            audit: info.audit.map(Into::into),
+        }),
+        published.location,
+    ))
 }
 
 /// A mesh's bytes from the coordinator. The status says whose fault a failure is: a file

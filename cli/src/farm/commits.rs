@@ -2,7 +2,7 @@
 //! coordinator checks completions and writes the manifest through the same code that
 //! publishes shards.
 
-use uop_coordinator::{CommitStore, CommittedShard, StoredObject};
+use uop_coordinator::{CommitStore, CommittedShard, StatError, StoredObject};
 use uop_dataset::{Manifest, ShardEntry, MANIFEST_FILE};
 use uop_worker::output::Output;
 
@@ -19,8 +19,14 @@ impl CommitStore for OutputCommits {
         self.0.location(name)
     }
 
-    async fn stat(&self, name: &str) -> Result<StoredObject, String> {
-        let s = self.0.stat(name).await.map_err(|e| e.to_string())?;
+    async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
+        let s = self.0.stat(name).await.map_err(|e| {
+            if e.is_not_found() {
+                StatError::Missing(e.to_string())
+            } else {
+                StatError::Unreadable(e.to_string())
+            }
+        })?;
         Ok(StoredObject {
             bytes: s.bytes,
             sha256: s.sha256,

@@ -32,6 +32,11 @@ pub struct WorkerArgs {
     /// Read meshes from this directory instead of fetching them from the coordinator.
     #[arg(long)]
     pub mesh_root: Option<PathBuf>,
+    /// Where this machine mounts the job's directory output, when not at the path the
+    /// coordinator's --out names (shards are published here, reported at the coordinator's
+    /// path) [default: the coordinator's path].
+    #[arg(long, env = "UOP_OUT_ROOT")]
+    pub out_root: Option<PathBuf>,
     #[command(flatten)]
     pub tls: ClientTlsArgs,
 }
@@ -57,6 +62,7 @@ pub fn run_worker(a: WorkerArgs) -> Result<ExitCode> {
         scratch: a.scratch.clone(),
         retry_for: Duration::from_secs(a.retry_secs),
         mesh_root: a.mesh_root.clone(),
+        out_root: a.out_root.clone(),
         tls: a.tls.config(&a.coordinator)?,
     };
     let exit = rt()?.block_on(async move {
