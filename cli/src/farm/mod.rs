@@ -2,6 +2,7 @@
 
 mod commits;
 mod coordinator;
+mod health;
 mod local;
 mod runtime;
 mod status;
@@ -12,6 +13,7 @@ pub use worker::{run_worker, WorkerArgs};
 
 use anyhow::Result;
 use clap::Subcommand;
+use health::HealthArgs;
 use local::LocalArgs;
 use status::StatusArgs;
 use std::process::ExitCode;
@@ -23,6 +25,8 @@ pub enum FarmCommand {
     Status(StatusArgs),
     /// Run a coordinator and workers on this machine and leave a verified dataset.
     Local(Box<LocalArgs>),
+    /// Ask a gRPC health endpoint (the probes' `grpc.health.v1`) whether it is serving.
+    Health(HealthArgs),
 }
 
 /// Runs a `uop farm` subcommand.
@@ -30,5 +34,6 @@ pub fn run_farm(cmd: FarmCommand) -> Result<ExitCode> {
     match cmd {
         FarmCommand::Status(a) => status::run(a),
         FarmCommand::Local(a) => local::run(*a),
+        FarmCommand::Health(a) => health::run(a),
     }
 }
