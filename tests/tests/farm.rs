@@ -447,16 +447,33 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
         objects: 2,
         ..Default::default()
     };
-    // A live lease, but nothing stored: refused, and the shard is not done.
+    // A live lease, but nothing stored: refused as a fault of the caller (its output is not
+    // the coordinator's), the lease given back at once, and the shard is not done.
     let e = rt
         .block_on(c.complete(complete("00".repeat(32), 1000)))
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
-    assert!(e.message().contains("not committed"), "{e}");
-    assert_eq!(status(&url, &[]).unwrap()["shards"]["done"], 0);
+    assert_eq!(
+        uop_proto::rpc::Refusal::of(&e),
+        Some(uop_proto::rpc::Refusal::NotInOutput),
+        "{e}"
+    );
+    assert!(
+        e.message().contains("not in the coordinator's output"),
+        "{e}"
+    );
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(
+        (s["shards"]["done"].as_u64(), s["shards"]["leased"].as_u64()),
+        (Some(0), Some(0)),
+        "{s}"
+    );
+    assert!(worker_status(&s, "liar")["last_fault"]
+        .as_str()
+        .unwrap()
+        .contains("not in the coordinator's output"));
 
-    // The liar's lease expires; a real worker does the whole run.
-    std::thread::sleep(Duration::from_millis(1500));
+    // A real worker does the whole run.
     let mut w = worker(work.path(), "w", &url, &[]);
     assert!(
         w.wait(Duration::from_secs(120)).unwrap().success(),
@@ -923,4 +940,132 @@ fn meshes_over_the_size_cap_fail_as_too_large_unread() {
     let all = status(&url, &["--all-failures"]).unwrap();
     assert_eq!(all["failures"].as_array().unwrap().len(), 3);
     assert_eq!(s["shards"]["quarantined"], 0);
+}
+
+#[test]
+fn a_worker_whose_output_is_not_the_coordinators_quarantines_nothing_and_exits_naming_it() {
+    let (work, meshes, out) = setup(12);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    // One attempt per shard: a single charged attempt would quarantine a shard.
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate", "--max-attempts", "1"]),
+    );
+    // Publishes into a directory of its own (as a container with its own /data/out volume
+    // does): every completion names a shard the coordinator does not have.
+    let elsewhere = work.path().join("not-the-coordinators-out");
+    let mut unshared = worker(
+        work.path(),
+        "unshared",
+        &url,
+        &["--out-root", elsewhere.to_str().unwrap()],
+    );
+    let st = unshared
+        .wait(Duration::from_secs(120))
+        .expect("the unshared worker exits");
+    let log = unshared.log_text();
+    assert!(!st.success(), "{log}");
+    // It says why, naming the job's output and where it published.
+    assert!(
+        log.contains("this worker's output is not the coordinator's"),
+        "{log}"
+    );
+    assert!(
+        log.contains(o) && log.contains(elsewhere.to_str().unwrap()),
+        "{log}"
+    );
+    // It published one shard, there, and nothing reached the coordinator's output.
+    assert_eq!(shard_files(&elsewhere).len(), 1);
+    assert!(!out.exists() || shard_files(&out).is_empty());
+    let s = status(&url, &[]).unwrap();
+    let u = worker_status(&s, "unshared");
+    assert!(
+        u["last_fault"]
+            .as_str()
+            .unwrap()
+            .contains("not in the coordinator's output"),
+        "{u}"
+    );
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    assert_eq!(s["shards"]["leased"], 0, "the lease went back at once: {s}");
+
+    // Restarted (a container's restart policy) it is refused again, still charging nothing.
+    let mut again = worker(
+        work.path(),
+        "unshared",
+        &url,
+        &["--out-root", elsewhere.to_str().unwrap()],
+    );
+    assert!(!again.wait(Duration::from_secs(120)).unwrap().success());
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+
+    // A healthy worker finishes the run: every mesh exactly once.
+    let mut healthy = worker(work.path(), "healthy", &url, &[]);
+    assert!(
+        healthy.wait(Duration::from_secs(180)).unwrap().success(),
+        "{}",
+        healthy.log_text()
+    );
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(s["finished"], true, "{s}");
+    assert_eq!(
+        (
+            s["shards"]["done"].as_u64(),
+            s["shards"]["quarantined"].as_u64()
+        ),
+        (Some(6), Some(0))
+    );
+    assert!(verify(&out));
+    let held = holders(&out);
+    assert_eq!(held.len(), 12);
+    for (id, shards) in &held {
+        assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
+    }
+}
+
+/// A coordinator that hears from no worker for two lease times (here: frozen with SIGSTOP, as a
+/// coordinator cut off from every worker is) counts no attempt for the leases that ran out
+/// meanwhile: with one attempt allowed, a counted one would quarantine a shard.
+#[test]
+fn a_coordinator_cut_off_from_every_worker_for_two_leases_counts_no_attempt() {
+    let (work, meshes, out) = setup(12);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(
+            m,
+            o,
+            &[
+                "--no-speculate",
+                "--shard-size",
+                "4",
+                "--lease-secs",
+                "1",
+                "--max-attempts",
+                "1",
+            ],
+        ),
+    );
+    let _a = worker(work.path(), "a", &url, &[]);
+    let _b = worker(work.path(), "b", &url, &[]);
+    wait_for(&url, Duration::from_secs(60), "two leases", |s| {
+        s["shards"]["leased"] == 2
+    });
+    c.signal("-STOP");
+    std::thread::sleep(Duration::from_millis(2500));
+    c.signal("-CONT");
+    let s = wait_for(&url, Duration::from_secs(180), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}\n{}", c.log_text());
+    assert_eq!(s["shards"]["done"], 3, "{s}");
+    assert!(verify(&out));
+    let held = holders(&out);
+    assert_eq!(held.len(), 12);
+    for (id, shards) in &held {
+        assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
+    }
 }
