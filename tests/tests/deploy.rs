@@ -449,10 +449,61 @@ fn kubernetes_flags_ports_and_resources_match_the_binary() {
     }
 }
 
+/// A compose value with its `${NAME:-default}` references replaced by their defaults and
+/// `${NAME:?message}` / `${NAME}` by "": the file as it runs with none of its variables set.
+fn interpolate(s: &str) -> String {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some(i) = rest.find("${") {
+        out.push_str(&rest[..i]);
+        let end = rest[i..]
+            .find('}')
+            .unwrap_or_else(|| panic!("unclosed ${{ in {s:?}"));
+        let inner = &rest[i + 2..i + end];
+        if let Some((_, default)) = inner.split_once(":-") {
+            out.push_str(default);
+        }
+        rest = &rest[i + end + 1..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// Every string in a YAML value interpolated (see [`interpolate`]).
+fn interpolated(v: &Value) -> Value {
+    match v {
+        Value::String(s) => Value::String(interpolate(s)),
+        Value::Sequence(q) => Value::Sequence(q.iter().map(interpolated).collect()),
+        Value::Mapping(m) => Value::Mapping(
+            m.iter()
+                .map(|(k, v)| (k.clone(), interpolated(v)))
+                .collect(),
+        ),
+        other => other.clone(),
+    }
+}
+
+fn compose() -> Value {
+    interpolated(&documents(&deploy_dir().join("docker-compose.yaml"))[0])
+}
+
+#[test]
+fn compose_values_interpolate_to_their_defaults() {
+    assert_eq!(
+        interpolate("--lease-secs=${UOP_LEASE_SECS:-60}"),
+        "--lease-secs=60"
+    );
+    assert_eq!(
+        interpolate("${A:-./m}:/data/meshes:ro"),
+        "./m:/data/meshes:ro"
+    );
+    assert_eq!(interpolate("${UOP_TOKEN:?set it}"), "");
+    assert_eq!(interpolate("127.0.0.1:${P:-1}:${Q:-2}"), "127.0.0.1:1:2");
+}
+
 #[test]
 fn compose_flags_and_ports_match_the_binary() {
-    let path = deploy_dir().join("docker-compose.yaml");
-    let doc = &documents(&path)[0];
+    let doc = &compose();
     let services = doc["services"].as_mapping().unwrap();
     let mut grpc = None;
     let mut urls = Vec::new();
@@ -477,7 +528,11 @@ fn compose_flags_and_ports_match_the_binary() {
             })
             .unwrap_or_default();
         if let Some(t) = s["tmpfs"].as_sequence() {
-            mounts.extend(t.iter().map(|m| m.as_str().unwrap().to_string()));
+            // PATH[:OPTIONS]
+            mounts.extend(t.iter().map(|m| {
+                let m = m.as_str().unwrap();
+                m.split(':').next().unwrap().to_string()
+            }));
         }
         let c = Container {
             file: format!("docker-compose.yaml service {name}"),
@@ -520,4 +575,315 @@ fn compose_flags_and_ports_match_the_binary() {
     for u in urls {
         assert_eq!(u, format!("http://{host}:{port}"));
     }
+}
+
+/// The runtime stage of deploy/Dockerfile (`FROM … AS runtime` up to the next `FROM`), with
+/// continuation lines joined: what the image that runs is made of.
+fn runtime_stage() -> Vec<String> {
+    let text = std::fs::read_to_string(deploy_dir().join("Dockerfile")).unwrap();
+    let mut lines = Vec::new();
+    let mut cur = String::new();
+    for l in text.lines() {
+        let l = l.trim();
+        if l.starts_with('#') || l.is_empty() {
+            continue;
+        }
+        match l.strip_suffix('\\') {
+            Some(head) => {
+                cur.push_str(head);
+                cur.push(' ');
+            }
+            None => {
+                cur.push_str(l);
+                lines.push(std::mem::take(&mut cur));
+            }
+        }
+    }
+    let start = lines
+        .iter()
+        .position(|l| l.starts_with("FROM ") && l.ends_with(" AS runtime"))
+        .expect("a stage named runtime");
+    let mut stage: Vec<String> = lines[start + 1..]
+        .iter()
+        .take_while(|l| !l.starts_with("FROM "))
+        .cloned()
+        .collect();
+    stage.retain(|l| !l.is_empty());
+    stage
+}
+
+/// The instruction's argument text of the stage's last `KEY …` line.
+fn instruction(stage: &[String], key: &str) -> String {
+    stage
+        .iter()
+        .rev()
+        .find_map(|l| l.strip_prefix(&format!("{key} ")))
+        .unwrap_or_else(|| panic!("no {key} in the runtime stage"))
+        .trim()
+        .to_string()
+}
+
+/// Whether a compose service or a Kubernetes container sets this flag to this value.
+fn flag<'a>(args: &'a BTreeMap<String, String>, name: &str) -> &'a str {
+    args.get(name)
+        .unwrap_or_else(|| panic!("--{name} missing: {args:?}"))
+}
+
+#[test]
+fn compose_kubernetes_and_the_image_agree_on_image_user_flags_ports_and_paths() {
+    // The image: user, entrypoint, environment, ports, directories.
+    let stage = runtime_stage();
+    let user = instruction(&stage, "USER");
+    assert_eq!(user, "10001:10001");
+    let (uid, gid) = user.split_once(':').unwrap();
+    let (uid, gid): (u64, u64) = (uid.parse().unwrap(), gid.parse().unwrap());
+    let entrypoint: Vec<String> = serde_json::from_str(&instruction(&stage, "ENTRYPOINT")).unwrap();
+    assert_eq!(entrypoint, ["/usr/local/bin/uop"]);
+    let env = instruction(&stage, "ENV");
+    let scratch = env
+        .strip_prefix("UOP_SCRATCH=")
+        .unwrap_or_else(|| panic!("ENV {env}"));
+    let exposed: BTreeSet<u16> = instruction(&stage, "EXPOSE")
+        .split_whitespace()
+        .map(|p| p.parse().unwrap())
+        .collect();
+    let run = stage
+        .iter()
+        .find(|l| l.starts_with("RUN ") && l.contains("mkdir -p"))
+        .expect("the stage makes its directories");
+    let made: Vec<&str> = run
+        .split("mkdir -p ")
+        .nth(1)
+        .unwrap()
+        .split("&&")
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    let owned: Vec<&str> = run
+        .split("chown uop:uop ")
+        .nth(1)
+        .expect("the writable directories are the user's")
+        .split_whitespace()
+        .take_while(|w| w.starts_with('/'))
+        .collect();
+    assert!(run.contains(&format!("--uid {uid}")) && run.contains(&format!("--gid {gid}")));
+
+    let (k8s, _) = k8s_containers();
+    let doc = compose();
+    let services = doc["services"].as_mapping().unwrap();
+    let service = |name: &str| {
+        services
+            .get(name)
+            .unwrap_or_else(|| panic!("service {name}"))
+    };
+    let k8s_coord = k8s.iter().find(|c| c.sub == "coordinator").unwrap();
+    let k8s_workers: Vec<&Container> = k8s.iter().filter(|c| c.sub == "worker").collect();
+
+    // One image everywhere.
+    let images: BTreeSet<String> = k8s
+        .iter()
+        .map(|c| c.spec["image"].as_str().unwrap().to_string())
+        .chain(
+            services
+                .values()
+                .map(|s| s["image"].as_str().unwrap().to_string()),
+        )
+        .collect();
+    assert_eq!(images.len(), 1, "{images:?}");
+
+    for c in &k8s {
+        // The image's entrypoint runs: manifests pass arguments only.
+        assert!(
+            c.spec["command"].is_null(),
+            "{}: command replaces the entrypoint",
+            c.file
+        );
+        let pod = &c.pod["spec"]["securityContext"];
+        assert_eq!(pod["runAsUser"].as_u64(), Some(uid), "{}", c.file);
+        assert_eq!(pod["runAsGroup"].as_u64(), Some(gid), "{}", c.file);
+        assert_eq!(pod["runAsNonRoot"].as_bool(), Some(true), "{}", c.file);
+        let sc = &c.spec["securityContext"];
+        assert_eq!(
+            sc["readOnlyRootFilesystem"].as_bool(),
+            Some(true),
+            "{}",
+            c.file
+        );
+        assert_eq!(
+            sc["allowPrivilegeEscalation"].as_bool(),
+            Some(false),
+            "{}",
+            c.file
+        );
+        assert_eq!(
+            sc["capabilities"]["drop"][0].as_str(),
+            Some("ALL"),
+            "{}",
+            c.file
+        );
+    }
+    for (name, s) in services {
+        let name = name.as_str().unwrap();
+        assert!(s["entrypoint"].is_null(), "{name}: entrypoint replaced");
+        assert_eq!(s["user"].as_str(), Some(user.as_str()), "{name}");
+        assert_eq!(s["read_only"].as_bool(), Some(true), "{name}");
+        assert_eq!(s["cap_drop"][0].as_str(), Some("ALL"), "{name}");
+        assert!(
+            s["security_opt"]
+                .as_sequence()
+                .is_some_and(|o| o.iter().any(|o| o == "no-new-privileges:true")),
+            "{name}"
+        );
+    }
+
+    // The coordinator: the same flags (those that are not the deployment's own choice) with
+    // the same values, ports the image exposes, paths the image makes.
+    let (sub, cargs) = parse_args(
+        "compose coordinator",
+        service("coordinator")["command"].as_sequence().unwrap(),
+    );
+    assert_eq!(sub, "coordinator");
+    for f in [
+        "meshes",
+        "state",
+        "params",
+        "listen",
+        "metrics-listen",
+        "health-listen",
+    ] {
+        assert_eq!(flag(&cargs, f), flag(&k8s_coord.args, f), "--{f}");
+    }
+    // What may differ: the output (a bucket on the cluster), TLS, and run sizes.
+    let own = ["out", "shard-size", "lease-secs", "tls-cert", "tls-key"];
+    let names = |a: &BTreeMap<String, String>| -> BTreeSet<String> {
+        a.keys()
+            .filter(|k| !own.contains(&k.as_str()))
+            .cloned()
+            .collect()
+    };
+    assert_eq!(names(&cargs), names(&k8s_coord.args));
+    for f in ["listen", "metrics-listen", "health-listen"] {
+        let port = port_of(flag(&cargs, f));
+        assert!(
+            exposed.contains(&port),
+            "--{f} port {port} is not EXPOSEd ({exposed:?})"
+        );
+    }
+    for f in ["meshes", "state"] {
+        let p = Path::new(flag(&cargs, f));
+        assert!(
+            made.iter().any(|d| p.starts_with(d)),
+            "--{f}={} is under none of the image's directories {made:?}",
+            p.display()
+        );
+    }
+    let state = Path::new(flag(&cargs, "state"));
+    assert!(
+        owned.iter().any(|d| state.starts_with(d)),
+        "the state is writable by {user}"
+    );
+    assert_eq!(flag(&cargs, "out"), "/data/out");
+    assert!(owned.contains(&"/data/out"));
+    // Compose publishes the coordinator's container ports as the Service does.
+    let published: BTreeSet<u16> = service("coordinator")["ports"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|p| port_of(p.as_str().unwrap()))
+        .collect();
+    let k8s_ports: BTreeSet<u16> = k8s_coord.ports.values().copied().collect();
+    assert_eq!(published, k8s_ports);
+    // The compose healthcheck is the Kubernetes readiness probe.
+    let ready = &k8s_coord.spec["readinessProbe"]["grpc"];
+    let check: Vec<&str> = service("coordinator")["healthcheck"]["test"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        check,
+        [
+            "CMD".to_string(),
+            "uop".into(),
+            "farm".into(),
+            "health".into(),
+            format!("http://127.0.0.1:{}", ready["port"].as_u64().unwrap()),
+            "--service".into(),
+            ready["service"].as_str().unwrap().into(),
+        ]
+    );
+    // The same labelling parameters as the ConfigMap.
+    let params_mount = flag(&cargs, "params");
+    assert!(service("coordinator")["volumes"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .any(|v| v.as_str().unwrap() == format!("./params.toml:{params_mount}:ro")));
+    let cm = k8s_config_params();
+    let ours = uop_labeler::Params::from_toml(
+        &std::fs::read_to_string(deploy_dir().join("params.toml")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        ours, cm,
+        "deploy/params.toml and the ConfigMap's params.toml"
+    );
+
+    // Workers: scratch where the image says, on a writable scratch mount, the same grace.
+    let (sub, wargs) = parse_args(
+        "compose worker",
+        service("worker")["command"].as_sequence().unwrap(),
+    );
+    assert_eq!(sub, "worker");
+    assert_eq!(flag(&wargs, "scratch"), scratch);
+    assert!(owned.contains(&scratch));
+    // A tmpfs of its own, owned by the image's user (the root file system is read-only).
+    assert!(service("worker")["tmpfs"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .any(|t| t.as_str() == Some(&format!("{scratch}:uid={uid},gid={gid}"))));
+    let grace = |v: &Value| -> u64 {
+        v.as_str()
+            .unwrap()
+            .strip_suffix('s')
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    for w in &k8s_workers {
+        assert_eq!(flag(&w.args, "scratch"), scratch, "{}", w.file);
+        assert!(w.mounts.iter().any(|m| m == scratch), "{}", w.file);
+        assert_eq!(
+            w.grace_secs,
+            Some(grace(&service("worker")["stop_grace_period"]))
+        );
+        let names = |a: &BTreeMap<String, String>| -> BTreeSet<String> {
+            a.keys().filter(|k| *k != "tls-ca").cloned().collect()
+        };
+        assert_eq!(names(&w.args), names(&wargs), "{}", w.file);
+        let port = |u: &str| port_of(u);
+        assert_eq!(
+            port(flag(&w.args, "coordinator")),
+            port(flag(&wargs, "coordinator"))
+        );
+    }
+    assert_eq!(
+        k8s_coord.grace_secs,
+        Some(grace(&service("coordinator")["stop_grace_period"]))
+    );
+}
+
+fn k8s_config_params() -> uop_labeler::Params {
+    for f in manifests() {
+        for d in documents(&f) {
+            if d["kind"] == "ConfigMap" && d["metadata"]["name"] == "uop-config" {
+                return uop_labeler::Params::from_toml(d["data"]["params.toml"].as_str().unwrap())
+                    .unwrap();
+            }
+        }
+    }
+    panic!("no ConfigMap uop-config");
 }
