@@ -1401,7 +1401,7 @@ mod tests {
     #[test]
     fn output_faults_on_any_number_of_workers_never_quarantine_the_shard() {
         let dir = tempfile::tempdir().unwrap();
-        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+        let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
         // Twice max_attempts (3) workers, each (as a restarted container would) under a new id.
         for i in 0..6u64 {
             let w = c.register("unshared", 1, i).unwrap();
