@@ -792,7 +792,11 @@ mod tests {
                 break;
             }
         }
-        assert!(out.len() >= 3, "generated meshes with large hulls: {}", out.len());
+        assert!(
+            out.len() >= 3,
+            "generated meshes with large hulls: {}",
+            out.len()
+        );
         out
     }
 
@@ -813,7 +817,10 @@ mod tests {
             for f in hull.facets.iter().step_by(7).take(40) {
                 let (_, weakest) = hull.tilt_margin(f.normal, DVec3::ZERO);
                 let plane = PlaneRolls::new(&rolling, f.normal);
-                assert!(plane.window.len() < hull.vertices.len(), "{name}: window is everything");
+                assert!(
+                    plane.window.len() < hull.vertices.len(),
+                    "{name}: window is everything"
+                );
                 for az in [0.0, 1.3, 2.9, 4.4] {
                     let start = trial_start(f.normal, weakest, az);
                     for tilt_deg in [0.0, 6.0, 10.0, 12.0, 35.0] {
