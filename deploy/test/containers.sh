@@ -341,7 +341,8 @@ remove_all() {
 # probes deploy/k8s declares and the hardening its securityContext asks for, on the running
 # containers, and the image's user, entrypoint, environment and ports.
 case_compose_dir() {
-  prepare
+  # Enough meshes that the run outlasts the checks made on its running containers.
+  prepare $((MESHES_N * 3))
   COMPOSE_USED=1
   export UOP_MESHES="$WORK/meshes" UOP_PARAMS="$WORK/params.toml" UOP_WORKER_THREADS=1
   export UOP_GRPC_PORT UOP_METRICS_PORT UOP_HEALTH_PORT UOP_SHARD_SIZE=4 UOP_LEASE_SECS=10
@@ -557,7 +558,8 @@ case_partition_coordinator() {
 # is released within seconds (measured: SIGTERM to the coordinator's "lease released"), and no
 # attempt is counted (one allowed per shard; the 60 s lease would not lapse by itself).
 case_rolling_restart() {
-  prepare
+  # Enough shards that every worker still gets one after the others' restarts.
+  prepare $((MESHES_N * 3))
   net_up
   run_coordinator --shard-size=4 --lease-secs=60 --max-attempts=1 --no-speculate
   local i c shard id t0 t1 secs worst=0
