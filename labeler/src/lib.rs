@@ -3,16 +3,17 @@ pub mod annotate;
 pub mod audit;
 pub mod budget;
 pub mod cluster;
-pub mod hull;
-pub mod mass;
 pub mod mesh;
 pub mod params;
 pub mod physics;
 pub mod record;
-pub mod rocking;
 pub mod support;
 pub mod synth;
 pub mod views;
+
+// Geometry lives in `uop-geometry`; these paths stay so that users of the labeler find it where
+// they did.
+pub use uop_geometry::{hull, mass, rocking};
 
 pub use annotate::{
     label_bytes, label_file, label_mesh, prepare_object, Annotation, LabelError, PreparedObject,

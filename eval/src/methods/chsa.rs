@@ -11,7 +11,7 @@
 
 use super::{checked, placement, MethodError, Placement, PlacementMethod};
 use glam::{DVec2, DVec3};
-use uop_labeler::hull::{bbox_diag, plane_basis, signed_distance_to_polygon, ConvexHull};
+use uop_geometry::hull::{bbox_diag, plane_basis, signed_distance_to_polygon, ConvexHull};
 
 /// A resting pose of the hull.
 #[derive(Debug, Clone, Copy, PartialEq)]

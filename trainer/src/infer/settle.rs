@@ -6,12 +6,12 @@
 //! of that rocking counts against the placement (success is less than 10° of accumulated
 //! rotation). A body on a flat table touches it only at its convex hull, so the cloud's hull, with
 //! its solid centroid standing in for the centre of mass, says where that rocking ends: the
-//! labeler's quasi-static roll ([`uop_labeler::rocking::roll`]) follows it, and the facet it ends
+//! quasi-static roll ([`uop_geometry::rocking::roll`]) follows it, and the facet it ends
 //! on is the normal to place on. Only geometry runs here, no physics engine.
 
 use glam::{DQuat, DVec3};
-use uop_labeler::hull::ConvexHull;
-use uop_labeler::rocking::roll;
+use uop_geometry::hull::ConvexHull;
+use uop_geometry::rocking::roll;
 
 use super::rotation_onto_gravity;
 

@@ -5,8 +5,8 @@
 //! exact for every question this crate asks about contact.
 
 use glam::{DVec2, DVec3};
-use rapier3d::parry::math::Vector as PVec;
-use rapier3d::parry::transformation::try_convex_hull;
+use parry3d::math::Vector as PVec;
+use parry3d::transformation::try_convex_hull;
 use thiserror::Error;
 
 /// The hull of a point set could not be built (too few or degenerate points).

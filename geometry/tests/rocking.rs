@@ -2,8 +2,8 @@
 //! whose single-facet margins disagree with the simulation are in `shared_meshes.rs`).
 
 use glam::DVec3;
-use uop_labeler::hull::ConvexHull;
-use uop_labeler::rocking::{rocking_verdict, RockingSettings, RockingVerdict};
+use uop_geometry::hull::ConvexHull;
+use uop_geometry::rocking::{rocking_verdict, RockingSettings, RockingVerdict};
 
 const DEFAULT: RockingSettings = RockingSettings {
     tilt_deg: 10.0,

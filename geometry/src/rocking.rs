@@ -770,33 +770,90 @@ mod tests {
         assert!(!r.held && r.rest_normal.is_none());
     }
 
-    /// Hull vertices (about the centre of mass), triangles and facets of generated meshes with
-    /// hundreds of hull vertices: the smooth kinds the windows and searches are for.
-    fn smooth_hulls() -> Vec<(String, ConvexHull)> {
-        let params = crate::params::Params::default();
-        let mut out = Vec::new();
-        for i in 0..40 {
-            let o = crate::synth::generate(0, i);
-            let p = crate::annotate::prepare_object(&o.name, &o.mesh, &params).unwrap();
-            if p.hull.vertices.len() < 150 {
-                continue;
-            }
-            let com = p.props.com;
-            let hull = ConvexHull {
-                vertices: p.hull.vertices.iter().map(|v| *v - com).collect(),
-                triangles: p.hull.triangles.clone(),
-                facets: p.hull.facets.clone(),
-            };
-            out.push((o.name, hull));
-            if out.len() == 6 {
-                break;
+    /// Points on a surface of revolution about z: `rings` circles of `segments` points, radius
+    /// `profile(t)` at height `t · height` (`t` in `0..=1`), squashed to an ellipse by `squash`
+    /// along y and sheared by `lean` along x per unit height so that no symmetry is exact.
+    fn revolution(
+        segments: usize,
+        rings: usize,
+        height: f64,
+        squash: f64,
+        lean: f64,
+        profile: impl Fn(f64) -> f64,
+    ) -> Vec<DVec3> {
+        let mut v = Vec::new();
+        for i in 0..=rings {
+            let t = i as f64 / rings as f64;
+            let r = profile(t);
+            let z = t * height;
+            for j in 0..segments {
+                let a = std::f64::consts::TAU * (j as f64 + 0.37 * t) / segments as f64;
+                v.push(DVec3::new(r * a.cos() + lean * z, squash * r * a.sin(), z));
             }
         }
-        assert!(
-            out.len() >= 3,
-            "generated meshes with large hulls: {}",
-            out.len()
-        );
+        v
+    }
+
+    /// Hull vertices (about a centre of mass off the hull's centroid), triangles and facets of
+    /// smooth shapes with hundreds of hull vertices: the kinds the windows and searches are for.
+    /// (Before this module left the labeler these were generated meshes; generated shapes are
+    /// surfaces of revolution like these.)
+    fn smooth_hulls() -> Vec<(String, ConvexHull)> {
+        let shapes: Vec<(&str, Vec<DVec3>, DVec3)> = vec![
+            (
+                "bottle",
+                revolution(40, 14, 0.2, 1.0, 0.01, |t| {
+                    if t < 0.6 {
+                        0.04
+                    } else {
+                        0.04 - 0.028 * ((t - 0.6) / 0.4).powf(0.7)
+                    }
+                }),
+                DVec3::new(0.002, -0.001, -0.03),
+            ),
+            (
+                "ellipsoid",
+                revolution(36, 18, 0.12, 0.7, 0.0, |t| {
+                    0.05 * (1.0 - (2.0 * t - 1.0).powi(2)).max(0.0).sqrt() + 1e-3
+                }),
+                DVec3::new(0.004, 0.002, -0.005),
+            ),
+            (
+                "rounded disk",
+                revolution(48, 10, 0.04, 0.9, 0.05, |t| {
+                    0.07 + 0.02 * (1.0 - (2.0 * t - 1.0).powi(2)).max(0.0).sqrt()
+                }),
+                DVec3::new(-0.003, 0.001, 0.002),
+            ),
+            (
+                "cone",
+                revolution(44, 8, 0.15, 0.8, 0.12, |t| 0.06 * (1.0 - t) + 0.004),
+                DVec3::new(0.001, 0.003, -0.01),
+            ),
+        ];
+        let mut out = Vec::new();
+        for (name, points, offset) in shapes {
+            let hull = ConvexHull::new(&points).expect("hull");
+            assert!(
+                hull.vertices.len() >= 150,
+                "{name}: {} hull vertices",
+                hull.vertices.len()
+            );
+            let com = hull.solid_centroid().expect("volume") + offset;
+            let hull = ConvexHull {
+                vertices: hull.vertices.iter().map(|v| *v - com).collect(),
+                triangles: hull.triangles.clone(),
+                facets: hull
+                    .facets
+                    .iter()
+                    .map(|f| Facet {
+                        offset: f.offset - f.normal.dot(com),
+                        ..f.clone()
+                    })
+                    .collect(),
+            };
+            out.push((name.to_string(), hull));
+        }
         out
     }
 
