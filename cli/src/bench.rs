@@ -129,7 +129,7 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
     let mut inputs: Vec<(String, String, uop_labeler::Mesh)> = Vec::new();
     if a.meshes.is_empty() {
         for i in 0..a.limit.unwrap_or(30) as u64 {
-            let o = uop_labeler::synth::generate(0, i);
+            let o = uop_synth::generate(0, i);
             inputs.push((o.name.clone(), String::new(), o.mesh));
         }
     } else {

@@ -21,7 +21,7 @@ pub struct SynthArgs {
 pub fn run(a: SynthArgs) -> Result<ExitCode> {
     anyhow::ensure!(a.count > 0, "--count must be at least 1");
     anyhow::ensure!(a.count <= 10_000_000, "--count must be at most 10,000,000");
-    let paths = uop_labeler::synth::write_dataset(&a.out, a.count, a.seed)
+    let paths = uop_synth::write_dataset(&a.out, a.count, a.seed)
         .with_context(|| format!("writing meshes to {}", a.out.display()))?;
     eprintln!("wrote {} meshes to {}", paths.len(), a.out.display());
     Ok(ExitCode::SUCCESS)

@@ -13,7 +13,7 @@ fn uop(args: &[&str]) -> Output {
 fn write_box(dir: &Path) -> PathBuf {
     let path = dir.join("box.obj");
     let mut f = std::fs::File::create(&path).unwrap();
-    uop_labeler::synth::write_obj(&uop_labeler::synth::box_mesh(0.1, 0.2, 0.3), &mut f).unwrap();
+    uop_synth::write_obj(&uop_synth::box_mesh(0.1, 0.2, 0.3), &mut f).unwrap();
     path
 }
 

@@ -132,7 +132,7 @@ mod tests {
     fn generated_meshes_belong_to_the_kind_their_manifest_records() {
         let tmp = tempfile::tempdir().unwrap();
         let synth = tmp.path().join("synth");
-        uop_labeler::synth::write_dataset(&synth, 3, 0).unwrap();
+        uop_synth::write_dataset(&synth, 3, 0).unwrap();
         let manifest: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(synth.join(SYNTH_MANIFEST)).unwrap())
                 .unwrap();

@@ -3,8 +3,8 @@
 use glam::DVec3;
 use uop_eval::trial::SUCCESS_DEG;
 use uop_eval::{run_placements, PlacementSettings};
-use uop_labeler::synth::{box_mesh, prism};
 use uop_labeler::{prepare_object, Params};
+use uop_synth::{box_mesh, prism};
 
 fn settings(duration: f64, tilt: f64) -> PlacementSettings {
     PlacementSettings::from_params(&Params::default(), duration, tilt)

@@ -7,9 +7,9 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::DVec3;
 use std::hint::black_box;
-use uop_labeler::synth::{self, box_mesh, uv_sphere, ShapeKind};
 use uop_labeler::views::{SupportLabels, SupportPlane, ViewParams, ViewScene};
 use uop_labeler::Mesh;
+use uop_synth::{box_mesh, uv_sphere, ShapeKind};
 
 /// Largest side 0.2 m, bounding-box centre at the origin, as the pipeline hands meshes over.
 fn normalised(mut mesh: Mesh) -> Mesh {
@@ -39,17 +39,17 @@ fn labels() -> SupportLabels {
 }
 
 fn bench_views(c: &mut Criterion) {
-    let mut rng = synth::object_rng(0, 0);
+    let mut rng = uop_synth::object_rng(0, 0);
     let objects = [
         ("box", box_mesh(0.2, 0.2, 0.2)),
         ("sphere", normalised(uv_sphere(0.1, 64, 32))),
         (
             "mug",
-            normalised(synth::generate_kind(ShapeKind::Mug, &mut rng)),
+            normalised(uop_synth::generate_kind(ShapeKind::Mug, &mut rng)),
         ),
         (
             "chair",
-            normalised(synth::generate_kind(ShapeKind::Chair, &mut rng)),
+            normalised(uop_synth::generate_kind(ShapeKind::Chair, &mut rng)),
         ),
     ];
     let params = ViewParams::default();

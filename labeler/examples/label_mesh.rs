@@ -5,7 +5,8 @@
 //! With no argument it labels a generated mesh (`uop synth`'s first object), so it runs anywhere.
 //! The annotation is the same one `uop label MESH --json` prints; here the planes are listed.
 
-use uop_labeler::{label_bytes, synth, Params};
+use uop_labeler::{label_bytes, Params};
+use uop_synth as synth;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (name, bytes) = match std::env::args_os().nth(1) {

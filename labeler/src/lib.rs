@@ -8,7 +8,6 @@ pub mod params;
 pub mod physics;
 pub mod record;
 pub mod support;
-pub mod synth;
 pub mod views;
 
 // Geometry lives in `uop-geometry`; these paths stay so that users of the labeler find it where

@@ -1,8 +1,8 @@
 //! Stable planes against analytic answers.
 
 use glam::DVec3;
-use uop_labeler::synth::{box_mesh, cone, hemisphere, prism, table, uv_sphere};
 use uop_labeler::{label_mesh, Annotation, Mesh, Params, StageTimes};
+use uop_synth::{box_mesh, cone, hemisphere, prism, table, uv_sphere};
 
 fn label(mesh: &Mesh, params: &Params) -> Annotation {
     label_mesh("test", "", mesh, params, &mut StageTimes::default()).expect("labels")
@@ -211,7 +211,7 @@ fn contact_search_simulates_exactly_what_a_full_scan_does() {
     let params = Params::default();
     let mut checked = 0;
     for i in 0..40 {
-        let o = uop_labeler::synth::generate(0, i);
+        let o = uop_synth::generate(0, i);
         let p = uop_labeler::annotate::prepare_object(&o.name, &o.mesh, &params).unwrap();
         if p.model.hull.len() < 150 {
             continue;

@@ -6,11 +6,11 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::parry::math::Vector;
 use rapier3d::parry::query::PointQuery;
 use rapier3d::parry::shape::TriMesh;
-use uop_labeler::synth::{box_mesh, l_block, prism, uv_sphere};
 use uop_labeler::views::{
     look_at, DepthNoise, PartialView, SupportLabels, SupportPlane, ViewParams, ViewScene,
 };
 use uop_labeler::Mesh;
+use uop_synth::{box_mesh, l_block, prism, uv_sphere};
 
 const FRACTION: f64 = 0.05;
 

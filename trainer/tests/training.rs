@@ -3,7 +3,7 @@
 
 mod common;
 
-use uop_labeler::synth::ShapeKind;
+use uop_synth::ShapeKind;
 use uop_trainer::data::AugmentConfig;
 use uop_trainer::infer::Predictor;
 use uop_trainer::run::{train_dir, DeviceKind};

@@ -72,7 +72,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             let dir = a.out.join("meshes");
             let n = a.synth.unwrap_or(64);
             let seed = a.params.seed.unwrap_or(0);
-            uop_labeler::synth::write_dataset(&dir, n, seed)
+            uop_synth::write_dataset(&dir, n, seed)
                 .with_context(|| format!("generating meshes in {}", dir.display()))?;
             eprintln!("generated {n} meshes in {}", dir.display());
             dir

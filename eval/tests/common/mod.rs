@@ -93,7 +93,7 @@ pub fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let meshes = root.join("meshes");
     let data = root.join("data");
     std::fs::create_dir_all(&data).unwrap();
-    let paths = uop_labeler::synth::write_dataset(&meshes, 3, 0).unwrap();
+    let paths = uop_synth::write_dataset(&meshes, 3, 0).unwrap();
     let params = small_params();
     let meta = uop_dataset::ShardMeta {
         shard_index: 0,

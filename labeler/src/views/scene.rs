@@ -349,7 +349,7 @@ impl Gauss {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{l_block, uv_sphere};
+    use uop_synth::{l_block, uv_sphere};
 
     /// Hits of every pixel, without the bounding-sphere cull.
     fn brute_force_hits(s: &ViewScene, rot: DQuat, pos: DVec3, params: &ViewParams) -> usize {

@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use uop_labeler::params::OrientationSampling;
-use uop_labeler::synth::{generate_kind, ShapeKind};
 use uop_labeler::{label_mesh, Params, StageTimes};
+use uop_synth::{generate_kind, ShapeKind};
 
 /// Quick labelling: fewer drops and surface points, small views.
 pub fn quick_params(views: usize, view_points: usize) -> Params {

@@ -9,11 +9,11 @@
 //! elements as the header claims (an element without properties and a huge count never ends).
 
 use super::Ctx;
-use crate::mesh::{Mesh, MeshError};
 use ply_rs::parser::Parser;
 use ply_rs::ply::{
     ElementDef, Encoding, Header, Property, PropertyAccess, PropertyType, ScalarType,
 };
+use uop_geometry::mesh::{Mesh, MeshError};
 
 const FORMAT: &str = "PLY";
 const FACE_LISTS: [&str; 2] = ["vertex_indices", "vertex_index"];

@@ -10,14 +10,14 @@
 //! types, strides and ranges), so everything it relies on is checked here first.
 
 use super::Ctx;
-use crate::mesh::load::MAX_FILE_BYTES;
-use crate::mesh::{Mesh, MeshError};
+use crate::load::MAX_FILE_BYTES;
 use ::gltf::accessor::{DataType, Dimensions};
 use ::gltf::buffer::Source;
 use ::gltf::mesh::Mode;
 use ::gltf::{json, Accessor, Document, Node, Semantic};
 use std::borrow::Cow;
 use std::path::Path;
+use uop_geometry::mesh::{Mesh, MeshError};
 
 const FORMAT: &str = "glTF";
 const GLB_HEADER_BYTES: usize = 12;

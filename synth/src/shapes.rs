@@ -2,9 +2,9 @@
 //! centred on the z axis.
 
 use super::primitives::{box_between, compound, lathe, prism, stitch, translate, Station};
-use crate::mesh::Mesh;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
+use uop_geometry::mesh::Mesh;
 
 /// A thick-walled open bowl: elliptical outer and inner walls joined by a flat rim.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

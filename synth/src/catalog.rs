@@ -11,9 +11,9 @@ use super::primitives::{
 use super::shapes::{bottle, bowl, chair, mug, table_with_inset};
 use super::shapes::{BottleParams, BowlParams, ChairParams, MugParams};
 use super::{convex_polytope_fit, ShapeKind};
-use crate::mesh::Mesh;
 use rand::RngCore;
 use serde_json::{json, Value};
+use uop_geometry::mesh::Mesh;
 
 /// Uniform in [0, 1) from the top 53 bits.
 pub(crate) fn unit<R: RngCore + ?Sized>(rng: &mut R) -> f64 {

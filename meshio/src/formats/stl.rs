@@ -5,8 +5,8 @@
 //! by the binary size rule (84 + 50 * n bytes) first.
 
 use super::Ctx;
-use crate::mesh::{Mesh, MeshError};
 use std::io::{Cursor, Read, Seek, SeekFrom};
+use uop_geometry::mesh::{Mesh, MeshError};
 
 const FORMAT: &str = "STL";
 const HEADER_BYTES: usize = 80;

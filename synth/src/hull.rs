@@ -1,11 +1,16 @@
 //! Convex hulls of point sets (incremental algorithm) and random convex polytopes.
+//!
+//! This is not `uop_geometry::hull` (parry's builder, in f32): generated polytopes are meshes
+//! whose bytes are the dataset's, so they keep this exact f64 builder, which emits a closed,
+//! outward-wound part with only the hull vertices, in order of first use. Building them with
+//! parry would change every generated polytope's vertices (f32 rounding) and triangulation.
 
 use super::catalog::unit;
 use super::check::check_closed;
 use super::primitives::box_mesh;
-use crate::mesh::{cross, dot, norm, sub, Mesh};
 use rand::RngCore;
 use std::collections::HashMap;
+use uop_geometry::mesh::{cross, dot, norm, sub, Mesh};
 
 struct Face {
     v: [usize; 3],

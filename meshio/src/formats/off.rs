@@ -8,7 +8,7 @@
 //! fan-triangulated.
 
 use super::Ctx;
-use crate::mesh::{Mesh, MeshError};
+use uop_geometry::mesh::{Mesh, MeshError};
 
 const FORMAT: &str = "OFF";
 

@@ -4,7 +4,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::{Path, PathBuf};
-use uop_labeler::mesh::{load_mesh_bytes, load_mesh_file, Mesh, MeshError, MeshFormat};
+use uop_geometry::mesh::{Mesh, MeshError};
+use uop_meshio::{load_mesh_bytes, load_mesh_file, MeshFormat};
 
 // ---------------------------------------------------------------------------------------------
 // Helpers

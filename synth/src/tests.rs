@@ -152,7 +152,7 @@ fn sphere_volume_converges() {
     assert!(m
         .vertices
         .iter()
-        .all(|v| (crate::mesh::norm(*v) - r).abs() < 1e-15));
+        .all(|v| (uop_geometry::mesh::norm(*v) - r).abs() < 1e-15));
 }
 
 #[test]
@@ -173,7 +173,8 @@ fn hemisphere_sits_on_its_flat_face() {
     assert_eq!(flat.len(), 48);
     for t in flat {
         let [a, b, c] = m.tri(t);
-        let n = crate::mesh::cross(crate::mesh::sub(b, a), crate::mesh::sub(c, a));
+        let n =
+            uop_geometry::mesh::cross(uop_geometry::mesh::sub(b, a), uop_geometry::mesh::sub(c, a));
         assert!(n[2] < 0.0);
     }
 }
@@ -311,9 +312,12 @@ fn random_polytopes_contain_their_points_and_fit_their_box() {
             // Convexity: every vertex is behind every face plane.
             for t in &m.triangles {
                 let [a, b, c] = m.tri(t);
-                let nrm = crate::mesh::cross(crate::mesh::sub(b, a), crate::mesh::sub(c, a));
+                let nrm = uop_geometry::mesh::cross(
+                    uop_geometry::mesh::sub(b, a),
+                    uop_geometry::mesh::sub(c, a),
+                );
                 for v in &m.vertices {
-                    assert!(crate::mesh::dot(nrm, crate::mesh::sub(*v, a)) <= 1e-15);
+                    assert!(uop_geometry::mesh::dot(nrm, uop_geometry::mesh::sub(*v, a)) <= 1e-15);
                 }
             }
         }

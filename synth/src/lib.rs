@@ -1,4 +1,4 @@
-//! Deterministic procedural meshes: the default dataset and the test fixtures.
+//! uop-synth: deterministic procedural meshes, the default dataset and the test fixtures.
 //!
 //! Every generated part is a closed, consistently wound (outward normals, positive volume)
 //! triangle surface without duplicate vertices; compound objects (mug, table, chair, capped
@@ -20,9 +20,9 @@ mod shapes;
 #[cfg(test)]
 mod tests;
 
-use crate::mesh::Mesh;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use uop_geometry::mesh::Mesh;
 
 pub use check::{check_closed, PartStats};
 pub use export::{write_dataset, write_obj};

@@ -2,17 +2,17 @@
 //! so a parser only has to reject what it cannot represent or what would make it misbehave
 //! (absurd counts, truncation, indices it would otherwise have to trust).
 
-pub(super) mod gltf;
-pub(super) mod obj;
-pub(super) mod off;
-pub(super) mod ply;
-pub(super) mod stl;
+pub(crate) mod gltf;
+pub(crate) mod obj;
+pub(crate) mod off;
+pub(crate) mod ply;
+pub(crate) mod stl;
 
-use crate::mesh::{MeshError, MAX_TRIANGLES, MAX_VERTICES};
+use uop_geometry::mesh::{MeshError, MAX_TRIANGLES, MAX_VERTICES};
 
 /// The file and format an error is about, so every parser builds errors the same way.
 #[derive(Clone, Copy)]
-pub(super) struct Ctx<'a> {
+pub(crate) struct Ctx<'a> {
     pub name: &'a str,
     pub format: &'static str,
 }
@@ -98,7 +98,7 @@ impl<'a> Ctx<'a> {
 
 /// Collapses a multi-line library error message into one readable line of bounded length
 /// (some crates embed the whole offending input line in their messages).
-pub(super) fn condense(message: &str) -> String {
+pub(crate) fn condense(message: &str) -> String {
     const MAX_CHARS: usize = 300;
     let mut out = String::new();
     for word in message.split_whitespace() {

@@ -1,7 +1,7 @@
 //! Exact primitives and the sweep helpers the other shapes are built from.
 
-use crate::mesh::Mesh;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
+use uop_geometry::mesh::Mesh;
 
 /// One cross-section of a swept surface.
 pub(crate) enum Station {

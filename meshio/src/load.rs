@@ -2,13 +2,9 @@
 //! parsers. Every loaded mesh goes through [`Mesh::validate`], so every bad input ends in a
 //! typed [`MeshError`] naming the file.
 
-// The parsers are an implementation detail of loading, hence declared here rather than in
-// `mesh/mod.rs`.
-#[path = "formats/mod.rs"]
-mod formats;
-
-use super::{Mesh, MeshError};
+use crate::formats;
 use std::path::Path;
+use uop_geometry::mesh::{Mesh, MeshError};
 
 /// Largest mesh file read into memory (2 GiB): room for any binary file within the
 /// vertex/triangle limits (a binary STL at the triangle limit is 500 MB) and for large ASCII

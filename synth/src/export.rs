@@ -1,12 +1,12 @@
 //! Writing meshes and whole datasets to disk.
 
 use super::generate;
-use crate::mesh::Mesh;
 use serde_json::json;
 use std::fs;
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use uop_geometry::mesh::Mesh;
 
 /// Writes `mesh` as Wavefront OBJ: all `v` lines first (shared), then each part as
 /// `o part_N` followed by its 1-based `f` lines.

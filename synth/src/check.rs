@@ -1,6 +1,6 @@
 //! Verification that every part of a mesh is a closed, outward-wound surface.
 
-use crate::mesh::{cross, dot, sub, tri_area, Mesh};
+use uop_geometry::mesh::{cross, dot, sub, tri_area, Mesh};
 
 /// What [`check_closed`] measured on one part.
 #[derive(Debug, Clone, Copy, PartialEq)]

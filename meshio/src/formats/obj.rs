@@ -1,7 +1,7 @@
 //! Wavefront OBJ through `tobj`. Every `o`/`g` object becomes one part.
 
 use super::Ctx;
-use crate::mesh::{Mesh, MeshError};
+use uop_geometry::mesh::{Mesh, MeshError};
 
 const FORMAT: &str = "OBJ";
 
