@@ -1,0 +1,175 @@
+//! The job's state machine: the shards, the workers and what the straggler and expiry rules
+//! need, kept in the store before a call is answered; opening (and resuming) it.
+//!
+//! The calls are spread by concept over the sibling modules (`lease`, `workers`, `commits`,
+//! `status`), each an `impl Coordinator` of its own.
+
+use super::shard::ShardRecord;
+use super::spec::{JobRecord, JobSpec};
+use super::workers::WorkerInfo;
+use crate::catalog::Catalog;
+use crate::error::CoordinatorError;
+use crate::plan::ShardPlan;
+use crate::store::{Batch, Store};
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+
+/// Added to the fresh deadline a restarted coordinator gives live leases: longer than a
+/// worker's longest backoff between retries (10 s), so a worker that lost its lease during the
+/// downtime reaches the coordinator to release it before it expires.
+pub const RESTART_GRACE_MS: u64 = 15_000;
+
+/// The job's state machine: shards, leases, workers, all kept in the store before a call is
+/// answered.
+pub struct Coordinator {
+    pub(super) store: Store,
+    pub(super) spec: JobSpec,
+    pub(super) catalog: Catalog,
+    pub(super) plan: ShardPlan,
+    pub(super) shards: Vec<ShardRecord>,
+    pub(super) workers: BTreeMap<String, WorkerInfo>,
+    /// When this coordinator opened the job: the start of the window its rate is measured over.
+    pub(super) opened_ms: u64,
+    /// How long each shard committed since then took, lease to commit: what a straggler is
+    /// measured against.
+    pub(super) shard_ms: Vec<u64>,
+    /// When workers reached this coordinator (any call of a registered worker) over the last
+    /// two lease times, oldest first: whether the coordinator itself was reachable while a
+    /// lease ran out (see `Coordinator::expire`).
+    pub(super) heard_ms: VecDeque<u64>,
+}
+
+impl Coordinator {
+    /// Opens the job state at `state`, creating the job if the store is new. A store that holds
+    /// another job (other catalog, parameters, seed or shard size) is refused rather than mixed.
+    pub fn open(
+        state: &Path,
+        spec: JobSpec,
+        catalog: Catalog,
+        now_ms: u64,
+    ) -> Result<Coordinator, CoordinatorError> {
+        if spec.shard_size == 0 || spec.max_attempts == 0 || spec.lease_ms == 0 {
+            return Err(CoordinatorError::InvalidJob(
+                "shard size, attempts and lease time must be positive".into(),
+            ));
+        }
+        let store = Store::open(state)?;
+        let digest = catalog.digest();
+        let plan = ShardPlan::new(&catalog, spec.shard_size);
+        let existing: Option<JobRecord> = store.get_meta("job")?;
+        let (shards, workers) = match existing {
+            Some(job) => {
+                let mismatch = |what: &str| CoordinatorError::JobMismatch {
+                    path: store.path().to_string(),
+                    reason: format!("different {what}"),
+                };
+                if job.catalog_digest != digest {
+                    return Err(mismatch("catalog"));
+                }
+                if job.spec.params_sha256 != spec.params_sha256 {
+                    return Err(mismatch("labelling parameters"));
+                }
+                if job.spec.seed != spec.seed {
+                    return Err(mismatch("seed"));
+                }
+                if job.spec.shard_size != spec.shard_size {
+                    return Err(mismatch("shard size"));
+                }
+                let mut shards: Vec<ShardRecord> = vec![ShardRecord::new(); plan.shards];
+                for (k, rec) in store.all_shards::<ShardRecord>()? {
+                    if let Some(slot) = shards.get_mut(k as usize) {
+                        *slot = rec;
+                    }
+                }
+                // Workers could not renew while this coordinator was down: every live lease
+                // gets a fresh deadline, so the downtime costs no attempt. The grace covers a
+                // worker's reconnection backoff (its lapsed lease is then released, not left
+                // to expire); a worker that died meanwhile is noticed that much later.
+                let mut b = Batch::default();
+                for (k, s) in shards.iter_mut().enumerate() {
+                    let super::shard::ShardState::Leased(active) = &mut s.state else {
+                        continue;
+                    };
+                    for l in active {
+                        l.deadline_ms =
+                            l.deadline_ms.max(now_ms + spec.lease_ms + RESTART_GRACE_MS);
+                    }
+                    b.shard(k as u32, &*s);
+                }
+                store.commit(b)?;
+                let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
+                tracing::info!(
+                    shards = plan.shards,
+                    created_unix_ms = job.created_ms,
+                    "resumed job from {}",
+                    store.path()
+                );
+                (shards, workers)
+            }
+            None => {
+                let shards = vec![ShardRecord::new(); plan.shards];
+                let mut b = Batch::default();
+                b.meta(
+                    "job",
+                    &JobRecord {
+                        spec: spec.clone(),
+                        catalog_digest: digest,
+                        created_ms: now_ms,
+                    },
+                );
+                for (k, s) in shards.iter().enumerate() {
+                    b.shard(k as u32, s);
+                }
+                store.commit(b)?;
+                (shards, BTreeMap::new())
+            }
+        };
+        Ok(Coordinator {
+            store,
+            spec,
+            catalog,
+            plan,
+            shards,
+            workers,
+            opened_ms: now_ms,
+            shard_ms: Vec::new(),
+            heard_ms: VecDeque::new(),
+        })
+    }
+
+    /// The job's settings.
+    pub fn spec(&self) -> &JobSpec {
+        &self.spec
+    }
+
+    /// The meshes of the run.
+    pub fn catalog(&self) -> &Catalog {
+        &self.catalog
+    }
+
+    /// How the catalog is cut into shards.
+    pub fn plan(&self) -> &ShardPlan {
+        &self.plan
+    }
+
+    /// Whether every shard is done or quarantined.
+    pub fn finished(&self) -> bool {
+        self.shards.iter().all(ShardRecord::is_settled)
+    }
+
+    /// Stores the records of `shards` and of `worker`, in one transaction.
+    pub(super) fn persist(
+        &self,
+        shards: &[u32],
+        worker: Option<&str>,
+    ) -> Result<(), CoordinatorError> {
+        let mut b = Batch::default();
+        for &k in shards {
+            b.shard(k, &self.shards[k as usize]);
+        }
+        if let Some(w) = worker.and_then(|w| self.workers.get(w)) {
+            b.worker(&w.id, w);
+        }
+        self.store.commit(b)
+    }
+}

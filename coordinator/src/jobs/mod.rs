@@ -1,0 +1,33 @@
+//! The job: shards handed out under leases, completions, retries, quarantine, status.
+//!
+//! All times are milliseconds since the Unix epoch, passed in by the caller, so the state
+//! machine is testable and a restarted coordinator keeps the deadlines it promised.
+//!
+//! One concept per file, the modules private and what users need re-exported here:
+//! - `spec`: what every worker needs to label a shard the same way ([`JobSpec`]);
+//! - `shard`: where one shard stands, as one enum whose variants carry their data, and how it
+//!   is stored;
+//! - `coordinator`: the state machine itself ([`Coordinator`]), opening and resuming it;
+//! - `lease`: handing out, renewing, releasing and expiring leases ([`Lease`], [`LeaseOutcome`]);
+//! - `workers`: the worker registry, worker faults and fencing ([`WorkerInfo`]);
+//! - `commits`: what a worker reports when a shard is committed ([`Completion`]) and what the
+//!   committed shards hold;
+//! - `status`: the run at a glance ([`Status`]).
+
+mod commits;
+mod coordinator;
+mod lease;
+mod shard;
+mod spec;
+mod status;
+mod workers;
+
+#[cfg(test)]
+mod tests;
+
+pub use commits::{Completion, ObjectFailure};
+pub use coordinator::{Coordinator, RESTART_GRACE_MS};
+pub use lease::{Lease, LeaseOutcome, SPECULATE_AFTER_MEDIAN};
+pub use spec::JobSpec;
+pub use status::{Status, DEFAULT_FAILURES_LISTED};
+pub use workers::{WorkerInfo, FENCE_AFTER};

@@ -1,0 +1,298 @@
+//! Where one shard stands: pending, leased (to whom, until when), done (with the commit) or
+//! quarantined, as one enum whose variants carry their data, so that "done without a commit" or
+//! "pending with a live lease" cannot be represented; and the layout it is stored in.
+
+use super::commits::Completion;
+use crate::error::StaleReason;
+use serde::{Deserialize, Serialize};
+
+/// Errors kept per shard: the first ones and the latest, so a shard that keeps coming back
+/// cannot grow its record (and the status) without bound.
+const MAX_SHARD_ERRORS: usize = 16;
+
+/// One worker's hold on a shard.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub(super) struct ActiveLease {
+    pub(super) attempt: u32,
+    pub(super) worker: String,
+    pub(super) started_ms: u64,
+    pub(super) deadline_ms: u64,
+}
+
+/// The completion a shard was committed with: which attempt of which worker, and when.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+// Stored as the tuple earlier versions wrote, so a coordinator resumes their state files.
+#[serde(from = "StoredCommit", into = "StoredCommit")]
+pub(super) struct Commit {
+    pub(super) attempt: u32,
+    pub(super) worker: String,
+    pub(super) completion: Completion,
+    pub(super) at_ms: u64,
+}
+
+/// [`Commit`]'s layout in the job state: `[attempt, worker, completion, at_ms]`.
+type StoredCommit = (u32, String, Completion, u64);
+
+impl From<StoredCommit> for Commit {
+    fn from((attempt, worker, completion, at_ms): StoredCommit) -> Self {
+        Commit {
+            attempt,
+            worker,
+            completion,
+            at_ms,
+        }
+    }
+}
+
+impl From<Commit> for StoredCommit {
+    fn from(c: Commit) -> Self {
+        (c.attempt, c.worker, c.completion, c.at_ms)
+    }
+}
+
+/// Where a shard stands.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(super) enum ShardState {
+    /// Waiting for a worker.
+    Pending,
+    /// Held by one worker, or two when speculated: never empty (a shard whose last lease goes
+    /// is pending or quarantined again).
+    Leased(Vec<ActiveLease>),
+    /// Committed, with what it was committed with (boxed: a commit is ten times the size of the
+    /// other states, and most shards of a run are not done).
+    Done(Box<Commit>),
+    /// Out of the run: it failed too often.
+    Quarantined,
+}
+
+/// A shard's record: its state and the history every state keeps.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "StoredShard", into = "StoredShard")]
+pub(super) struct ShardRecord {
+    pub(super) state: ShardState,
+    /// Attempts handed out so far; the next lease gets `attempts + 1`, so attempt numbers are
+    /// never reused.
+    pub(super) attempts: u32,
+    /// Attempts that failed or expired: these, not releases, lead to quarantine.
+    pub(super) failed: u32,
+    pub(super) errors: Vec<String>,
+    /// Workers that gave the shard back with a fault of their own: such faults do not count
+    /// against the shard, unless `max_attempts` different workers all had one on it.
+    pub(super) fault_workers: Vec<String>,
+}
+
+impl ShardRecord {
+    /// A shard no worker has seen.
+    pub(super) fn new() -> Self {
+        ShardRecord {
+            state: ShardState::Pending,
+            attempts: 0,
+            failed: 0,
+            errors: Vec::new(),
+            fault_workers: Vec::new(),
+        }
+    }
+
+    /// The leases held on it (none unless it is leased).
+    pub(super) fn leases(&self) -> &[ActiveLease] {
+        match &self.state {
+            ShardState::Leased(active) => active,
+            _ => &[],
+        }
+    }
+
+    /// The commit it was committed with, when it is done.
+    pub(super) fn commit(&self) -> Option<&Commit> {
+        match &self.state {
+            ShardState::Done(c) => Some(c),
+            _ => None,
+        }
+    }
+
+    /// Whether it is out of the run for good: done or quarantined.
+    pub(super) fn is_settled(&self) -> bool {
+        matches!(self.state, ShardState::Done(_) | ShardState::Quarantined)
+    }
+
+    /// Adds a lease; the shard is leased from now on.
+    pub(super) fn add_lease(&mut self, lease: ActiveLease) {
+        match &mut self.state {
+            ShardState::Leased(active) => active.push(lease),
+            _ => self.state = ShardState::Leased(vec![lease]),
+        }
+    }
+
+    /// Drops the lease of `attempt` by `worker`; when no lease is left the shard is pending
+    /// again and `true` comes back, so the caller may quarantine it instead.
+    pub(super) fn drop_lease(&mut self, attempt: u32, worker: &str) -> bool {
+        self.drop_leases(|l| l.attempt == attempt && l.worker == worker)
+    }
+
+    /// Drops the leases `gone` picks; `true` when that left none (the shard is then pending).
+    pub(super) fn drop_leases(&mut self, mut gone: impl FnMut(&ActiveLease) -> bool) -> bool {
+        let ShardState::Leased(active) = &mut self.state else {
+            return false;
+        };
+        active.retain(|l| !gone(l));
+        if active.is_empty() {
+            self.state = ShardState::Pending;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Why a lease on this shard is no longer current, from where the shard stands.
+    pub(super) fn stale_reason(&self) -> StaleReason {
+        match self.state {
+            ShardState::Done(_) => StaleReason::Done,
+            ShardState::Quarantined => StaleReason::Quarantined,
+            ShardState::Pending | ShardState::Leased(_) => StaleReason::Superseded,
+        }
+    }
+
+    /// Adds `e` to the errors, keeping the first half of [`MAX_SHARD_ERRORS`] and the latest.
+    pub(super) fn push_error(&mut self, e: String) {
+        if self.errors.len() >= MAX_SHARD_ERRORS {
+            self.errors.remove(MAX_SHARD_ERRORS / 2);
+        }
+        self.errors.push(e);
+    }
+}
+
+/// The state's name as stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum StoredState {
+    Pending,
+    Leased,
+    Done,
+    Quarantined,
+}
+
+/// [`ShardRecord`]'s layout in the job state, field for field what earlier versions wrote (a
+/// state beside the leases and an optional commit), so a coordinator resumes their files and
+/// writes the same bytes.
+#[derive(Serialize, Deserialize)]
+struct StoredShard {
+    state: StoredState,
+    attempts: u32,
+    failed: u32,
+    active: Vec<ActiveLease>,
+    completion: Option<Commit>,
+    errors: Vec<String>,
+    #[serde(default)]
+    fault_workers: Vec<String>,
+}
+
+/// A stored shard whose state and data disagree (no version writes one).
+#[derive(Debug, thiserror::Error)]
+#[error("stored shard is {state:?} with {leases} leases and {} commit", if *.committed { "a" } else { "no" })]
+pub(super) struct InconsistentShard {
+    state: StoredState,
+    leases: usize,
+    committed: bool,
+}
+
+impl TryFrom<StoredShard> for ShardRecord {
+    type Error = InconsistentShard;
+
+    fn try_from(s: StoredShard) -> Result<Self, Self::Error> {
+        let err = InconsistentShard {
+            state: s.state,
+            leases: s.active.len(),
+            committed: s.completion.is_some(),
+        };
+        let state = match (s.state, s.active.is_empty(), s.completion) {
+            (StoredState::Pending, true, None) => ShardState::Pending,
+            (StoredState::Leased, false, None) => ShardState::Leased(s.active),
+            (StoredState::Done, true, Some(c)) => ShardState::Done(Box::new(c)),
+            (StoredState::Quarantined, true, None) => ShardState::Quarantined,
+            _ => return Err(err),
+        };
+        Ok(ShardRecord {
+            state,
+            attempts: s.attempts,
+            failed: s.failed,
+            errors: s.errors,
+            fault_workers: s.fault_workers,
+        })
+    }
+}
+
+impl From<ShardRecord> for StoredShard {
+    fn from(r: ShardRecord) -> Self {
+        let (state, active, completion) = match r.state {
+            ShardState::Pending => (StoredState::Pending, Vec::new(), None),
+            ShardState::Leased(active) => (StoredState::Leased, active, None),
+            ShardState::Done(c) => (StoredState::Done, Vec::new(), Some(*c)),
+            ShardState::Quarantined => (StoredState::Quarantined, Vec::new(), None),
+        };
+        StoredShard {
+            state,
+            attempts: r.attempts,
+            failed: r.failed,
+            active,
+            completion,
+            errors: r.errors,
+            fault_workers: r.fault_workers,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn records_are_stored_in_the_layout_earlier_versions_wrote() {
+        // Written by the coordinator before the state became one enum.
+        let leased = r#"{"state":"leased","attempts":2,"failed":1,"active":[{"attempt":2,"worker":"w-1","started_ms":5,"deadline_ms":9}],"completion":null,"errors":["lease expired at attempt 1"],"fault_workers":[]}"#;
+        let done = r#"{"state":"done","attempts":1,"failed":0,"active":[],"completion":[1,"w-1",{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[],"etag":"","generator_version":""},7],"errors":[],"fault_workers":["w-2"]}"#;
+        let pending = r#"{"state":"pending","attempts":0,"failed":0,"active":[],"completion":null,"errors":[]}"#;
+        for old in [leased, done] {
+            let rec: ShardRecord = serde_json::from_str(old).unwrap();
+            assert_eq!(serde_json::to_string(&rec).unwrap(), old);
+        }
+        let rec: ShardRecord = serde_json::from_str(leased).unwrap();
+        assert_eq!(rec.leases().len(), 1);
+        assert_eq!(rec.leases()[0].deadline_ms, 9);
+        let rec: ShardRecord = serde_json::from_str(done).unwrap();
+        assert_eq!(rec.commit().map(|c| (c.attempt, c.at_ms)), Some((1, 7)));
+        // Files from before fault_workers existed.
+        let rec: ShardRecord = serde_json::from_str(pending).unwrap();
+        assert_eq!(rec, ShardRecord::new());
+    }
+
+    #[test]
+    fn a_state_that_disagrees_with_its_data_is_refused() {
+        let done_without_commit =
+            r#"{"state":"done","attempts":1,"failed":0,"active":[],"completion":null,"errors":[]}"#;
+        let e = serde_json::from_str::<ShardRecord>(done_without_commit).unwrap_err();
+        assert!(
+            e.to_string().contains("Done with 0 leases and no commit"),
+            "{e}"
+        );
+        let leased_without_lease = r#"{"state":"leased","attempts":1,"failed":0,"active":[],"completion":null,"errors":[]}"#;
+        assert!(serde_json::from_str::<ShardRecord>(leased_without_lease).is_err());
+    }
+
+    #[test]
+    fn dropping_the_last_lease_makes_the_shard_pending() {
+        let mut rec = ShardRecord::new();
+        let lease = |attempt, worker: &str| ActiveLease {
+            attempt,
+            worker: worker.into(),
+            started_ms: 0,
+            deadline_ms: 10,
+        };
+        rec.add_lease(lease(1, "a"));
+        rec.add_lease(lease(2, "b"));
+        assert!(!rec.drop_lease(1, "b"), "no such lease: nothing changes");
+        assert_eq!(rec.leases().len(), 2);
+        assert!(!rec.drop_lease(1, "a"));
+        assert!(matches!(rec.state, ShardState::Leased(_)));
+        assert!(rec.drop_lease(2, "b"));
+        assert_eq!(rec.state, ShardState::Pending);
+    }
+}

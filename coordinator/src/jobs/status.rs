@@ -1,0 +1,114 @@
+//! The run at a glance: counts of shards and objects, the rate and ETA, the workers, the
+//! quarantine, and the failed objects by kind.
+
+use super::commits::ObjectFailure;
+use super::coordinator::Coordinator;
+use super::shard::{ShardRecord, ShardState};
+use super::workers::WorkerInfo;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// Failed objects a status lists unless asked for another number.
+pub const DEFAULT_FAILURES_LISTED: usize = 20;
+
+/// The run at a glance, as `uop farm status` and the metrics show it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Status {
+    /// Shards in the plan.
+    pub shards_total: u32,
+    /// Shards waiting for a worker.
+    pub pending: u32,
+    /// Shards being worked on.
+    pub leased: u32,
+    /// Shards committed.
+    pub done: u32,
+    /// Shards out of the run.
+    pub quarantined: u32,
+    /// Objects in the catalog.
+    pub objects_total: u64,
+    /// Objects of committed shards (failed ones included).
+    pub objects_done: u64,
+    /// Objects of committed shards that could not be labelled.
+    pub objects_failed: u64,
+    /// Objects committed per second since this coordinator opened the job (shards a resumed job
+    /// brought along are not counted).
+    pub objects_per_sec: f64,
+    /// Seconds to finish at that rate; `None` until this coordinator has seen a commit.
+    pub eta_secs: Option<f64>,
+    /// Every shard is done or quarantined.
+    pub finished: bool,
+    /// Every worker that registered.
+    pub workers: Vec<WorkerInfo>,
+    /// Quarantined shards and their errors.
+    pub quarantine: Vec<(u32, Vec<String>)>,
+}
+
+impl Coordinator {
+    /// The failed objects of committed shards, in shard order: the first `limit` of them (all
+    /// when `None`), and how many there are of each kind.
+    pub fn failures(&self, limit: Option<usize>) -> (Vec<ObjectFailure>, BTreeMap<String, u64>) {
+        let mut listed = Vec::new();
+        let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+        for c in self.shards.iter().filter_map(ShardRecord::commit) {
+            for f in &c.completion.failures {
+                let kind = if f.kind.is_empty() { "mesh" } else { &f.kind };
+                *counts.entry(kind.to_string()).or_default() += 1;
+                if limit.is_none_or(|n| listed.len() < n) {
+                    listed.push(f.clone());
+                }
+            }
+        }
+        (listed, counts)
+    }
+
+    /// The run's counts, rate, workers and quarantine at `now_ms`.
+    pub fn status(&self, now_ms: u64) -> Status {
+        let count = |pick: fn(&ShardState) -> bool| {
+            self.shards.iter().filter(|s| pick(&s.state)).count() as u32
+        };
+        let mut objects_done = 0u64;
+        let mut objects_failed = 0u64;
+        // Only what this coordinator saw committed: shards a resumed job brought along were
+        // labelled in an earlier window and would inflate the rate (and shrink the ETA).
+        let mut done_since_open = 0u64;
+        for (k, s) in self.shards.iter().enumerate() {
+            if let Some(c) = s.commit() {
+                let n = self.plan.objects(&self.catalog, k as u32).len() as u64;
+                objects_done += n;
+                objects_failed += c.completion.failures.len() as u64;
+                if c.at_ms >= self.opened_ms {
+                    done_since_open += n;
+                }
+            }
+        }
+        let elapsed = (now_ms.saturating_sub(self.opened_ms)) as f64 / 1000.0;
+        let rate = if elapsed > 0.0 {
+            done_since_open as f64 / elapsed
+        } else {
+            0.0
+        };
+        let total = self.catalog.entries.len() as u64;
+        let remaining = total.saturating_sub(objects_done);
+        Status {
+            shards_total: self.shards.len() as u32,
+            pending: count(|s| matches!(s, ShardState::Pending)),
+            leased: count(|s| matches!(s, ShardState::Leased(_))),
+            done: count(|s| matches!(s, ShardState::Done(_))),
+            quarantined: count(|s| matches!(s, ShardState::Quarantined)),
+            objects_total: total,
+            objects_done,
+            objects_failed,
+            objects_per_sec: rate,
+            eta_secs: (rate > 0.0).then(|| remaining as f64 / rate),
+            finished: self.finished(),
+            workers: self.workers.values().cloned().collect(),
+            quarantine: self
+                .shards
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s.state == ShardState::Quarantined)
+                .map(|(k, s)| (k as u32, s.errors.clone()))
+                .collect(),
+        }
+    }
+}

@@ -1,0 +1,438 @@
+//! The job's state machine as a whole: leases, expiry, restarts, faults, quarantine, commits
+//! and status, through the same calls the service makes.
+
+use super::*;
+use crate::catalog::Catalog;
+use crate::error::{CoordinatorError, StaleReason};
+use uop_proto::rpc::{MAX_NAME_BYTES, MAX_REASON_BYTES};
+
+fn catalog(n: usize) -> Catalog {
+    let dir = tempfile::tempdir().unwrap();
+    for i in 0..n {
+        std::fs::write(dir.path().join(format!("m{i:03}.obj")), "v").unwrap();
+    }
+    let mut c = Catalog::scan(dir.path()).unwrap();
+    c.root = "/meshes".into();
+    c
+}
+
+fn spec() -> JobSpec {
+    JobSpec {
+        params_json: "{}".into(),
+        params_sha256: "p".into(),
+        seed: 0,
+        shard_size: 4,
+        lease_ms: 1000,
+        max_attempts: 3,
+        speculate: false,
+        output: "/out".into(),
+        max_mesh_bytes: 0,
+        object_timeout_ms: 0,
+    }
+}
+
+fn done() -> Completion {
+    Completion {
+        location: "x".into(),
+        sha256: "s".into(),
+        bytes: 1,
+        objects: 4,
+        views: 0,
+        failures: vec![],
+        etag: String::new(),
+        generator_version: String::new(),
+        audit: None,
+    }
+}
+
+#[test]
+fn completions_from_before_the_audit_load_and_audits_round_trip() {
+    let old = r#"{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[]}"#;
+    let c: Completion = serde_json::from_str(old).unwrap();
+    assert_eq!(c, done());
+    assert!(!serde_json::to_string(&done()).unwrap().contains("audit"));
+    let mut with = done();
+    with.audit = Some(uop_proto::audit::AuditCounts {
+        planes: 7,
+        disagreements: 1,
+        slid: 1,
+        ..Default::default()
+    });
+    let back: Completion = serde_json::from_str(&serde_json::to_string(&with).unwrap()).unwrap();
+    assert_eq!(back, with);
+}
+
+fn lease(c: &mut Coordinator, w: &str, t: u64) -> Lease {
+    match c.lease(w, t).unwrap() {
+        LeaseOutcome::Lease(l) => l,
+        other => panic!("expected a lease, got {other:?}"),
+    }
+}
+
+#[test]
+fn shards_are_handed_out_once_and_expire() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(10), 0).unwrap();
+    assert_eq!(c.plan().shards, 3);
+    let a = c.register("a", 2, 0).unwrap();
+    let b = c.register("b", 2, 0).unwrap();
+    let l0 = lease(&mut c, &a, 0);
+    let l1 = lease(&mut c, &b, 0);
+    assert_ne!(l0.shard, l1.shard);
+    assert_eq!(l0.objects.len(), 4);
+    // a renews, b goes silent: b's shard comes back with a new attempt after the deadline.
+    c.renew(&a, l0.shard, l0.attempt, 900).unwrap();
+    let l3 = lease(&mut c, &a, 1500);
+    assert_eq!((l3.shard, l3.attempt), (l1.shard, 2));
+    let l2 = lease(&mut c, &a, 1600);
+    assert_eq!(l2.shard, 2);
+    // b wakes up: its stale attempt is refused, a's is accepted; then b's again refused.
+    assert!(matches!(
+        c.complete(&b, l1.shard, l1.attempt, done(), 1700),
+        Err(CoordinatorError::StaleLease {
+            reason: StaleReason::Superseded,
+            ..
+        })
+    ));
+    c.complete(&a, l3.shard, l3.attempt, done(), 1700).unwrap();
+    let e = c
+        .complete(&b, l1.shard, l1.attempt, done(), 1800)
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CoordinatorError::StaleLease {
+                reason: StaleReason::Done,
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("already done"), "{e}");
+    c.complete(&a, l0.shard, l0.attempt, done(), 1800).unwrap();
+    c.complete(&a, l2.shard, l2.attempt, done(), 1800).unwrap();
+    assert_eq!(c.lease(&a, 1900).unwrap(), LeaseOutcome::Finished);
+    assert_eq!(c.status(2000).done, 3);
+}
+
+#[test]
+fn restart_keeps_commits_and_live_leases() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (a, l0, l1) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(10), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let l0 = lease(&mut c, &a, 0);
+        c.complete(&a, l0.shard, l0.attempt, done(), 10).unwrap();
+        let l1 = lease(&mut c, &a, 20);
+        (a, l0, l1)
+    };
+    let mut c = Coordinator::open(&path, spec(), catalog(10), 30).unwrap();
+    let s = c.status(30);
+    assert_eq!((s.done, s.objects_done), (1, 4));
+    // The shard committed before the restart is not this coordinator's throughput.
+    assert_eq!((s.objects_per_sec, s.eta_secs), (0.0, None));
+    // The live lease survives: the next lease is a new shard, and the old one renews.
+    let l2 = lease(&mut c, &a, 40);
+    assert!(l2.shard != l0.shard && l2.shard != l1.shard);
+    c.renew(&a, l1.shard, l1.attempt, 50).unwrap();
+    // The last shard (2 objects) committed 1 s after the restart: 2 objects/s, and the
+    // 4 objects of the still leased shard take 2 s more.
+    assert_eq!(c.plan().objects(c.catalog(), l2.shard).len(), 2);
+    c.complete(&a, l2.shard, l2.attempt, done(), 1030).unwrap();
+    let s = c.status(1030);
+    assert_eq!(s.objects_done, 6);
+    assert!((s.objects_per_sec - 2.0).abs() < 1e-9, "{s:?}");
+    assert!((s.eta_secs.unwrap() - 2.0).abs() < 1e-9, "{s:?}");
+    // Another job's store is refused.
+    drop(c);
+    let other = JobSpec { seed: 7, ..spec() };
+    assert!(matches!(
+        Coordinator::open(&path, other, catalog(10), 60),
+        Err(CoordinatorError::JobMismatch { .. })
+    ));
+}
+
+#[test]
+fn failing_shard_is_quarantined_and_the_run_finishes() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    for t in 0..3 {
+        let l = lease(&mut c, &a, t);
+        c.fail(&a, l.shard, l.attempt, "disk full", t).unwrap();
+    }
+    assert_eq!(c.lease(&a, 10).unwrap(), LeaseOutcome::Finished);
+    let s = c.status(10);
+    assert_eq!(s.quarantined, 1);
+    assert_eq!(s.quarantine[0].1.len(), 3);
+}
+
+#[test]
+fn release_does_not_count_as_an_attempt_and_speculation_duplicates_stragglers() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = JobSpec {
+        speculate: true,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec, catalog(8), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let b = c.register("b", 1, 0).unwrap();
+    for _ in 0..5 {
+        let l = lease(&mut c, &a, 0);
+        c.release(&a, l.shard, l.attempt, 0).unwrap();
+    }
+    // Shard 0 takes 100 ms: the median. No shard is duplicated before one is known.
+    let l0 = lease(&mut c, &a, 0);
+    let l1 = lease(&mut c, &b, 0);
+    assert_eq!(c.lease(&a, 50).unwrap(), LeaseOutcome::Wait);
+    c.complete(&a, l0.shard, l0.attempt, done(), 100).unwrap();
+    // b's shard, 150 ms old, is not yet 1.5 × the median; at 160 ms it is.
+    assert_eq!(c.lease(&a, 150).unwrap(), LeaseOutcome::Wait);
+    let dup = lease(&mut c, &a, 161);
+    assert!(dup.duplicate && dup.shard == l1.shard && dup.attempt != l1.attempt);
+    assert_eq!(c.lease(&a, 170).unwrap(), LeaseOutcome::Wait);
+    c.complete(&a, dup.shard, dup.attempt, done(), 180).unwrap();
+    assert!(matches!(
+        c.complete(&b, l1.shard, l1.attempt, done(), 190),
+        Err(CoordinatorError::StaleLease {
+            reason: StaleReason::Done,
+            ..
+        })
+    ));
+    assert!(c.finished());
+    assert_eq!(c.status(200).quarantined, 0);
+}
+
+#[test]
+fn a_coordinator_down_for_several_leases_counts_no_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let one_try = JobSpec {
+        max_attempts: 1,
+        ..spec()
+    };
+    let (a, l) = {
+        let mut c = Coordinator::open(&path, one_try.clone(), catalog(4), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        (a.clone(), lease(&mut c, &a, 0))
+    };
+    // Down from 0 to 3.5 leases: the live lease gets a fresh deadline, nothing expires.
+    let mut c = Coordinator::open(&path, one_try, catalog(4), 3500).unwrap();
+    let b = c.register("b", 1, 3500).unwrap();
+    assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
+    c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
+    c.renew(&a, l.shard, l.attempt, 4000).unwrap();
+    c.complete(&a, l.shard, l.attempt, done(), 4100).unwrap();
+    let s = c.status(4100);
+    assert_eq!((s.done, s.quarantined), (1, 0));
+    // A committed shard's attempt is no longer current.
+    assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
+}
+
+#[test]
+fn an_expiry_while_no_worker_got_through_counts_no_attempt() {
+    let dir = tempfile::tempdir().unwrap();
+    let one_try = JobSpec {
+        max_attempts: 1,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), one_try, catalog(8), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let b = c.register("b", 1, 0).unwrap();
+    let la = lease(&mut c, &a, 0);
+    let lb = lease(&mut c, &b, 0);
+    c.renew(&a, la.shard, la.attempt, 300).unwrap();
+    c.renew(&b, lb.shard, lb.attempt, 300).unwrap();
+    // The coordinator hears from nobody from 300 to 2500 (two lease times): both leases
+    // lapse; the first call after that drops them without counting an attempt.
+    let l = lease(&mut c, &a, 2500);
+    let s = c.status(2500);
+    assert_eq!((s.quarantined, s.leased), (0, 1), "{s:?}");
+    assert!(l.shard == la.shard || l.shard == lb.shard);
+    for k in [la.shard, lb.shard] {
+        assert_eq!(c.shards[k as usize].failed, 0);
+    }
+    // A worker that goes silent while another keeps renewing is charged: with one
+    // attempt allowed, its shard is quarantined.
+    let lb2 = lease(&mut c, &b, 2500);
+    for t in [2800, 3100, 3400, 3700] {
+        c.renew(&a, l.shard, l.attempt, t).unwrap();
+    }
+    c.renew(&a, l.shard, l.attempt, 4000).unwrap();
+    assert_eq!(c.shards[lb2.shard as usize].failed, 1);
+    assert_eq!(c.status(4000).quarantined, 1);
+}
+
+#[test]
+fn committed_records_list_the_objects_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let bad = l.objects[1].clone();
+    let with_failure = Completion {
+        failures: vec![ObjectFailure {
+            object_id: bad.object_id.clone(),
+            rel_path: bad.rel_path.clone(),
+            reason: "no faces".into(),
+            kind: "mesh".into(),
+        }],
+        objects: 3,
+        ..done()
+    };
+    c.complete(&a, l.shard, l.attempt, with_failure, 10)
+        .unwrap();
+    let committed = c.committed(|k| format!("shard-{k}"));
+    assert_eq!(committed.len(), 1);
+    let want: Vec<String> = l
+        .objects
+        .iter()
+        .filter(|e| e.object_id != bad.object_id)
+        .map(|e| e.object_id.clone())
+        .collect();
+    assert_eq!(committed[0].object_ids, want);
+    assert_eq!(committed[0].file, format!("shard-{}", l.shard));
+}
+
+#[test]
+fn worker_faults_fence_the_worker_and_spare_the_shard() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let bad = c.register(&"x".repeat(5 << 20), 1, 0).unwrap();
+    let good = c.register("good", 1, 0).unwrap();
+    assert!(c
+        .status(0)
+        .workers
+        .iter()
+        .all(|w| w.name.len() <= MAX_NAME_BYTES));
+    // Far more faults than max_attempts (3): the shard is never quarantined by one worker.
+    let mut t = 0;
+    for round in 1..=FENCE_AFTER {
+        let l = lease(&mut c, &bad, t);
+        c.worker_fault(&bad, l.shard, l.attempt, &"disk full ".repeat(1000), t)
+            .unwrap();
+        let s = c.status(t);
+        assert_eq!((s.pending, s.quarantined), (1, 0), "round {round}");
+        t += 10;
+    }
+    let w = c
+        .status(t)
+        .workers
+        .into_iter()
+        .find(|w| w.id == bad)
+        .unwrap();
+    assert_eq!(w.faults, FENCE_AFTER);
+    assert!(w.last_fault.contains("disk full") && w.last_fault.len() <= MAX_REASON_BYTES + 16);
+    assert!(w.fenced_until_ms > t, "{w:?}");
+    // Fenced: no lease for it; the healthy worker gets the shard and its attempt counts 0
+    // failures.
+    assert_eq!(c.lease(&bad, t).unwrap(), LeaseOutcome::Wait);
+    let l = lease(&mut c, &good, t);
+    c.complete(&good, l.shard, l.attempt, done(), t + 1)
+        .unwrap();
+    assert_eq!(c.lease(&bad, t + 2).unwrap(), LeaseOutcome::Finished);
+    assert_eq!(c.status(t + 2).quarantined, 0);
+}
+
+#[test]
+fn a_shard_that_faults_on_max_attempts_different_workers_is_quarantined() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    for (i, name) in ["a", "b", "c"].iter().enumerate() {
+        let w = c.register(name, 1, 0).unwrap();
+        let l = lease(&mut c, &w, i as u64);
+        c.worker_fault(&w, l.shard, l.attempt, "labeller panicked", i as u64)
+            .unwrap();
+    }
+    let s = c.status(10);
+    assert_eq!(s.quarantined, 1);
+    assert_eq!(s.quarantine[0].1.len(), 3);
+    assert!(c.finished());
+}
+
+#[test]
+fn output_faults_on_any_number_of_workers_never_quarantine_the_shard() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+    // Twice max_attempts (3) workers, each (as a restarted container would) under a new id.
+    for i in 0..6u64 {
+        let w = c.register("unshared", 1, i).unwrap();
+        let l = lease(&mut c, &w, i);
+        c.output_fault(&w, l.shard, l.attempt, "output: no shard at /out/x", i)
+            .unwrap();
+        let s = c.status(i);
+        assert_eq!((s.pending, s.leased, s.quarantined), (2, 0, 0), "round {i}");
+        let me = s.workers.iter().find(|x| x.id == w).unwrap();
+        assert_eq!(me.faults, 1);
+        assert!(me.last_fault.contains("no shard at /out/x"), "{me:?}");
+    }
+    let good = c.register("good", 1, 10).unwrap();
+    for t in 10..12 {
+        let l = lease(&mut c, &good, t);
+        // No expiry or failure was counted against the shard, and no worker fault either.
+        let rec = &c.shards[l.shard as usize];
+        assert_eq!(rec.failed, 0);
+        assert!(rec.fault_workers.is_empty() && rec.errors.is_empty());
+        c.complete(&good, l.shard, l.attempt, done(), t).unwrap();
+    }
+    let s = c.status(20);
+    assert_eq!((s.done, s.quarantined), (2, 0));
+    assert!(s.quarantine.is_empty());
+}
+
+#[test]
+fn meshes_are_served_only_within_a_live_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(10), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let b = c.register("b", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let mine = &l.objects[0].object_id;
+    let other = &c.plan().objects(c.catalog(), l.shard + 1)[0]
+        .object_id
+        .clone();
+    assert_eq!(&c.leased_object(&a, mine, 10).unwrap().object_id, mine);
+    for (w, o, t) in [
+        (&b, mine, 10),
+        (&a, other, 10),
+        (&a, mine, 5000),
+        (&a, &"0".repeat(16), 10),
+    ] {
+        assert!(
+            matches!(
+                c.leased_object(w, o, t),
+                Err(CoordinatorError::NotLeased { .. })
+            ),
+            "{w} {o} at {t}"
+        );
+    }
+}
+
+#[test]
+fn status_lists_the_first_failures_and_counts_all_by_kind() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    for t in 0..2 {
+        let l = lease(&mut c, &a, t);
+        let failures = l
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| ObjectFailure {
+                object_id: o.object_id.clone(),
+                rel_path: o.rel_path.clone(),
+                reason: "bad".into(),
+                kind: if i == 0 { "timeout" } else { "" }.into(),
+            })
+            .collect();
+        let done = Completion { failures, ..done() };
+        c.complete(&a, l.shard, l.attempt, done, t).unwrap();
+    }
+    let (first, counts) = c.failures(Some(3));
+    assert_eq!(first.len(), 3);
+    assert_eq!(counts.get("timeout"), Some(&2));
+    assert_eq!(counts.get("mesh"), Some(&6));
+    assert_eq!(c.failures(None).0.len(), 8);
+}

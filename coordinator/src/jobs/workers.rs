@@ -1,0 +1,189 @@
+//! The worker registry: registration, the calls that show a worker alive, and a worker's own
+//! faults, which fence it after a few in a row and spare the shard.
+
+use super::coordinator::Coordinator;
+use super::shard::ShardState;
+use crate::error::CoordinatorError;
+use crate::store::Batch;
+use serde::{Deserialize, Serialize};
+use uop_proto::rpc::{cap, MAX_NAME_BYTES, MAX_REASON_BYTES};
+
+/// A worker's own faults in a row after which it is fenced (given no lease for a while).
+pub const FENCE_AFTER: u32 = 3;
+
+/// Longest fence, however often a worker keeps failing.
+const MAX_FENCE_MS: u64 = 10 * 60 * 1000;
+
+/// A registered worker as the status shows it.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WorkerInfo {
+    /// The id the coordinator gave it (its name, cleaned, and a number).
+    pub id: String,
+    /// The name it registered with, cut to [`MAX_NAME_BYTES`].
+    pub name: String,
+    /// Labelling threads it announced.
+    pub threads: u32,
+    /// When it registered.
+    pub registered_ms: u64,
+    /// Its last call.
+    pub last_seen_ms: u64,
+    /// Shards it committed.
+    pub shards_done: u32,
+    /// Its own faults in a row (I/O, full disk, output, a panic); a commit resets them.
+    #[serde(default)]
+    pub faults: u32,
+    /// The last fault's reason (empty when none).
+    #[serde(default)]
+    pub last_fault: String,
+    /// No lease is handed to it before this time: it kept failing.
+    #[serde(default)]
+    pub fenced_until_ms: u64,
+}
+
+impl Coordinator {
+    /// Registers a worker (its name cut to [`MAX_NAME_BYTES`]) and returns its new id.
+    pub fn register(
+        &mut self,
+        name: &str,
+        threads: u32,
+        now_ms: u64,
+    ) -> Result<String, CoordinatorError> {
+        let id = format!("{}-{}", sanitize(name), self.workers.len() + 1);
+        let info = WorkerInfo {
+            id: id.clone(),
+            name: cap(name, MAX_NAME_BYTES),
+            threads,
+            registered_ms: now_ms,
+            last_seen_ms: now_ms,
+            shards_done: 0,
+            faults: 0,
+            last_fault: String::new(),
+            fenced_until_ms: 0,
+        };
+        let mut b = Batch::default();
+        b.worker(&id, &info);
+        self.store.commit(b)?;
+        self.workers.insert(id.clone(), info);
+        self.heard(now_ms);
+        Ok(id)
+    }
+
+    /// A call of `worker` at `now_ms`: it is alive, and the coordinator reachable.
+    pub(super) fn touch(&mut self, worker: &str, now_ms: u64) -> Result<(), CoordinatorError> {
+        match self.workers.get_mut(worker) {
+            Some(w) => {
+                w.last_seen_ms = now_ms;
+                self.heard(now_ms);
+                Ok(())
+            }
+            None => Err(CoordinatorError::UnknownWorker(worker.to_string())),
+        }
+    }
+
+    /// A worker gives a shard back because of a fault of its own (I/O, full disk, output or
+    /// object-store errors, a labeller panic, a mesh its `--mesh-root` lacks): the shard is
+    /// pending again and no attempt is counted against it, unless `max_attempts` different
+    /// workers have each had a fault on it. The worker's faults in a row are counted; from
+    /// [`FENCE_AFTER`] on it is fenced (no lease) for the lease time, doubling with every further
+    /// fault up to ten minutes. The reason shows in the status, cut to [`MAX_REASON_BYTES`].
+    pub fn worker_fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.fault(worker, shard, attempt, reason, true, now_ms)
+    }
+
+    /// A completion whose shard is not in the job's output (the worker published into an
+    /// output that is not this coordinator's): a fault of the worker alone. Like
+    /// [`worker_fault`](Self::worker_fault) the lease goes back at once, no attempt is counted
+    /// and the worker's faults in a row grow (and fence it), but the shard is not marked as
+    /// having had a fault on this worker either, so no number of such workers, or of restarts
+    /// of one under new ids, can quarantine it.
+    pub fn output_fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.fault(worker, shard, attempt, reason, false, now_ms)
+    }
+
+    fn fault(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        reason: &str,
+        may_be_the_shards: bool,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.touch(worker, now_ms)?;
+        self.active_mut(shard, attempt, worker)?;
+        let reason = cap(reason, MAX_REASON_BYTES);
+        let max = self.spec.max_attempts;
+        let s = &mut self.shards[shard as usize];
+        let emptied = s.drop_lease(attempt, worker);
+        if may_be_the_shards {
+            s.push_error(format!(
+                "attempt {attempt} on {worker} (worker fault): {reason}"
+            ));
+            if !s.fault_workers.iter().any(|w| w == worker) {
+                s.fault_workers.push(worker.to_string());
+            }
+        }
+        if emptied && s.fault_workers.len() as u32 >= max {
+            tracing::warn!(
+                shard,
+                "quarantined: {} different workers had a fault on it",
+                s.fault_workers.len()
+            );
+            s.state = ShardState::Quarantined;
+        }
+        if let Some(w) = self.workers.get_mut(worker) {
+            w.faults += 1;
+            w.last_fault = format!("shard {shard}: {reason}");
+            if w.faults >= FENCE_AFTER {
+                let doublings = (w.faults - FENCE_AFTER).min(20);
+                let fence = self
+                    .spec
+                    .lease_ms
+                    .saturating_mul(1 << doublings)
+                    .min(MAX_FENCE_MS);
+                w.fenced_until_ms = now_ms + fence;
+                tracing::warn!(
+                    worker,
+                    faults = w.faults,
+                    fence_ms = fence,
+                    "worker fenced: {reason}"
+                );
+            }
+        }
+        self.persist(&[shard], Some(worker))
+    }
+}
+
+/// A worker name made fit for an id: ASCII letters, digits, `-` and `_`, at most 48 of them.
+fn sanitize(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .take(48)
+        .collect();
+    if s.is_empty() {
+        "worker".into()
+    } else {
+        s
+    }
+}
