@@ -51,6 +51,11 @@ fn main() -> Result<(), Box<dyn Error>> {
         .type_attribute(
             ".uop.farm.v1.ObjectFailure",
             "#[derive(serde::Serialize, serde::Deserialize)]",
+        )
+        // ... with the kind by its name, as the job state held it when it was a string.
+        .field_attribute(
+            ".uop.farm.v1.ObjectFailure.kind",
+            "#[serde(with = \"crate::rpc::failure_kind_by_name\")]",
         );
     // The farm service gets tonic client and server stubs; messages as above.
     tonic_prost_build::configure()

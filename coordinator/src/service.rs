@@ -311,7 +311,8 @@ impl Farm for FarmService {
                     object_id: cap(&f.object_id, 64),
                     rel_path: cap(&f.rel_path, MAX_REASON_BYTES),
                     reason: cap(&f.reason, MAX_REASON_BYTES),
-                    kind: cap(&f.kind, 32),
+                    // A number no kind has (a newer worker's) is kept as unspecified.
+                    kind: f.kind().into(),
                 })
                 .collect(),
             etag: r.etag,

@@ -1,6 +1,8 @@
 //! What both ends of the farm's gRPC link (coordinator and worker) share besides the generated
-//! service: the message-size limit and how a failed call is put into words.
+//! service: the message-size limit, how a failed call is put into words, and the names of the
+//! failure kinds.
 
+use crate::farm::v1::FailureKind;
 use std::error::Error;
 
 /// Largest gRPC message either end accepts or sends (256 MiB): a lease's object list and a
@@ -160,5 +162,91 @@ mod tests {
         );
         let s = tonic::Status::unavailable("connect failed");
         assert_eq!(status_chain(&s), "connect failed");
+    }
+}
+
+impl FailureKind {
+    /// The kind's name where people and files see it (the status, `failures.json`, the job
+    /// state): the names the kinds had before they were an enum; unspecified is `""`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FailureKind::Unspecified => "",
+            FailureKind::Mesh => "mesh",
+            FailureKind::Missing => "missing",
+            FailureKind::Unreadable => "unreadable",
+            FailureKind::TooLarge => "too_large",
+            FailureKind::Timeout => "timeout",
+            FailureKind::Refused => "refused",
+        }
+    }
+
+    /// The kind [`name`](Self::name) gives `name`, if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [
+            FailureKind::Unspecified,
+            FailureKind::Mesh,
+            FailureKind::Missing,
+            FailureKind::Unreadable,
+            FailureKind::TooLarge,
+            FailureKind::Timeout,
+            FailureKind::Refused,
+        ]
+        .into_iter()
+        .find(|k| k.name() == name)
+    }
+
+    /// What a failure of this kind counts as: an unspecified kind (an older worker's) is a bad
+    /// mesh, the kind such workers mostly reported.
+    pub fn counted(self) -> Self {
+        match self {
+            FailureKind::Unspecified => FailureKind::Mesh,
+            k => k,
+        }
+    }
+}
+
+/// Serde of `ObjectFailure::kind` (an `i32` on the wire) by the kind's name, so the job state
+/// keeps the JSON it had when the kind was a string. A name no kind has (only a worker could have
+/// sent one, before the enum) and a number no kind has read as unspecified.
+pub mod failure_kind_by_name {
+    use super::FailureKind;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// Writes the kind's name.
+    pub fn serialize<S: Serializer>(kind: &i32, s: S) -> Result<S::Ok, S::Error> {
+        let kind = FailureKind::try_from(*kind).unwrap_or(FailureKind::Unspecified);
+        s.serialize_str(kind.name())
+    }
+
+    /// Reads a kind's name.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<i32, D::Error> {
+        let name = String::deserialize(d)?;
+        Ok(FailureKind::from_name(&name).unwrap_or(FailureKind::Unspecified) as i32)
+    }
+}
+
+#[cfg(test)]
+mod failure_kind_tests {
+    use super::*;
+    use crate::farm::v1::ObjectFailure;
+
+    #[test]
+    fn kinds_round_trip_by_name_and_read_the_json_of_string_kinds() {
+        for k in 0..7 {
+            let kind = FailureKind::try_from(k).unwrap();
+            assert_eq!(FailureKind::from_name(kind.name()), Some(kind));
+        }
+        // The job state as coordinators wrote it when the kind was a string.
+        let old = r#"{"object_id":"a","rel_path":"a.obj","reason":"no faces","kind":"too_large"}"#;
+        let f: ObjectFailure = serde_json::from_str(old).unwrap();
+        assert_eq!(f.kind(), FailureKind::TooLarge);
+        assert_eq!(serde_json::to_string(&f).unwrap(), old);
+        let empty = r#"{"object_id":"a","rel_path":"a.obj","reason":"r","kind":""}"#;
+        let f: ObjectFailure = serde_json::from_str(empty).unwrap();
+        assert_eq!(f.kind(), FailureKind::Unspecified);
+        assert_eq!(f.kind().counted(), FailureKind::Mesh);
+        let odd = r#"{"object_id":"a","rel_path":"a.obj","reason":"r","kind":"gremlins"}"#;
+        let f: ObjectFailure = serde_json::from_str(odd).unwrap();
+        assert_eq!(f.kind(), FailureKind::Unspecified);
     }
 }

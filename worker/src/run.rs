@@ -3,7 +3,7 @@
 use crate::error::WorkerError;
 use crate::lease::LeaseClock;
 use crate::output::Output;
-use crate::shard::{kind, label_shard, shard_meta, Input, Mesh};
+use crate::shard::{label_shard, shard_meta, Input, Mesh};
 use crate::transport::{client, with_retry, Client, Link};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -13,6 +13,7 @@ use tokio::sync::watch;
 use tonic::transport::ClientTlsConfig;
 use tonic::Code;
 use uop_proto::farm::v1 as pb;
+use uop_proto::farm::v1::FailureKind;
 use uop_proto::rpc::{cap, error_chain, status_chain, Refusal, MAX_REASON_BYTES};
 
 /// Shards in a row this worker may give back by faults of its own before it stops: a worker
@@ -397,7 +398,7 @@ async fn acquire(
     let max = job.max_mesh_bytes;
     let too_large = |bytes: u64| {
         Acquired::Mesh(Mesh::Unavailable {
-            kind: kind::TOO_LARGE,
+            kind: FailureKind::TooLarge,
             reason: format!(
                 "{}: {bytes} bytes, over the mesh size cap of {max} bytes",
                 o.rel_path
@@ -418,7 +419,7 @@ async fn acquire(
             .any(|c| matches!(c, std::path::Component::ParentDir))
     {
         return Ok(Acquired::Mesh(Mesh::Unavailable {
-            kind: kind::REFUSED,
+            kind: FailureKind::Refused,
             reason: format!("{}: leaves the mesh root", o.rel_path),
         }));
     }
@@ -590,7 +591,7 @@ async fn fetch(
     o: &pb::CatalogObject,
     max_bytes: u64,
 ) -> Result<Acquired, WorkerError> {
-    let unavailable = |kind: &'static str, reason: String| {
+    let unavailable = |kind: FailureKind, reason: String| {
         Acquired::Mesh(Mesh::Unavailable {
             kind,
             reason: cap(&reason, MAX_REASON_BYTES),
@@ -605,9 +606,9 @@ async fn fetch(
         let classify = move |s: tonic::Status| -> Result<Acquired, tonic::Status> {
             let m = status_chain(&s);
             match s.code() {
-                Code::NotFound => Ok(unavailable(kind::MISSING, m)),
-                Code::ResourceExhausted => Ok(unavailable(kind::TOO_LARGE, m)),
-                Code::PermissionDenied => Ok(unavailable(kind::REFUSED, m)),
+                Code::NotFound => Ok(unavailable(FailureKind::Missing, m)),
+                Code::ResourceExhausted => Ok(unavailable(FailureKind::TooLarge, m)),
+                Code::PermissionDenied => Ok(unavailable(FailureKind::Refused, m)),
                 Code::DataLoss => Ok(Acquired::Fault(format!("the coordinator: {m}"))),
                 Code::FailedPrecondition => Ok(Acquired::Lost),
                 _ => Err(s),
@@ -629,7 +630,7 @@ async fn fetch(
                         // The file grew past the cap after the catalog was made.
                         if max_bytes > 0 && out.len() as u64 > max_bytes {
                             return Ok(unavailable(
-                                kind::TOO_LARGE,
+                                FailureKind::TooLarge,
                                 format!(
                                     "{}: over the mesh size cap of {max_bytes} bytes",
                                     o.rel_path

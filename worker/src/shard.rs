@@ -10,25 +10,8 @@ use std::time::Duration;
 use thiserror::Error;
 use uop_dataset::{ObjectRecord, ShardInfo, ShardMeta, ShardWriter};
 use uop_labeler::{label_bytes, label_file, LabelError, MeshError, Params};
-use uop_proto::farm::v1::ObjectFailure;
+use uop_proto::farm::v1::{FailureKind, ObjectFailure};
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
-
-/// What [`ObjectFailure::kind`] says of a failed object.
-pub mod kind {
-    /// The bytes do not parse, or describe no usable mesh.
-    pub const MESH: &str = "mesh";
-    /// The catalog names a file that is not there.
-    pub const MISSING: &str = "missing";
-    /// The file could not be read (`uop label` on local files only: in the farm an unreadable
-    /// file is not the object's fault).
-    pub const UNREADABLE: &str = "unreadable";
-    /// The mesh is over the job's size cap.
-    pub const TOO_LARGE: &str = "too_large";
-    /// Labelling took longer than the per-object time budget.
-    pub const TIMEOUT: &str = "timeout";
-    /// Its path leads out of the catalog root.
-    pub const REFUSED: &str = "refused";
-}
 
 /// Why a shard could not be written: never the fault of its objects' bytes.
 #[derive(Debug, Error)]
@@ -56,10 +39,10 @@ pub enum Mesh {
     /// A file, read when the object's turn comes (so only a batch of meshes is in memory at
     /// once); errors name the file as given.
     File(PathBuf),
-    /// The mesh could not be had: the object fails with this kind ([`kind`]) and reason.
+    /// The mesh could not be had: the object fails with this kind and reason.
     Unavailable {
-        /// One of [`kind`]'s names.
-        kind: &'static str,
+        /// Why, in a word.
+        kind: FailureKind,
         /// Why, naming the object's catalog path.
         reason: String,
     },
@@ -112,11 +95,11 @@ fn label_one(
     params: &Params,
     budget: Option<Duration>,
 ) -> Result<ObjectRecord, ObjectFailure> {
-    let fail = |kind: &str, reason: &str| ObjectFailure {
+    let fail = |kind: FailureKind, reason: &str| ObjectFailure {
         object_id: inp.object_id.clone(),
         rel_path: inp.rel_path.clone(),
         reason: cap(reason, MAX_REASON_BYTES),
-        kind: kind.to_string(),
+        kind: kind.into(),
     };
     let within = |f: &dyn Fn() -> Result<uop_labeler::Annotation, LabelError>| {
         uop_labeler::budget::with_budget(budget, f)
@@ -124,13 +107,13 @@ fn label_one(
     let labelled = match &inp.mesh {
         Mesh::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
         Mesh::File(path) => within(&|| label_file(path, params)),
-        Mesh::Unavailable { kind, reason } => return Err(fail(kind, reason)),
+        Mesh::Unavailable { kind, reason } => return Err(fail(*kind, reason)),
     };
     let mut ann = labelled.map_err(|e| {
         let k = match &e {
-            LabelError::Timeout { .. } => kind::TIMEOUT,
-            LabelError::Mesh(MeshError::Io { .. }) => kind::UNREADABLE,
-            _ => kind::MESH,
+            LabelError::Timeout { .. } => FailureKind::Timeout,
+            LabelError::Mesh(MeshError::Io { .. }) => FailureKind::Unreadable,
+            _ => FailureKind::Mesh,
         };
         fail(k, &e.to_string())
     })?;
@@ -264,7 +247,7 @@ mod tests {
                 input(
                     "b",
                     Mesh::Unavailable {
-                        kind: kind::MISSING,
+                        kind: FailureKind::Missing,
                         reason: "gone".into(),
                     },
                 ),
@@ -297,8 +280,8 @@ mod tests {
         let ids: Vec<_> = from_file.failures.iter().map(|f| &f.object_id).collect();
         assert_eq!(ids, ["b", "c"]);
         assert_eq!(from_file.failures[0].reason, "gone");
-        assert_eq!(from_file.failures[0].kind, kind::MISSING);
-        assert_eq!(from_file.failures[1].kind, kind::MESH);
+        assert_eq!(from_file.failures[0].kind(), FailureKind::Missing);
+        assert_eq!(from_file.failures[1].kind(), FailureKind::Mesh);
         assert!(
             from_file.failures[1].reason.contains("set/c.obj"),
             "{:?}",
@@ -355,7 +338,12 @@ mod tests {
         let out = one_cube(dir.path(), false, Some(Duration::ZERO)).unwrap();
         assert_eq!(out.info.objects, 0);
         assert_eq!(out.failures.len(), 1);
-        assert_eq!(out.failures[0].kind, kind::TIMEOUT, "{:?}", out.failures);
+        assert_eq!(
+            out.failures[0].kind(),
+            FailureKind::Timeout,
+            "{:?}",
+            out.failures
+        );
         assert!(
             out.failures[0].reason.contains("timeout"),
             "{:?}",

@@ -45,14 +45,16 @@ pub struct Status {
 
 impl Coordinator {
     /// The failed objects of committed shards, in shard order: the first `limit` of them (all
-    /// when `None`), and how many there are of each kind.
+    /// when `None`), and how many there are of each kind, by the kind's name (an unspecified
+    /// kind counts as a bad mesh).
     pub fn failures(&self, limit: Option<usize>) -> (Vec<ObjectFailure>, BTreeMap<String, u64>) {
         let mut listed = Vec::new();
         let mut counts: BTreeMap<String, u64> = BTreeMap::new();
         for c in self.shards.iter().filter_map(ShardRecord::commit) {
             for f in &c.completion.failures {
-                let kind = if f.kind.is_empty() { "mesh" } else { &f.kind };
-                *counts.entry(kind.to_string()).or_default() += 1;
+                *counts
+                    .entry(f.kind().counted().name().to_string())
+                    .or_default() += 1;
                 if limit.is_none_or(|n| listed.len() < n) {
                     listed.push(f.clone());
                 }

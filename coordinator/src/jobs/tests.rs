@@ -4,6 +4,7 @@
 use super::*;
 use crate::catalog::Catalog;
 use crate::error::{CoordinatorError, StaleReason};
+use uop_proto::farm::v1::FailureKind;
 use uop_proto::rpc::{MAX_NAME_BYTES, MAX_REASON_BYTES};
 
 fn catalog(n: usize) -> Catalog {
@@ -276,7 +277,7 @@ fn committed_records_list_the_objects_written() {
             object_id: bad.object_id.clone(),
             rel_path: bad.rel_path.clone(),
             reason: "no faces".into(),
-            kind: "mesh".into(),
+            kind: FailureKind::Mesh.into(),
         }],
         objects: 3,
         ..done()
@@ -424,7 +425,12 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
                 object_id: o.object_id.clone(),
                 rel_path: o.rel_path.clone(),
                 reason: "bad".into(),
-                kind: if i == 0 { "timeout" } else { "" }.into(),
+                kind: if i == 0 {
+                    FailureKind::Timeout
+                } else {
+                    FailureKind::Unspecified
+                }
+                .into(),
             })
             .collect();
         let done = Completion { failures, ..done() };
