@@ -54,7 +54,61 @@ pub trait CommitStore: Send + Sync {
     /// What is stored under `name`, or whether it is missing or unreadable.
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
     /// Writes the run's manifest from the committed shards; returns where it went.
-    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, String>;
+    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, ManifestError>;
+}
+
+/// The manifest could not be written: the output's own error, as it said it.
+#[derive(Debug, thiserror::Error)]
+#[error(transparent)]
+pub struct ManifestError(pub Box<dyn std::error::Error + Send + Sync>);
+
+/// How a completion disagrees with what is stored under the shard's name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CommitMismatch {
+    /// The completion names another location than the shard's.
+    #[error("reported location {reported:?} is not the shard's ({expected})")]
+    Location {
+        /// Where the worker says it published.
+        reported: String,
+        /// The shard's location in the job's output.
+        expected: String,
+    },
+    /// The stored object's size is not the completion's.
+    #[error("{location} holds {stored} bytes, the completion says {reported}")]
+    Size {
+        /// The shard's location.
+        location: String,
+        /// Bytes stored.
+        stored: u64,
+        /// Bytes the completion reports.
+        reported: u64,
+    },
+    /// The stored object's SHA-256 is not the completion's.
+    #[error("{location} has SHA-256 {stored}, the completion says {reported}")]
+    Sha256 {
+        /// The shard's location.
+        location: String,
+        /// The stored object's SHA-256.
+        stored: String,
+        /// The completion's.
+        reported: String,
+    },
+    /// The stored object's ETag is not the completion's.
+    #[error("{location} has ETag {stored}, the completion says {reported:?}")]
+    Etag {
+        /// The shard's location.
+        location: String,
+        /// The stored object's ETag.
+        stored: String,
+        /// The completion's.
+        reported: String,
+    },
+    /// The store can give neither checksum, so nothing can be checked.
+    #[error("{location}: the store gives neither a checksum nor an ETag")]
+    NoChecksum {
+        /// The shard's location.
+        location: String,
+    },
 }
 
 /// Why a completion does not describe what is stored, or `Ok` when it does: the location is
@@ -64,33 +118,37 @@ pub fn check(
     completion: &Completion,
     expected_location: &str,
     stored: &StoredObject,
-) -> Result<(), String> {
+) -> Result<(), CommitMismatch> {
+    let location = || expected_location.to_string();
     if completion.location != expected_location {
-        return Err(format!(
-            "reported location {:?} is not the shard's ({expected_location})",
-            completion.location
-        ));
+        return Err(CommitMismatch::Location {
+            reported: completion.location.clone(),
+            expected: location(),
+        });
     }
     if stored.bytes != completion.bytes {
-        return Err(format!(
-            "{expected_location} holds {} bytes, the completion says {}",
-            stored.bytes, completion.bytes
-        ));
+        return Err(CommitMismatch::Size {
+            location: location(),
+            stored: stored.bytes,
+            reported: completion.bytes,
+        });
     }
     match (&stored.sha256, &stored.etag) {
-        (Some(sha), _) if *sha != completion.sha256 => Err(format!(
-            "{expected_location} has SHA-256 {sha}, the completion says {}",
-            completion.sha256
-        )),
+        (Some(sha), _) if *sha != completion.sha256 => Err(CommitMismatch::Sha256 {
+            location: location(),
+            stored: sha.clone(),
+            reported: completion.sha256.clone(),
+        }),
         (Some(_), _) => Ok(()),
-        (None, Some(etag)) if *etag != completion.etag => Err(format!(
-            "{expected_location} has ETag {etag}, the completion says {:?}",
-            completion.etag
-        )),
+        (None, Some(etag)) if *etag != completion.etag => Err(CommitMismatch::Etag {
+            location: location(),
+            stored: etag.clone(),
+            reported: completion.etag.clone(),
+        }),
         (None, Some(_)) => Ok(()),
-        (None, None) => Err(format!(
-            "{expected_location}: the store gives neither a checksum nor an ETag"
-        )),
+        (None, None) => Err(CommitMismatch::NoChecksum {
+            location: location(),
+        }),
     }
 }
 
@@ -110,8 +168,8 @@ impl CommitStore for Nowhere {
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
         Err(StatError::Missing(format!("{name}: not here")))
     }
-    async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, String> {
-        Err("not here".into())
+    async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, ManifestError> {
+        Err(ManifestError("not here".into()))
     }
 }
 
@@ -142,13 +200,22 @@ mod tests {
             etag: None,
         };
         check(&completion(), loc, &dir(10, "ab")).unwrap();
-        assert!(check(&completion(), loc, &dir(11, "ab"))
-            .unwrap_err()
-            .contains("11 bytes"));
-        assert!(check(&completion(), loc, &dir(10, "cd"))
-            .unwrap_err()
-            .contains("SHA-256 cd"));
-        assert!(check(&completion(), "/out/shard-00002.mcap", &dir(10, "ab")).is_err());
+        let e = check(&completion(), loc, &dir(11, "ab")).unwrap_err();
+        assert!(matches!(
+            e,
+            CommitMismatch::Size {
+                stored: 11,
+                reported: 10,
+                ..
+            }
+        ));
+        assert!(e.to_string().contains("11 bytes"), "{e}");
+        let e = check(&completion(), loc, &dir(10, "cd")).unwrap_err();
+        assert!(e.to_string().contains("SHA-256 cd"), "{e}");
+        assert!(matches!(
+            check(&completion(), "/out/shard-00002.mcap", &dir(10, "ab")),
+            Err(CommitMismatch::Location { .. })
+        ));
         let s3 = |etag: Option<&str>| StoredObject {
             bytes: 10,
             sha256: None,
@@ -159,7 +226,13 @@ mod tests {
             ..completion()
         };
         check(&with_etag, loc, &s3(Some("\"e1\""))).unwrap();
-        assert!(check(&with_etag, loc, &s3(Some("\"e2\""))).is_err());
-        assert!(check(&with_etag, loc, &s3(None)).is_err());
+        assert!(matches!(
+            check(&with_etag, loc, &s3(Some("\"e2\""))),
+            Err(CommitMismatch::Etag { .. })
+        ));
+        assert!(matches!(
+            check(&with_etag, loc, &s3(None)),
+            Err(CommitMismatch::NoChecksum { .. })
+        ));
     }
 }

@@ -115,7 +115,7 @@ impl FarmService {
                 )))
             }
         };
-        commit::check(&completion, &location, &stored).map_err(not_committed)?;
+        commit::check(&completion, &location, &stored).map_err(|e| not_committed(e.to_string()))?;
         self.with(|c| {
             c.complete(worker, shard, attempt, completion, now_ms())?;
             Ok(c.finished())

@@ -2,7 +2,7 @@
 //! coordinator checks completions and writes the manifest through the same code that
 //! publishes shards.
 
-use uop_coordinator::{CommitStore, CommittedShard, StatError, StoredObject};
+use uop_coordinator::{CommitStore, CommittedShard, ManifestError, StatError, StoredObject};
 use uop_dataset::{Manifest, ShardEntry, MANIFEST_FILE};
 use uop_worker::output::Output;
 
@@ -34,12 +34,12 @@ impl CommitStore for OutputCommits {
         })
     }
 
-    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, String> {
+    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, ManifestError> {
         let manifest = Manifest::from_entries(shards.into_iter().map(entry).collect());
         self.0
             .write(MANIFEST_FILE, manifest.to_json().into_bytes())
             .await
-            .map_err(|e| e.to_string())
+            .map_err(|e| ManifestError(Box::new(e)))
     }
 }
 
