@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use uop_labeler::audit::{audit, AuditCounts, Disagreement};
 use uop_labeler::{label_file, Annotation};
-use uop_worker::shard::{label_shard, shard_meta, Input, Mesh};
+use uop_worker::shard::{label_shard, shard_meta, Input, MeshSource};
 
 #[derive(Args)]
 pub struct LabelArgs {
@@ -316,7 +316,7 @@ fn write_mcap(
                 object_id: uop_coordinator::catalog::object_id(&rel_path),
                 rel_path,
                 source,
-                mesh: Mesh::File(m.clone()),
+                mesh: MeshSource::File(m.clone()),
             }
         })
         .collect();

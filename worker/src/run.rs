@@ -3,7 +3,7 @@
 use crate::error::WorkerError;
 use crate::lease::LeaseClock;
 use crate::output::Output;
-use crate::shard::{label_shard, shard_meta, Input, Mesh};
+use crate::shard::{label_shard, shard_meta, Input, MeshSource};
 use crate::transport::{client, with_retry, Client, Link};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -231,14 +231,24 @@ pub async fn run(
             })
         };
 
-        let outputs = Outputs {
-            named: &output,
-            publish_to: &publish_to,
+        let session = Session {
+            cfg: &cfg,
+            link: &link,
+            worker_id: &worker_id,
+            job: &job,
+            params: &params,
+            pool: &pool,
+            outputs: Outputs {
+                named: &output,
+                publish_to: &publish_to,
+            },
         };
-        let result = work_on(
-            &cfg, &link, &mut c, &worker_id, &job, &params, &pool, outputs, &lease, &cancel, &clock,
-        )
-        .await;
+        let held = Held {
+            lease: &lease,
+            cancel: &cancel,
+            clock: &clock,
+        };
+        let result = work_on(session, &mut c, held).await;
         hb.abort();
         stop_watch.abort();
         let stopping = *shutdown.borrow();
@@ -378,10 +388,11 @@ fn check_mesh_root(root: &Path) -> Result<(), WorkerError> {
     }
 }
 
-/// A mesh, or why there is none: the object's failure ([`Mesh::Unavailable`]) when its bytes
-/// are missing or too large, a fault of this worker, a lost lease, or an error that ends the run.
+/// A mesh, or why there is none: the object's failure ([`MeshSource::Unavailable`]) when its
+/// bytes are missing or too large, a fault of this worker, a lost lease, or an error that ends
+/// the run.
 enum Acquired {
-    Mesh(Mesh),
+    Mesh(MeshSource),
     Fault(String),
     Lost,
 }
@@ -397,7 +408,7 @@ async fn acquire(
 ) -> Result<Acquired, WorkerError> {
     let max = job.max_mesh_bytes;
     let too_large = |bytes: u64| {
-        Acquired::Mesh(Mesh::Unavailable {
+        Acquired::Mesh(MeshSource::Unavailable {
             kind: FailureKind::TooLarge,
             reason: format!(
                 "{}: {bytes} bytes, over the mesh size cap of {max} bytes",
@@ -418,7 +429,7 @@ async fn acquire(
             .components()
             .any(|c| matches!(c, std::path::Component::ParentDir))
     {
-        return Ok(Acquired::Mesh(Mesh::Unavailable {
+        return Ok(Acquired::Mesh(MeshSource::Unavailable {
             kind: FailureKind::Refused,
             reason: format!("{}: leaves the mesh root", o.rel_path),
         }));
@@ -431,7 +442,7 @@ async fn acquire(
             // Missing here: the object's fault only if the coordinator has no such file either;
             // otherwise this worker's mesh root is wrong.
             return match fetch(link, c, worker_id, o, max).await? {
-                Acquired::Mesh(Mesh::Bytes(_)) => Err(WorkerError::MeshRoot {
+                Acquired::Mesh(MeshSource::Bytes(_)) => Err(WorkerError::MeshRoot {
                     root: root.display().to_string(),
                     rel_path: o.rel_path.clone(),
                 }),
@@ -440,10 +451,10 @@ async fn acquire(
         }
         Err(e) => return Ok(Acquired::Fault(format!("{}: {e}", path.display()))),
     }
-    // Read here rather than as `Mesh::File`, so failures name the catalog path, not where this
+    // Read here rather than as `MeshSource::File`, so failures name the catalog path, not where this
     // machine keeps the file.
     Ok(match tokio::fs::read(&path).await {
-        Ok(bytes) => Acquired::Mesh(Mesh::Bytes(bytes)),
+        Ok(bytes) => Acquired::Mesh(MeshSource::Bytes(bytes)),
         Err(e) => Acquired::Fault(format!("reading {}: {e}", path.display())),
     })
 }
@@ -455,20 +466,48 @@ struct Outputs<'a> {
     publish_to: &'a Output,
 }
 
-#[allow(clippy::too_many_arguments)]
+/// What a worker works with on every shard of a job: its settings, its link to the
+/// coordinator, the job and its parameters, the labelling threads and the outputs.
+#[derive(Clone, Copy)]
+struct Session<'a> {
+    cfg: &'a WorkerConfig,
+    link: &'a Link,
+    worker_id: &'a str,
+    job: &'a pb::Job,
+    params: &'a uop_labeler::Params,
+    pool: &'a Arc<rayon::ThreadPool>,
+    outputs: Outputs<'a>,
+}
+
+/// The shard a worker holds now: the lease, the flag that stops its labelling, and the lease's
+/// deadline on this worker's clock.
+#[derive(Clone, Copy)]
+struct Held<'a> {
+    lease: &'a pb::LeaseResponse,
+    cancel: &'a Arc<AtomicBool>,
+    clock: &'a LeaseClock,
+}
+
+/// Labels the held shard, writes it and publishes it, and says how that ended.
 async fn work_on(
-    cfg: &WorkerConfig,
-    link: &Link,
+    session: Session<'_>,
     c: &mut Client,
-    worker_id: &str,
-    job: &pb::Job,
-    params: &uop_labeler::Params,
-    pool: &Arc<rayon::ThreadPool>,
-    outputs: Outputs<'_>,
-    lease: &pb::LeaseResponse,
-    cancel: &Arc<AtomicBool>,
-    clock: &LeaseClock,
+    held: Held<'_>,
 ) -> Result<ShardEnd, WorkerError> {
+    let Session {
+        cfg,
+        link,
+        worker_id,
+        job,
+        params,
+        pool,
+        outputs,
+    } = session;
+    let Held {
+        lease,
+        cancel,
+        clock,
+    } = held;
     let shard = lease.shard;
     let name = uop_dataset::shard_file_name(shard as u64);
     let meta = shard_meta(shard as u64, &job.params_json, &job.params_sha256, job.seed);
@@ -592,7 +631,7 @@ async fn fetch(
     max_bytes: u64,
 ) -> Result<Acquired, WorkerError> {
     let unavailable = |kind: FailureKind, reason: String| {
-        Acquired::Mesh(Mesh::Unavailable {
+        Acquired::Mesh(MeshSource::Unavailable {
             kind,
             reason: cap(&reason, MAX_REASON_BYTES),
         })
@@ -638,7 +677,7 @@ async fn fetch(
                             ));
                         }
                     }
-                    Ok(None) => return Ok(Acquired::Mesh(Mesh::Bytes(out))),
+                    Ok(None) => return Ok(Acquired::Mesh(MeshSource::Bytes(out))),
                     Err(s) => return classify(s),
                 }
             }

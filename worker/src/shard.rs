@@ -32,7 +32,7 @@ pub enum ShardError {
 
 /// Where an object's mesh comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Mesh {
+pub enum MeshSource {
     /// Bytes already in memory (fetched from the coordinator, or read by the caller); labelling
     /// errors name the object's catalog path.
     Bytes(Vec<u8>),
@@ -59,7 +59,7 @@ pub struct Input {
     /// The source data set it belongs to.
     pub source: String,
     /// Its mesh.
-    pub mesh: Mesh,
+    pub mesh: MeshSource,
 }
 
 /// A written shard and the objects that are not in it.
@@ -105,9 +105,9 @@ fn label_one(
         uop_labeler::budget::with_budget(budget, f)
     };
     let labelled = match &inp.mesh {
-        Mesh::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
-        Mesh::File(path) => within(&|| label_file(path, params)),
-        Mesh::Unavailable { kind, reason } => return Err(fail(*kind, reason)),
+        MeshSource::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
+        MeshSource::File(path) => within(&|| label_file(path, params)),
+        MeshSource::Unavailable { kind, reason } => return Err(fail(*kind, reason)),
     };
     let mut ann = labelled.map_err(|e| {
         let k = match &e {
@@ -221,7 +221,7 @@ mod tests {
         f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\n\
         f 3 8 7\nf 4 1 5\nf 4 5 8\n";
 
-    fn input(id: &str, mesh: Mesh) -> Input {
+    fn input(id: &str, mesh: MeshSource) -> Input {
         Input {
             object_id: id.into(),
             rel_path: format!("set/{id}.obj"),
@@ -241,17 +241,17 @@ mod tests {
             .unwrap();
         let params = quick();
         let json = serde_json::to_string(&params).unwrap();
-        let write = |name: &str, cube: Mesh| {
+        let write = |name: &str, cube: MeshSource| {
             let inputs = [
                 input("a", cube),
                 input(
                     "b",
-                    Mesh::Unavailable {
+                    MeshSource::Unavailable {
                         kind: FailureKind::Missing,
                         reason: "gone".into(),
                     },
                 ),
-                input("c", Mesh::Bytes(b"not a mesh".to_vec())),
+                input("c", MeshSource::Bytes(b"not a mesh".to_vec())),
             ];
             let seen = std::sync::atomic::AtomicUsize::new(0);
             let meta = shard_meta(3, &json, &params.hash_hex(), params.seed);
@@ -272,8 +272,8 @@ mod tests {
             assert_eq!(seen.into_inner(), 3);
             out
         };
-        let from_file = write("f.mcap", Mesh::File(file.clone()));
-        let from_bytes = write("b.mcap", Mesh::Bytes(CUBE.as_bytes().to_vec()));
+        let from_file = write("f.mcap", MeshSource::File(file.clone()));
+        let from_bytes = write("b.mcap", MeshSource::Bytes(CUBE.as_bytes().to_vec()));
         assert_eq!(from_file.info.objects, 1);
         assert_eq!(from_file.info.sha256, from_bytes.info.sha256);
         assert_eq!(from_file.failures, from_bytes.failures);
@@ -314,7 +314,7 @@ mod tests {
             .unwrap();
         let writer = ShardWriter::create(dir, "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
         label_shard(
-            [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
+            [input("a", MeshSource::Bytes(CUBE.as_bytes().to_vec()))],
             &quick(),
             writer,
             &pool,
