@@ -39,8 +39,11 @@ pub fn uop_bin() -> &'static Path {
 }
 
 /// The packages the binary is built from, relative to the workspace root.
-const SOURCES: [&str; 8] = [
+const SOURCES: [&str; 11] = [
     "cli",
+    "geometry",
+    "meshio",
+    "synth",
     "labeler",
     "dataset",
     "proto",
@@ -245,8 +248,11 @@ mod tests {
         assert_eq!(newest_source(root.path()).unwrap(), at(200));
         file("proto/proto/uop/farm/v1/farm.proto", 300);
         assert_eq!(newest_source(root.path()).unwrap(), at(300));
-        file("labeler/src/mesh/load.rs", 400);
+        file("meshio/src/load.rs", 400);
         assert_eq!(newest_source(root.path()).unwrap(), at(400));
+        // The geometry under the labeler is a source of the binary too.
+        file("geometry/src/hull.rs", 500);
+        assert_eq!(newest_source(root.path()).unwrap(), at(500));
     }
 
     #[test]
