@@ -10,25 +10,8 @@ use std::time::Duration;
 use thiserror::Error;
 use uop_dataset::{ObjectRecord, ShardInfo, ShardMeta, ShardWriter};
 use uop_labeler::{label_bytes, label_file, LabelError, MeshError, Params};
-use uop_proto::farm::v1::ObjectFailure;
+use uop_proto::farm::v1::{FailureKind, ObjectFailure};
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
-
-/// What [`ObjectFailure::kind`] says of a failed object.
-pub mod kind {
-    /// The bytes do not parse, or describe no usable mesh.
-    pub const MESH: &str = "mesh";
-    /// The catalog names a file that is not there.
-    pub const MISSING: &str = "missing";
-    /// The file could not be read (`uop label` on local files only: in the farm an unreadable
-    /// file is not the object's fault).
-    pub const UNREADABLE: &str = "unreadable";
-    /// The mesh is over the job's size cap.
-    pub const TOO_LARGE: &str = "too_large";
-    /// Labelling took longer than the per-object time budget.
-    pub const TIMEOUT: &str = "timeout";
-    /// Its path leads out of the catalog root.
-    pub const REFUSED: &str = "refused";
-}
 
 /// Why a shard could not be written: never the fault of its objects' bytes.
 #[derive(Debug, Error)]
@@ -49,17 +32,17 @@ pub enum ShardError {
 
 /// Where an object's mesh comes from.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Mesh {
+pub enum MeshSource {
     /// Bytes already in memory (fetched from the coordinator, or read by the caller); labelling
     /// errors name the object's catalog path.
     Bytes(Vec<u8>),
     /// A file, read when the object's turn comes (so only a batch of meshes is in memory at
     /// once); errors name the file as given.
     File(PathBuf),
-    /// The mesh could not be had: the object fails with this kind ([`kind`]) and reason.
+    /// The mesh could not be had: the object fails with this kind and reason.
     Unavailable {
-        /// One of [`kind`]'s names.
-        kind: &'static str,
+        /// Why, in a word.
+        kind: FailureKind,
         /// Why, naming the object's catalog path.
         reason: String,
     },
@@ -76,7 +59,7 @@ pub struct Input {
     /// The source data set it belongs to.
     pub source: String,
     /// Its mesh.
-    pub mesh: Mesh,
+    pub mesh: MeshSource,
 }
 
 /// A written shard and the objects that are not in it.
@@ -112,25 +95,25 @@ fn label_one(
     params: &Params,
     budget: Option<Duration>,
 ) -> Result<ObjectRecord, ObjectFailure> {
-    let fail = |kind: &str, reason: &str| ObjectFailure {
+    let fail = |kind: FailureKind, reason: &str| ObjectFailure {
         object_id: inp.object_id.clone(),
         rel_path: inp.rel_path.clone(),
         reason: cap(reason, MAX_REASON_BYTES),
-        kind: kind.to_string(),
+        kind: kind.into(),
     };
     let within = |f: &dyn Fn() -> Result<uop_labeler::Annotation, LabelError>| {
         uop_labeler::budget::with_budget(budget, f)
     };
     let labelled = match &inp.mesh {
-        Mesh::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
-        Mesh::File(path) => within(&|| label_file(path, params)),
-        Mesh::Unavailable { kind, reason } => return Err(fail(kind, reason)),
+        MeshSource::Bytes(bytes) => within(&|| label_bytes(&inp.rel_path, bytes, params)),
+        MeshSource::File(path) => within(&|| label_file(path, params)),
+        MeshSource::Unavailable { kind, reason } => return Err(fail(*kind, reason)),
     };
     let mut ann = labelled.map_err(|e| {
         let k = match &e {
-            LabelError::Timeout { .. } => kind::TIMEOUT,
-            LabelError::Mesh(MeshError::Io { .. }) => kind::UNREADABLE,
-            _ => kind::MESH,
+            LabelError::Timeout { .. } => FailureKind::Timeout,
+            LabelError::Mesh(MeshError::Io { .. }) => FailureKind::Unreadable,
+            _ => FailureKind::Mesh,
         };
         fail(k, &e.to_string())
     })?;
@@ -238,7 +221,7 @@ mod tests {
         f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\n\
         f 3 8 7\nf 4 1 5\nf 4 5 8\n";
 
-    fn input(id: &str, mesh: Mesh) -> Input {
+    fn input(id: &str, mesh: MeshSource) -> Input {
         Input {
             object_id: id.into(),
             rel_path: format!("set/{id}.obj"),
@@ -258,17 +241,17 @@ mod tests {
             .unwrap();
         let params = quick();
         let json = serde_json::to_string(&params).unwrap();
-        let write = |name: &str, cube: Mesh| {
+        let write = |name: &str, cube: MeshSource| {
             let inputs = [
                 input("a", cube),
                 input(
                     "b",
-                    Mesh::Unavailable {
-                        kind: kind::MISSING,
+                    MeshSource::Unavailable {
+                        kind: FailureKind::Missing,
                         reason: "gone".into(),
                     },
                 ),
-                input("c", Mesh::Bytes(b"not a mesh".to_vec())),
+                input("c", MeshSource::Bytes(b"not a mesh".to_vec())),
             ];
             let seen = std::sync::atomic::AtomicUsize::new(0);
             let meta = shard_meta(3, &json, &params.hash_hex(), params.seed);
@@ -289,16 +272,16 @@ mod tests {
             assert_eq!(seen.into_inner(), 3);
             out
         };
-        let from_file = write("f.mcap", Mesh::File(file.clone()));
-        let from_bytes = write("b.mcap", Mesh::Bytes(CUBE.as_bytes().to_vec()));
+        let from_file = write("f.mcap", MeshSource::File(file.clone()));
+        let from_bytes = write("b.mcap", MeshSource::Bytes(CUBE.as_bytes().to_vec()));
         assert_eq!(from_file.info.objects, 1);
         assert_eq!(from_file.info.sha256, from_bytes.info.sha256);
         assert_eq!(from_file.failures, from_bytes.failures);
         let ids: Vec<_> = from_file.failures.iter().map(|f| &f.object_id).collect();
         assert_eq!(ids, ["b", "c"]);
         assert_eq!(from_file.failures[0].reason, "gone");
-        assert_eq!(from_file.failures[0].kind, kind::MISSING);
-        assert_eq!(from_file.failures[1].kind, kind::MESH);
+        assert_eq!(from_file.failures[0].kind(), FailureKind::Missing);
+        assert_eq!(from_file.failures[1].kind(), FailureKind::Mesh);
         assert!(
             from_file.failures[1].reason.contains("set/c.obj"),
             "{:?}",
@@ -331,7 +314,7 @@ mod tests {
             .unwrap();
         let writer = ShardWriter::create(dir, "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
         label_shard(
-            [input("a", Mesh::Bytes(CUBE.as_bytes().to_vec()))],
+            [input("a", MeshSource::Bytes(CUBE.as_bytes().to_vec()))],
             &quick(),
             writer,
             &pool,
@@ -355,7 +338,12 @@ mod tests {
         let out = one_cube(dir.path(), false, Some(Duration::ZERO)).unwrap();
         assert_eq!(out.info.objects, 0);
         assert_eq!(out.failures.len(), 1);
-        assert_eq!(out.failures[0].kind, kind::TIMEOUT, "{:?}", out.failures);
+        assert_eq!(
+            out.failures[0].kind(),
+            FailureKind::Timeout,
+            "{:?}",
+            out.failures
+        );
         assert!(
             out.failures[0].reason.contains("timeout"),
             "{:?}",
