@@ -452,7 +452,10 @@ EOF
 # Node loss: a worker killed (SIGKILL) mid-shard, twice; the coordinator restarted (docker
 # restart, SIGTERM) and killed (SIGKILL, then started) mid-run with its state on a volume.
 case_node_loss() {
-  prepare $((MESHES_N * 4))
+  # Two kills and two coordinator restarts, each needing a live lease: 576 meshes in shards of 3
+  # keep three workers busy for about 30 s at today's labelling speed (96 were done in 8 s, before
+  # the restarts, once labelling got 2.5 times faster).
+  prepare $((MESHES_N * 24))
   net_up
   local lease=4
   run_coordinator --shard-size=3 --lease-secs=$lease
@@ -495,9 +498,12 @@ case_node_loss() {
 
 # Partition: a worker holding a lease cut off (docker network disconnect) for longer than the
 # lease, then reconnected. Its publish never lands; another worker redoes the shard exactly once.
+victim_noticed() { logs "$1" | grep -Eq 'lease deadline passed|lease lost|lapsed|completion refused'; }
+
 case_partition_worker() {
-  # Shards of 16 objects take far longer than the 4 s lease (about 0.6 s an object here): the
-  # cut-off worker is still labelling when its lease lapses.
+  # Shards of 16 objects take about as long as the 4 s lease (0.15–0.6 s an object here): the
+  # cut-off worker either is still labelling when its lease lapses or finishes and is refused
+  # the completion once it is reconnected, which the check below waits for.
   prepare $((MESHES_N * 8 / 3))
   net_up
   local lease=4
@@ -531,7 +537,9 @@ print(n)' "$t0" "$shard" "$id")
   expect_eq "$redo" 1 "leases of shard $shard to other workers after the cut"
   # The cut-off worker noticed and dropped the shard (or, had it finished labelling before its
   # lease lapsed, was refused the completion), then carried on or finished.
-  logs "$victim" | grep -Eq 'lease deadline passed|lease lost|lapsed|completion refused' ||
+  # Waited for, not looked up once: a completion retried across the cut can land after the run
+  # finished.
+  wait_until "$victim to notice" 60 victim_noticed "$victim" ||
     fail "$victim did not notice: $(logs "$victim" | tail -n 5)"
   state=$(docker inspect -f '{{.State.Status}} {{.State.ExitCode}}' "$victim")
   [ "$state" = "exited 0" ] || [ "$state" = "running 0" ] || fail "$victim: $state"
