@@ -119,21 +119,6 @@ refuse() {
   if "$@" >/dev/null 2>&1; then fail "expected to fail: $*"; fi
 }
 
-# expect COMMAND...: the command succeeds, else the case fails naming it.
-expect() {
-  "$@" >/dev/null 2>&1 || fail "expected to succeed: $*"
-}
-
-# expect_eq ACTUAL WANTED WHAT
-expect_eq() {
-  [ "$1" = "$2" ] || fail "$3: got '$1', want '$2'"
-}
-
-# refuse COMMAND...: the command fails, else the case fails naming it.
-refuse() {
-  if "$@" >/dev/null 2>&1; then fail "expected to fail: $*"; fi
-}
-
 fail() {
   say "FAILED: $*"
   exit 1
