@@ -447,10 +447,18 @@ case_node_loss() {
   local w=("$P-w1" "$P-w2" "$P-w3") i victim shard t0 t1 k how done_before
   for i in 1 2 3; do run_worker "w$i"; done
   for k in 1 2; do
-    wait_until "a worker mid-shard" 60 busy_worker "${w[@]}" || fail "no worker mid-shard"
-    read -r victim shard < <(busy_worker "${w[@]}")
-    t0=$(now)
-    docker kill -s KILL "$victim" >/dev/null
+    while :; do
+      wait_until "a worker mid-shard" 60 busy_worker "${w[@]}" || fail "no worker mid-shard"
+      read -r victim shard < <(busy_worker "${w[@]}")
+      t0=$(now)
+      docker kill -s KILL "$victim" >/dev/null
+      # What it held when it died: a shard takes well under a second here, so the one seen
+      # busy may have been committed (and the next not yet leased) by the time of the kill.
+      shard=$(current_shard "$victim")
+      [ -n "$shard" ] && break
+      say "$victim was between shards when killed; once more"
+      docker start "$victim" >/dev/null
+    done
     say "killed $victim mid-shard $shard"
     # Recovered: the shard is leased again (to another worker, once its lease ran out).
     wait_until "shard $shard leased again" 60 leased_again "$t0" "$shard" ||
@@ -495,11 +503,18 @@ case_partition_worker() {
   run_coordinator --shard-size=16 --lease-secs=$lease --no-speculate
   local w=("$P-w1" "$P-w2" "$P-w3") i victim shard id t0 commits redo state
   for i in 1 2 3; do run_worker "w$i"; done
-  wait_until "a worker mid-shard" 60 busy_worker "${w[@]}" || fail "no worker mid-shard"
-  read -r victim shard < <(busy_worker "${w[@]}")
-  id=$(worker_id "$victim")
-  t0=$(now)
-  docker network disconnect "$NET" "$victim"
+  while :; do
+    wait_until "a worker mid-shard" 60 busy_worker "${w[@]}" || fail "no worker mid-shard"
+    read -r victim shard < <(busy_worker "${w[@]}")
+    id=$(worker_id "$victim")
+    t0=$(now)
+    docker network disconnect "$NET" "$victim"
+    # Still holding it once cut off (it may have committed it just before).
+    shard=$(current_shard "$victim")
+    [ -n "$shard" ] && break
+    say "$victim was between shards when cut off; once more"
+    docker network connect "$NET" "$victim"
+  done
   say "cut $victim ($id) off holding shard $shard for $((lease * 5 / 2)) s"
   sleep $((lease * 5 / 2))
   docker network connect "$NET" "$victim"
@@ -564,7 +579,11 @@ case_rolling_restart() {
     id=$(worker_id "$c")
     t0=$(now)
     docker stop -t 60 "$c" >/dev/null
-    t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard")
+    # The shard held at SIGTERM, which is not always the one seen busy: a shard takes well under
+    # a second here, and the worker may have committed it and leased the next meanwhile.
+    shard=$(logs "$c" | grep -Eo 'released on shutdown shard=[0-9]+' | tail -n 1 | grep -Eo '[0-9]+$' || true)
+    [ -n "$shard" ] || fail "$c: no 'released on shutdown' after SIGTERM"
+    t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard( |\$)")
     [ -n "$t1" ] || fail "$c: no release of shard $shard after SIGTERM"
     secs=$(elapsed "$t0" "$t1")
     echo "figure: sigterm-lease-release-w$i = $secs s (docker stop, shard $shard)"
