@@ -318,6 +318,10 @@ impl PhysicsHooks for SupportContacts {
 /// the other side. The choice depends only on where the candidates are, not on which is deepest,
 /// and near-ties go to the lowest vertex index: a resting face then keeps the same contacts
 /// from step to step, where re-picking among equally low vertices would make it vibrate.
+///
+/// Known defect (README, "Why never_settled trials never rest"): the choice ignores depth, so
+/// when a sunken face's candidate set changes, the spread can leave out the deepest vertex, the
+/// one carrying the load, and the body rocks in a limit cycle that never comes to rest.
 fn spread(world: &[Vector], cand: &[usize], k: usize) -> Vec<usize> {
     if cand.len() <= k {
         return cand.to_vec();
