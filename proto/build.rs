@@ -52,6 +52,22 @@ fn main() -> Result<(), Box<dyn Error>> {
             ".uop.farm.v1.ObjectFailure",
             "#[derive(serde::Serialize, serde::Deserialize)]",
         )
+        // A shard's summary is the manifest's entry and part of the coordinator's job state:
+        // serde gives both their JSON, with the field names the manifest has always had.
+        // `default` lets state written before a field existed load.
+        .type_attribute(
+            ".uop.farm.v1.ShardSummary",
+            "#[derive(serde::Serialize, serde::Deserialize)] #[serde(default)]",
+        )
+        .field_attribute(
+            ".uop.farm.v1.ShardSummary.audit",
+            "#[serde(skip_serializing_if = \"Option::is_none\")]",
+        )
+        // The audit counts go into shard metadata, the manifest and the job state as JSON.
+        .type_attribute(
+            ".uop.farm.v1.LabelAudit",
+            "#[derive(serde::Serialize, serde::Deserialize)] #[serde(default)]",
+        )
         // ... with the kind by its name, as the job state held it when it was a string.
         .field_attribute(
             ".uop.farm.v1.ObjectFailure.kind",

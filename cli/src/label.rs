@@ -337,12 +337,12 @@ fn write_mcap(
     })?
     .context("labelling was cancelled")?;
     bar.finish_and_clear();
-    let info = &labelled.info;
+    let info = &labelled.summary;
     eprintln!(
         "wrote {} objects ({} views) to {} ({} bytes, sha256 {})",
         info.objects,
         info.views,
-        info.path.display(),
+        labelled.path.display(),
         info.bytes,
         info.sha256
     );

@@ -4,7 +4,7 @@
 //! The coordinator does not know how to reach the output (a directory, an object store); the
 //! program that runs it supplies a [`CommitStore`] that does.
 
-use crate::jobs::Completion;
+use uop_proto::farm::v1::ShardSummary;
 
 /// What the output holds under a shard's name, as cheaply as it can be told.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -15,21 +15,6 @@ pub struct StoredObject {
     pub sha256: Option<String>,
     /// The object store's ETag, from a HEAD request.
     pub etag: Option<String>,
-}
-
-/// One committed shard as the manifest lists it: the coordinator's record, not a scan.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct CommittedShard {
-    /// The shard's index.
-    pub shard: u32,
-    /// Its file name in the output.
-    pub file: String,
-    /// The completion it was committed with (checked against the stored object).
-    pub completion: Completion,
-    /// The ids of the objects it holds, in the order they were written.
-    pub object_ids: Vec<String>,
-    /// Hash of the job's labelling parameters.
-    pub params_sha256: String,
 }
 
 /// Why the output gives no [`StoredObject`] for a name.
@@ -53,8 +38,8 @@ pub trait CommitStore: Send + Sync {
     fn location(&self, name: &str) -> String;
     /// What is stored under `name`, or whether it is missing or unreadable.
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
-    /// Writes the run's manifest from the committed shards; returns where it went.
-    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, ManifestError>;
+    /// Writes the run's manifest from the committed shards' summaries; returns where it went.
+    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError>;
 }
 
 /// The manifest could not be written: the output's own error, as it said it.
@@ -65,13 +50,17 @@ pub struct ManifestError(pub Box<dyn std::error::Error + Send + Sync>);
 /// How a completion disagrees with what is stored under the shard's name.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CommitMismatch {
-    /// The completion names another location than the shard's.
-    #[error("reported location {reported:?} is not the shard's ({expected})")]
-    Location {
-        /// Where the worker says it published.
-        reported: String,
-        /// The shard's location in the job's output.
-        expected: String,
+    /// The summary describes another shard than the one completed (its index or file name).
+    #[error("the summary is of shard {reported_index} ({reported_file:?}), not of shard {shard} ({expected_file})")]
+    Shard {
+        /// The shard completed.
+        shard: u32,
+        /// Its file name in the output.
+        expected_file: String,
+        /// The summary's shard index.
+        reported_index: u64,
+        /// The summary's file name.
+        reported_file: String,
     },
     /// The stored object's size is not the completion's.
     #[error("{location} holds {stored} bytes, the completion says {reported}")]
@@ -111,39 +100,56 @@ pub enum CommitMismatch {
     },
 }
 
-/// Why a completion does not describe what is stored, or `Ok` when it does: the location is
-/// the shard's own, the sizes agree, and the SHA-256 (a directory) or ETag (an object store)
-/// matches. A store that can give neither checksum is refused rather than trusted.
+/// The shard a completion must describe: its index, its file name and its location in the
+/// job's output.
+#[derive(Debug, Clone, Copy)]
+pub struct Expected<'a> {
+    /// The shard's index.
+    pub shard: u32,
+    /// Its file name in the output.
+    pub file: &'a str,
+    /// Where it is in the output, as workers report it.
+    pub location: &'a str,
+}
+
+/// Why a completion (the writer's `summary`, the `etag` the worker got when publishing) does
+/// not describe what is stored, or `Ok` when it does: the summary is the shard's own, the
+/// sizes agree, and the SHA-256 (a directory) or ETag (an object store) matches. A store that
+/// can give neither checksum is refused rather than trusted. The reported location is checked
+/// by the caller, which treats a mismatch there as the worker's fault.
 pub fn check(
-    completion: &Completion,
-    expected_location: &str,
+    summary: &ShardSummary,
+    etag: &str,
+    expected: &Expected<'_>,
     stored: &StoredObject,
 ) -> Result<(), CommitMismatch> {
-    let location = || expected_location.to_string();
-    if completion.location != expected_location {
-        return Err(CommitMismatch::Location {
-            reported: completion.location.clone(),
-            expected: location(),
+    let location = || expected.location.to_string();
+    if summary.shard_index != expected.shard as u64 || summary.file != expected.file {
+        return Err(CommitMismatch::Shard {
+            shard: expected.shard,
+            expected_file: expected.file.to_string(),
+            reported_index: summary.shard_index,
+            reported_file: summary.file.clone(),
         });
     }
-    if stored.bytes != completion.bytes {
+    if stored.bytes != summary.bytes {
         return Err(CommitMismatch::Size {
             location: location(),
             stored: stored.bytes,
-            reported: completion.bytes,
+            reported: summary.bytes,
         });
     }
     match (&stored.sha256, &stored.etag) {
-        (Some(sha), _) if *sha != completion.sha256 => Err(CommitMismatch::Sha256 {
+        (Some(sha), _) if *sha != summary.sha256 => Err(CommitMismatch::Sha256 {
             location: location(),
             stored: sha.clone(),
-            reported: completion.sha256.clone(),
+            reported: summary.sha256.clone(),
         }),
         (Some(_), _) => Ok(()),
-        (None, Some(etag)) if *etag != completion.etag => Err(CommitMismatch::Etag {
+        (None, Some(stored_etag)) if stored_etag != etag => Err(CommitMismatch::Etag {
             location: location(),
-            stored: etag.clone(),
-            reported: completion.etag.clone(),
+            stored: stored_etag.clone(),
+            reported: etag.to_string(),
         }),
         (None, Some(_)) => Ok(()),
         (None, None) => Err(CommitMismatch::NoChecksum {
@@ -168,7 +174,7 @@ impl CommitStore for Nowhere {
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
         Err(StatError::Missing(format!("{name}: not here")))
     }
-    async fn write_manifest(&self, _: Vec<CommittedShard>) -> Result<String, ManifestError> {
+    async fn write_manifest(&self, _: Vec<ShardSummary>) -> Result<String, ManifestError> {
         Err(ManifestError("not here".into()))
     }
 }
@@ -177,30 +183,33 @@ impl CommitStore for Nowhere {
 mod tests {
     use super::*;
 
-    fn completion() -> Completion {
-        Completion {
-            location: "/out/shard-00001.mcap".into(),
+    fn summary() -> ShardSummary {
+        ShardSummary {
+            file: "shard-00001.mcap".into(),
             sha256: "ab".into(),
             bytes: 10,
             objects: 2,
-            views: 0,
-            failures: vec![],
-            etag: String::new(),
+            shard_index: 1,
             generator_version: "g".into(),
-            audit: None,
+            ..Default::default()
         }
     }
 
+    const EXPECTED: Expected<'static> = Expected {
+        shard: 1,
+        file: "shard-00001.mcap",
+        location: "/out/shard-00001.mcap",
+    };
+
     #[test]
     fn completions_must_match_the_stored_object() {
-        let loc = "/out/shard-00001.mcap";
         let dir = |bytes, sha: &str| StoredObject {
             bytes,
             sha256: Some(sha.into()),
             etag: None,
         };
-        check(&completion(), loc, &dir(10, "ab")).unwrap();
-        let e = check(&completion(), loc, &dir(11, "ab")).unwrap_err();
+        check(&summary(), "", &EXPECTED, &dir(10, "ab")).unwrap();
+        let e = check(&summary(), "", &EXPECTED, &dir(11, "ab")).unwrap_err();
         assert!(matches!(
             e,
             CommitMismatch::Size {
@@ -210,28 +219,32 @@ mod tests {
             }
         ));
         assert!(e.to_string().contains("11 bytes"), "{e}");
-        let e = check(&completion(), loc, &dir(10, "cd")).unwrap_err();
+        let e = check(&summary(), "", &EXPECTED, &dir(10, "cd")).unwrap_err();
         assert!(e.to_string().contains("SHA-256 cd"), "{e}");
+        let other = Expected {
+            shard: 2,
+            file: "shard-00002.mcap",
+            location: "/out/shard-00002.mcap",
+        };
         assert!(matches!(
-            check(&completion(), "/out/shard-00002.mcap", &dir(10, "ab")),
-            Err(CommitMismatch::Location { .. })
+            check(&summary(), "", &other, &dir(10, "ab")),
+            Err(CommitMismatch::Shard {
+                reported_index: 1,
+                ..
+            })
         ));
         let s3 = |etag: Option<&str>| StoredObject {
             bytes: 10,
             sha256: None,
             etag: etag.map(String::from),
         };
-        let with_etag = Completion {
-            etag: "\"e1\"".into(),
-            ..completion()
-        };
-        check(&with_etag, loc, &s3(Some("\"e1\""))).unwrap();
+        check(&summary(), "\"e1\"", &EXPECTED, &s3(Some("\"e1\""))).unwrap();
         assert!(matches!(
-            check(&with_etag, loc, &s3(Some("\"e2\""))),
+            check(&summary(), "\"e1\"", &EXPECTED, &s3(Some("\"e2\""))),
             Err(CommitMismatch::Etag { .. })
         ));
         assert!(matches!(
-            check(&with_etag, loc, &s3(None)),
+            check(&summary(), "\"e1\"", &EXPECTED, &s3(None)),
             Err(CommitMismatch::NoChecksum { .. })
         ));
     }

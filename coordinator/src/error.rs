@@ -63,6 +63,13 @@ pub enum CoordinatorError {
         /// What does not match.
         reason: String,
     },
+    /// A completion without the writer's shard summary: from a worker that predates
+    /// `ShardSummary`, whose per-field report this coordinator no longer reads.
+    #[error("shard {shard}: the completion carries no shard summary (a worker older than this coordinator); run workers of the coordinator's version")]
+    NoSummary {
+        /// The shard.
+        shard: u32,
+    },
     /// A completion whose shard the coordinator does not find at the shard's location in the
     /// job's output (or that names another location): the worker published into an output
     /// that is not the coordinator's. Its lease has been given back as a fault of the worker.

@@ -9,12 +9,14 @@ pub mod plan;
 pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
-pub use commit::{
-    CommitMismatch, CommitStore, CommittedShard, ManifestError, StatError, StoredObject,
-};
+pub use commit::{CommitMismatch, CommitStore, ManifestError, StatError, StoredObject};
 pub use error::{CoordinatorError, StaleReason};
-pub use jobs::{Completion, Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
+pub use jobs::{Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
 pub use plan::ShardPlan;
 pub mod metrics;
 pub mod server;
 pub mod service;
+
+/// The wire messages a completion is made of: the worker's report and the writer's summary of
+/// the shard, which the coordinator keeps as they arrive.
+pub use uop_proto::farm::v1::{CompleteRequest, ShardSummary};

@@ -2,7 +2,7 @@
 
 use crate::commit::{self, CommitStore, StatError};
 use crate::error::CoordinatorError;
-use crate::jobs::{Completion, Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
+use crate::jobs::{Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
 use crate::metrics::Metrics;
 use std::path::PathBuf;
 use std::pin::Pin;
@@ -59,7 +59,7 @@ impl FarmService {
     /// logged, and the next start of a finished job tries again.
     pub async fn write_manifest(&self) {
         let commits = self.commits.clone();
-        let shards = match self.with(|c| Ok(c.committed(|k| commits.shard_name(k)))) {
+        let shards = match self.with(|c| Ok(c.summaries(|k| commits.shard_name(k)))) {
             Ok(s) => s,
             Err(e) => {
                 tracing::error!("manifest not written: {}", e.message());
@@ -83,23 +83,21 @@ impl FarmService {
 
     /// Checks a completion against the stored object, then records it. Returns whether the
     /// run is now finished.
-    async fn commit(
-        &self,
-        worker: &str,
-        shard: u32,
-        attempt: u32,
-        completion: Completion,
-    ) -> Result<bool, Status> {
+    async fn commit(&self, req: pb::CompleteRequest) -> Result<bool, Status> {
+        let (worker, shard, attempt) = (req.worker_id.as_str(), req.shard, req.attempt);
+        let Some(summary) = &req.summary else {
+            return Err(to_status(CoordinatorError::NoSummary { shard }));
+        };
         // A stale attempt is refused before its object is read (a hash of a large shard).
         self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
         let name = self.commits.shard_name(shard);
         let location = self.commits.location(&name);
         let not_committed =
             |reason: String| to_status(CoordinatorError::NotCommitted { shard, reason });
-        if completion.location != location {
+        if req.location != location {
             let reason = format!(
                 "the completion names {:?}, the shard's location is {location}",
-                completion.location
+                req.location
             );
             return Err(self.not_in_output(worker, shard, attempt, reason));
         }
@@ -115,9 +113,15 @@ impl FarmService {
                 )))
             }
         };
-        commit::check(&completion, &location, &stored).map_err(|e| not_committed(e.to_string()))?;
-        self.with(|c| {
-            c.complete(worker, shard, attempt, completion, now_ms())?;
+        let expected = commit::Expected {
+            shard,
+            file: &name,
+            location: &location,
+        };
+        commit::check(summary, &req.etag, &expected, &stored)
+            .map_err(|e| not_committed(e.to_string()))?;
+        self.with(move |c| {
+            c.complete(req, now_ms())?;
             Ok(c.finished())
         })
     }
@@ -170,7 +174,9 @@ fn to_status(e: CoordinatorError) -> Status {
         }
         CoordinatorError::NotInOutput { .. } => Refusal::NotInOutput.status(e.to_string()),
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
-        CoordinatorError::UnknownShard(_) => Status::invalid_argument(e.to_string()),
+        CoordinatorError::UnknownShard(_) | CoordinatorError::NoSummary { .. } => {
+            Status::invalid_argument(e.to_string())
+        }
         CoordinatorError::NotLeased { .. } => Status::failed_precondition(e.to_string()),
         _ => Status::internal(e.to_string()),
     }
@@ -296,37 +302,26 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::CompleteRequest>,
     ) -> Result<Response<pb::CompleteResponse>, Status> {
-        let r = req.into_inner();
-        let completion = Completion {
-            location: r.location,
-            sha256: r.sha256,
-            bytes: r.bytes,
-            objects: r.objects,
-            views: r.views,
-            // Kept in the job state and listed in the status: bounded here, whatever was sent.
-            failures: r
-                .failures
-                .into_iter()
-                .map(|f| pb::ObjectFailure {
-                    object_id: cap(&f.object_id, 64),
-                    rel_path: cap(&f.rel_path, MAX_REASON_BYTES),
-                    reason: cap(&f.reason, MAX_REASON_BYTES),
-                    // A number no kind has (a newer worker's) is kept as unspecified.
-                    kind: f.kind().into(),
-                })
-                .collect(),
-            etag: r.etag,
-            generator_version: r.generator_version,
-            audit: r.audit.map(Into::into),
-        };
-        let failed = completion.failures.len();
+        let mut r = req.into_inner();
+        // Kept in the job state and listed in the status: bounded here, whatever was sent.
+        for f in &mut r.failures {
+            *f = pb::ObjectFailure {
+                object_id: cap(&f.object_id, 64),
+                rel_path: cap(&f.rel_path, MAX_REASON_BYTES),
+                reason: cap(&f.reason, MAX_REASON_BYTES),
+                // A number no kind has (a newer worker's) is kept as unspecified.
+                kind: f.kind().into(),
+            };
+        }
+        let failed = r.failures.len();
+        let (worker, shard, attempt) = (r.worker_id.clone(), r.shard, r.attempt);
         let finished = self
-            .commit(&r.worker_id, r.shard, r.attempt, completion)
+            .commit(r)
             .await
             .inspect_err(|s| {
-                tracing::warn!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, "completion refused: {}", s.message())
+                tracing::warn!(worker = %worker, shard, attempt, "completion refused: {}", s.message())
             })?;
-        tracing::info!(worker = %r.worker_id, shard = r.shard, attempt = r.attempt, failed, "shard committed");
+        tracing::info!(worker = %worker, shard, attempt, failed, "shard committed");
         if finished {
             self.write_manifest().await;
         }
@@ -511,12 +506,19 @@ impl Farm for FarmService {
                 .into_iter()
                 .map(|(kind, count)| pb::FailureCount { kind, count })
                 .collect(),
-            audit: AuditCounts::sum(audits.iter().map(|(_, a)| a)).map(Into::into),
+            audit: AuditCounts::sum(
+                audits
+                    .iter()
+                    .map(|(_, a)| AuditCounts::from(*a))
+                    .collect::<Vec<_>>()
+                    .iter(),
+            )
+            .map(Into::into),
             shard_audits: audits
                 .iter()
                 .map(|(k, a)| pb::ShardAudit {
                     shard: *k,
-                    audit: Some((*a).into()),
+                    audit: Some(*a),
                 })
                 .collect(),
         }))

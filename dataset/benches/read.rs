@@ -201,6 +201,7 @@ fn bench(c: &mut Criterion) {
     for i in 0..OBJECTS {
         w.write(&record(i, &params)).expect("write");
     }
+    let path = w.path().to_path_buf();
     let info = w.finish().expect("finish");
     eprintln!(
         "shard: {} objects, {} bytes ({} per object)",
@@ -213,13 +214,13 @@ fn bench(c: &mut Criterion) {
     g.throughput(Throughput::Elements(OBJECTS as u64));
     g.bench_function("annotations (open + read, 1 thread)", |b| {
         b.iter(|| {
-            let r = ShardReader::open(&info.path).expect("open");
+            let r = ShardReader::open(&path).expect("open");
             let got = r.read_annotations();
             assert!(got.error.is_none());
             black_box(got.items.len())
         })
     });
-    let reader = ShardReader::open(&info.path).expect("open");
+    let reader = ShardReader::open(&path).expect("open");
     g.bench_function("annotations (open reader, 1 thread)", |b| {
         b.iter(|| black_box(reader.annotations().filter(|a| a.is_ok()).count()))
     });

@@ -29,15 +29,18 @@ mod verify;
 mod writer;
 
 pub use error::{DatasetError, Result};
-pub use manifest::{Manifest, ShardEntry, MANIFEST_FORMAT};
+pub use manifest::{Manifest, MANIFEST_FORMAT};
 pub use reader::{
     par_shards, read_annotations_dir, shard_paths, Annotations, Objects, Recovered, ShardReader,
     ShardResult,
 };
 pub use record::{check_record, ObjectRecord, ShardMetadata};
 pub use split::{split, split_fraction, Split, SplitConfig, SPLIT_FILE};
+/// What [`ShardWriter::finish`] returns and [`Manifest`] lists: the proto message, so the worker,
+/// the coordinator and the manifest share one description of a shard.
+pub use uop_proto::farm::v1::{LabelAudit, ShardSummary};
 pub use verify::{verify, verify_dir, verify_shard, Problem};
-pub use writer::{sha256_file, shard_file_name, ShardInfo, ShardMeta, ShardWriter};
+pub use writer::{sha256_file, shard_file_name, ShardMeta, ShardWriter};
 
 pub use uop_proto;
 pub use uop_proto::dataset::v1::{

@@ -1,44 +1,17 @@
 //! `manifest.json`: the list of a dataset directory's shards with their checksums and counts.
 
 use crate::reader::{shard_paths, ShardReader};
-use crate::writer::{sha256_file, write_atomic, ShardInfo};
+use crate::writer::{file_name, sha256_file, write_atomic};
 use crate::{DatasetError, Result, MANIFEST_FILE};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use uop_proto::audit::AuditCounts;
+use uop_proto::farm::v1::{LabelAudit, ShardSummary};
 
 /// Value of [`Manifest::format`].
 pub const MANIFEST_FORMAT: &str = "uop-sim-manifest/1";
-
-/// One shard as the manifest lists it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ShardEntry {
-    /// File name, relative to the manifest's directory.
-    pub file: String,
-    /// SHA-256 (hex) of the shard file's bytes.
-    pub sha256: String,
-    /// Size of the shard file.
-    pub bytes: u64,
-    /// Objects the shard holds.
-    pub objects: u64,
-    /// Partial views the shard holds, over all its objects.
-    pub views: u64,
-    /// Object ids in the order they were written.
-    pub object_ids: Vec<String>,
-    /// The shard's index in the run (`shard-K`).
-    pub shard_index: u64,
-    /// Hash of the labelling parameters the shard was made with.
-    pub params_sha256: String,
-    /// Version of the program that wrote the shard.
-    pub generator_version: String,
-    /// The label-fidelity audit over its objects: planes whose simulated verdict disagrees with
-    /// the rocking-aware analytic one outside the band, by reason (see `uop_proto::audit`).
-    /// Absent for shards written before the audit existed.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub audit: Option<AuditCounts>,
-}
 
 /// The `manifest.json` of a dataset directory: every shard with its counts and checksum.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -49,8 +22,9 @@ pub struct Manifest {
     pub generator_version: Option<String>,
     /// The parameter hash every shard shares; `None` when shards disagree.
     pub params_sha256: Option<String>,
-    /// Every shard, by file name.
-    pub shards: Vec<ShardEntry>,
+    /// Every shard, by file name: each as its writer summarised it (the JSON of a
+    /// [`ShardSummary`] is the manifest's entry, field for field).
+    pub shards: Vec<ShardSummary>,
     /// Number of shards.
     pub total_shards: u64,
     /// Objects over all shards.
@@ -61,7 +35,7 @@ pub struct Manifest {
     pub total_bytes: u64,
     /// The audits of the shards that have one, summed; absent when none has.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub total_audit: Option<AuditCounts>,
+    pub total_audit: Option<LabelAudit>,
 }
 
 fn common<'a>(mut values: impl Iterator<Item = &'a str>) -> Option<String> {
@@ -70,9 +44,9 @@ fn common<'a>(mut values: impl Iterator<Item = &'a str>) -> Option<String> {
 }
 
 impl Manifest {
-    /// A manifest over the given entries, sorted by file name so the JSON does not depend on
+    /// A manifest over the given shards, sorted by file name so the JSON does not depend on
     /// the order shards finished in.
-    pub fn from_entries(mut shards: Vec<ShardEntry>) -> Self {
+    pub fn from_shards(mut shards: Vec<ShardSummary>) -> Self {
         shards.sort_by(|a, b| a.file.cmp(&b.file));
         Manifest {
             format: MANIFEST_FORMAT.into(),
@@ -82,14 +56,16 @@ impl Manifest {
             total_objects: shards.iter().map(|s| s.objects).sum(),
             total_views: shards.iter().map(|s| s.views).sum(),
             total_bytes: shards.iter().map(|s| s.bytes).sum(),
-            total_audit: AuditCounts::sum(shards.iter().filter_map(|s| s.audit.as_ref())),
+            total_audit: AuditCounts::sum(
+                shards
+                    .iter()
+                    .filter_map(|s| s.audit.map(AuditCounts::from))
+                    .collect::<Vec<_>>()
+                    .iter(),
+            )
+            .map(Into::into),
             shards,
         }
-    }
-
-    /// A manifest from what [`ShardWriter::finish`](crate::ShardWriter::finish) returned.
-    pub fn from_shards(infos: &[ShardInfo]) -> Self {
-        Self::from_entries(infos.iter().map(ShardEntry::from).collect())
     }
 
     /// Builds the manifest from the shards present in `dir`, checksumming each. A shard that is
@@ -97,8 +73,8 @@ impl Manifest {
     /// ever lists whole shards.
     pub fn scan(dir: &Path) -> Result<Self> {
         let paths = shard_paths(dir)?;
-        let entries: Vec<Result<ShardEntry>> = paths.par_iter().map(|p| scan_one(p)).collect();
-        Ok(Self::from_entries(
+        let entries: Vec<Result<ShardSummary>> = paths.par_iter().map(|p| scan_one(p)).collect();
+        Ok(Self::from_shards(
             entries.into_iter().collect::<Result<Vec<_>>>()?,
         ))
     }
@@ -151,28 +127,7 @@ impl Manifest {
     }
 }
 
-impl From<&ShardInfo> for ShardEntry {
-    fn from(i: &ShardInfo) -> Self {
-        ShardEntry {
-            file: i
-                .path
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            sha256: i.sha256.clone(),
-            bytes: i.bytes,
-            objects: i.objects,
-            views: i.views,
-            object_ids: i.object_ids.clone(),
-            shard_index: i.shard_index,
-            params_sha256: i.params_sha256.clone(),
-            generator_version: i.generator_version.clone(),
-            audit: i.audit,
-        }
-    }
-}
-
-fn scan_one(path: &Path) -> Result<ShardEntry> {
+fn scan_one(path: &Path) -> Result<ShardSummary> {
     let reader = ShardReader::open(path)?;
     let unusable = |reason: String| DatasetError::Manifest {
         path: path.to_path_buf(),
@@ -189,11 +144,8 @@ fn scan_one(path: &Path) -> Result<ShardEntry> {
         (None, None) => return Err(unusable("shard has no uop.shard metadata record".into())),
     };
     let (sha256, bytes) = sha256_file(path)?;
-    Ok(ShardEntry {
-        file: path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default(),
+    Ok(ShardSummary {
+        file: file_name(path),
         sha256,
         bytes,
         objects: meta.objects,
@@ -202,6 +154,6 @@ fn scan_one(path: &Path) -> Result<ShardEntry> {
         shard_index: meta.shard_index,
         params_sha256: meta.params_sha256,
         generator_version: meta.generator_version,
-        audit: meta.audit,
+        audit: meta.audit.map(Into::into),
     })
 }

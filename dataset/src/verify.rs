@@ -356,7 +356,7 @@ pub fn verify_dir(dir: &Path) -> Result<Vec<Problem>> {
                 ));
             }
         }
-        let expect = Manifest::from_entries(m.shards.clone());
+        let expect = Manifest::from_shards(m.shards.clone());
         if expect.total_objects != m.total_objects
             || expect.total_views != m.total_views
             || expect.total_bytes != m.total_bytes

@@ -14,6 +14,7 @@ use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use uop_proto::audit::{AuditCounts, AuditLimits};
+use uop_proto::farm::v1::ShardSummary;
 
 /// The conventional file name of shard `index`.
 pub fn shard_file_name(index: u64) -> String {
@@ -33,32 +34,6 @@ pub struct ShardMeta {
     pub params_sha256: String,
     /// The labelling seed.
     pub seed: u64,
-}
-
-/// A finished shard.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ShardInfo {
-    /// Where the shard was written.
-    pub path: PathBuf,
-    /// SHA-256 (hex) of the file's bytes.
-    pub sha256: String,
-    /// Size of the file.
-    pub bytes: u64,
-    /// Objects written.
-    pub objects: u64,
-    /// Partial views written, over all objects.
-    pub views: u64,
-    /// In the order written.
-    pub object_ids: Vec<String>,
-    /// The shard's index in the run.
-    pub shard_index: u64,
-    /// Hash of the labelling parameters.
-    pub params_sha256: String,
-    /// Version of the program that wrote it.
-    pub generator_version: String,
-    /// The label-fidelity audit over its objects (see `uop_proto::audit`), when its parameters
-    /// name the tilt limits.
-    pub audit: Option<AuditCounts>,
 }
 
 /// Writes one shard. Call [`finish`](Self::finish); a writer dropped before that removes its
@@ -169,6 +144,11 @@ impl ShardWriter {
         self.meta.objects
     }
 
+    /// Where [`finish`](Self::finish) puts the shard (its final name; nothing is there before).
+    pub fn path(&self) -> &Path {
+        &self.final_path
+    }
+
     fn put(&mut self, topic: Topic, time: u64, data: &[u8]) -> Result<()> {
         let header = MessageHeader {
             channel_id: topic.channel_id(),
@@ -277,7 +257,10 @@ impl ShardWriter {
 
     /// Writes the metadata and summary, syncs the file, renames it to its final name and syncs
     /// the directory, so the shard is either absent or whole even across a power cut.
-    pub fn finish(mut self) -> Result<ShardInfo> {
+    ///
+    /// Returns the shard's [`ShardSummary`]: what the worker reports, the coordinator keeps and
+    /// the manifest lists, so no one downstream rebuilds any of it.
+    pub fn finish(mut self) -> Result<ShardSummary> {
         let tmp = self.tmp_path.clone();
         let mcap_err = |source| DatasetError::Mcap {
             path: tmp.clone(),
@@ -302,8 +285,8 @@ impl ShardWriter {
             .map_err(|e| DatasetError::io(&self.final_path, e))?;
         sync_parent(&self.final_path)?;
         let m = std::mem::take(&mut self.meta);
-        Ok(ShardInfo {
-            path: self.final_path.clone(),
+        Ok(ShardSummary {
+            file: file_name(&self.final_path),
             sha256,
             bytes,
             objects: m.objects,
@@ -312,9 +295,16 @@ impl ShardWriter {
             shard_index: m.shard_index,
             params_sha256: m.params_sha256,
             generator_version: m.generator_version,
-            audit: m.audit,
+            audit: m.audit.map(Into::into),
         })
     }
+}
+
+/// The last component of `path`, as the manifest names shards.
+pub(crate) fn file_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default()
 }
 
 impl Drop for ShardWriter {

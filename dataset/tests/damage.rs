@@ -23,7 +23,7 @@ fn shard() -> (tempfile::TempDir, Vec<ObjectRecord>, Vec<u8>) {
     let dir = tempdir();
     let recs = records(4, 80, 2);
     let info = write_shard(dir.path(), 0, &recs);
-    let bytes = std::fs::read(&info.path).unwrap();
+    let bytes = std::fs::read(dir.path().join(&info.file)).unwrap();
     (dir, recs, bytes)
 }
 

@@ -6,10 +6,10 @@ use common::*;
 use std::collections::BTreeSet;
 use uop_dataset::*;
 
-fn dataset() -> (tempfile::TempDir, Vec<ShardInfo>, Vec<ObjectRecord>) {
+fn dataset() -> (tempfile::TempDir, Vec<ShardSummary>, Vec<ObjectRecord>) {
     let dir = tempdir();
     let all = records(9, 40, 1);
-    let infos: Vec<ShardInfo> = all
+    let infos: Vec<ShardSummary> = all
         .chunks(3)
         .enumerate()
         .map(|(k, recs)| write_shard(dir.path(), k as u64, recs))
@@ -20,7 +20,7 @@ fn dataset() -> (tempfile::TempDir, Vec<ShardInfo>, Vec<ObjectRecord>) {
 #[test]
 fn scanned_manifest_matches_the_writers_and_round_trips() {
     let (dir, infos, all) = dataset();
-    let from_writers = Manifest::from_shards(&infos);
+    let from_writers = Manifest::from_shards(infos.clone());
     let scanned = Manifest::scan(dir.path()).unwrap();
     assert_eq!(scanned, from_writers);
     assert_eq!(scanned.format, MANIFEST_FORMAT);
@@ -118,7 +118,7 @@ fn bad_labels_are_named_by_shard_and_object() {
     w.write(&r).unwrap();
     w.write(&record(1, 50, 1)).unwrap();
     let info = w.finish().unwrap();
-    let problems = verify_shard(&info.path);
+    let problems = verify_shard(&dir.path().join(&info.file));
     let text: Vec<String> = problems.iter().map(|p| p.to_string()).collect();
     for needle in [
         "plane 2 normal has length",
@@ -323,7 +323,7 @@ fn shards_and_manifests_count_the_label_audit() {
         w.write(r).unwrap();
     }
     let info = w.finish().unwrap();
-    let expect = uop_proto::audit::AuditCounts {
+    let expect = LabelAudit {
         planes: 12,
         disagreements: 6,
         rocked_past_allowance: 2,
@@ -336,7 +336,7 @@ fn shards_and_manifests_count_the_label_audit() {
     let m = Manifest::scan(dir.path()).unwrap();
     assert_eq!(m.shards[0].audit, Some(expect));
     assert_eq!(m.total_audit, Some(expect));
-    assert_eq!(m, Manifest::from_shards(&[info]));
+    assert_eq!(m, Manifest::from_shards(vec![info]));
     assert!(m.to_json().contains("\"held_but_tips\": 2"));
     // Shards whose parameters lack the tilt limits carry no audit, and the manifest omits it.
     let other = tempdir();

@@ -72,7 +72,7 @@ fn python_mcap_decodes_every_message_of_a_shard() {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/decode_shard.py");
     let out = Command::new("python3")
         .arg(script)
-        .arg(&info.path)
+        .arg(dir.path().join(&info.file))
         .arg(&expect_path)
         .output()
         .expect("running python3");

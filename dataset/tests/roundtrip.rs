@@ -25,10 +25,10 @@ fn every_field_of_every_record_survives_a_round_trip() {
             .map(|r| r.object_id().to_string())
             .collect::<Vec<_>>()
     );
-    assert_eq!(info.path, dir.path().join("shard-00000.mcap"));
+    assert_eq!(info.file, "shard-00000.mcap");
     assert!(recs.iter().any(|r| r.views.is_empty()));
 
-    let reader = ShardReader::open(&info.path).unwrap();
+    let reader = ShardReader::open(dir.path().join(&info.file)).unwrap();
     assert!(reader.is_indexed());
     let got = reader.read_objects().into_result().unwrap();
     assert_eq!(got, recs);
@@ -72,7 +72,7 @@ fn shard_metadata_and_statistics_describe_the_shard() {
     let dir = tempdir();
     let recs = records(4, 100, 2);
     let info = write_shard(dir.path(), 17, &recs);
-    let reader = ShardReader::open(&info.path).unwrap();
+    let reader = ShardReader::open(dir.path().join(&info.file)).unwrap();
     let m = reader.metadata().unwrap();
     assert_eq!(m.format, SHARD_FORMAT);
     assert_eq!(m.shard_index, 17);
@@ -101,7 +101,7 @@ fn shard_metadata_and_statistics_describe_the_shard() {
     assert_eq!(counts[&Topic::View], info.views);
     // One chunk of schemas, then two per object.
     assert_eq!(reader.chunk_count(), Some(1 + 2 * 4));
-    assert!(verify_shard(&info.path).is_empty());
+    assert!(verify_shard(&dir.path().join(&info.file)).is_empty());
 }
 
 #[test]
@@ -112,11 +112,14 @@ fn the_same_records_give_the_same_bytes() {
     let ia = write_shard(a.path(), 3, &recs);
     let ib = write_shard(b.path(), 3, &recs);
     assert_eq!(
-        std::fs::read(&ia.path).unwrap(),
-        std::fs::read(&ib.path).unwrap()
+        std::fs::read(a.path().join(&ia.file)).unwrap(),
+        std::fs::read(b.path().join(&ib.file)).unwrap()
     );
     assert_eq!(ia.sha256, ib.sha256);
-    assert_eq!(ia.bytes, std::fs::metadata(&ia.path).unwrap().len());
+    assert_eq!(
+        ia.bytes,
+        std::fs::metadata(a.path().join(&ia.file)).unwrap().len()
+    );
 }
 
 #[test]
@@ -175,7 +178,7 @@ fn foxglove_topics_show_the_surface_and_planes() {
     let dir = tempdir();
     let recs = records(2, 120, 1);
     let info = write_shard(dir.path(), 0, &recs);
-    let bytes = std::fs::read(&info.path).unwrap();
+    let bytes = std::fs::read(dir.path().join(&info.file)).unwrap();
 
     // An independent reader: the mcap crate's own message stream.
     let mut by_topic: BTreeMap<String, Vec<(u64, Vec<u8>)>> = BTreeMap::new();

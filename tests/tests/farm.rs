@@ -442,9 +442,14 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
         shard: lease.shard,
         attempt: lease.attempt,
         location: file.display().to_string(),
-        sha256,
-        bytes,
-        objects: 2,
+        summary: Some(pb::ShardSummary {
+            file: format!("shard-{:05}.mcap", lease.shard),
+            shard_index: lease.shard as u64,
+            sha256,
+            bytes,
+            objects: 2,
+            ..Default::default()
+        }),
         ..Default::default()
     };
     // A live lease, but nothing stored: refused as a fault of the caller (its output is not

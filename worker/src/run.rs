@@ -563,7 +563,7 @@ async fn work_on(
     let written = labelling.await;
     if let Some(end) = stop {
         if let Ok(Ok(Some(w))) = &written {
-            let _ = std::fs::remove_file(&w.info.path);
+            let _ = std::fs::remove_file(&w.path);
         }
         return end;
     }
@@ -581,21 +581,21 @@ async fn work_on(
     let Some(written) = written else {
         return Ok(ShardEnd::Dropped);
     };
-    let info = written.info;
+    let (path, summary) = (written.path, written.summary);
     // Past the deadline the shard may be someone else's: publishing now could only race them.
     if cancel.load(Ordering::Relaxed) || clock.lapsed() {
-        let _ = std::fs::remove_file(&info.path);
+        let _ = std::fs::remove_file(&path);
         return Ok(ShardEnd::Dropped);
     }
     let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
     let published = match outputs
         .publish_to
-        .publish(&info.path, &name, &attempt_tag, &info.sha256)
+        .publish(&path, &name, &attempt_tag, &summary.sha256)
         .await
     {
         Ok(p) => p,
         Err(e) => {
-            let _ = std::fs::remove_file(&info.path);
+            let _ = std::fs::remove_file(&path);
             return Ok(ShardEnd::Fault(error_chain(&e)));
         }
     };
@@ -607,13 +607,9 @@ async fn work_on(
             // Where the coordinator finds it (the same place, unless --out-root maps it).
             location: outputs.named.location(&name),
             etag: published.etag.unwrap_or_default(),
-            generator_version: info.generator_version,
-            sha256: info.sha256,
-            bytes: info.bytes,
-            objects: info.objects as u32,
-            views: info.views as u32,
             failures: written.failures,
-            audit: info.audit.map(Into::into),
+            // The writer's summary, whole: the coordinator keeps it and the manifest lists it.
+            summary: Some(summary),
         }),
         published.location,
     ))

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use thiserror::Error;
-use uop_dataset::{ObjectRecord, ShardInfo, ShardMeta, ShardWriter};
+use uop_dataset::{ObjectRecord, ShardMeta, ShardSummary, ShardWriter};
 use uop_labeler::{label_bytes, label_file, LabelError, MeshError, Params};
 use uop_proto::farm::v1::{FailureKind, ObjectFailure};
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
@@ -65,8 +65,10 @@ pub struct Input {
 /// A written shard and the objects that are not in it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Labelled {
-    /// The finished shard file.
-    pub info: ShardInfo,
+    /// Where the finished shard file is.
+    pub path: PathBuf,
+    /// The shard as its writer summarised it: what the completion reports.
+    pub summary: ShardSummary,
     /// Objects that could not be labelled, in input order.
     pub failures: Vec<ObjectFailure>,
 }
@@ -194,8 +196,10 @@ pub fn label_shard(
     if cancel.load(Ordering::Relaxed) {
         return Ok(None);
     }
+    let path = writer.path().to_path_buf();
     Ok(Some(Labelled {
-        info: writer.finish()?,
+        path,
+        summary: writer.finish()?,
         failures,
     }))
 }
@@ -274,8 +278,8 @@ mod tests {
         };
         let from_file = write("f.mcap", MeshSource::File(file.clone()));
         let from_bytes = write("b.mcap", MeshSource::Bytes(CUBE.as_bytes().to_vec()));
-        assert_eq!(from_file.info.objects, 1);
-        assert_eq!(from_file.info.sha256, from_bytes.info.sha256);
+        assert_eq!(from_file.summary.objects, 1);
+        assert_eq!(from_file.summary.sha256, from_bytes.summary.sha256);
         assert_eq!(from_file.failures, from_bytes.failures);
         let ids: Vec<_> = from_file.failures.iter().map(|f| &f.object_id).collect();
         assert_eq!(ids, ["b", "c"]);
@@ -287,13 +291,13 @@ mod tests {
             "{:?}",
             from_file.failures[1]
         );
-        let rec = uop_dataset::ShardReader::open(&from_file.info.path)
+        let rec = uop_dataset::ShardReader::open(&from_file.path)
             .unwrap()
             .get("a")
             .unwrap();
         assert_eq!(rec.annotation.source_path, "set/a.obj");
         assert_eq!(
-            uop_dataset::ShardReader::open(&from_file.info.path)
+            uop_dataset::ShardReader::open(&from_file.path)
                 .unwrap()
                 .metadata()
                 .unwrap()
@@ -336,7 +340,7 @@ mod tests {
     fn an_object_over_its_time_budget_fails_as_timeout() {
         let dir = tempfile::tempdir().unwrap();
         let out = one_cube(dir.path(), false, Some(Duration::ZERO)).unwrap();
-        assert_eq!(out.info.objects, 0);
+        assert_eq!(out.summary.objects, 0);
         assert_eq!(out.failures.len(), 1);
         assert_eq!(
             out.failures[0].kind(),
@@ -352,6 +356,6 @@ mod tests {
         // The same cube with a budget it can meet is labelled.
         let dir = tempfile::tempdir().unwrap();
         let out = one_cube(dir.path(), false, Some(Duration::from_secs(600))).unwrap();
-        assert_eq!((out.info.objects, out.failures.len()), (1, 0));
+        assert_eq!((out.summary.objects, out.failures.len()), (1, 0));
     }
 }

@@ -2,8 +2,8 @@
 //! coordinator checks completions and writes the manifest through the same code that
 //! publishes shards.
 
-use uop_coordinator::{CommitStore, CommittedShard, ManifestError, StatError, StoredObject};
-use uop_dataset::{Manifest, ShardEntry, MANIFEST_FILE};
+use uop_coordinator::{CommitStore, ManifestError, ShardSummary, StatError, StoredObject};
+use uop_dataset::{Manifest, MANIFEST_FILE};
 use uop_worker::output::Output;
 
 /// A directory or object-store output, as the coordinator uses it.
@@ -34,27 +34,11 @@ impl CommitStore for OutputCommits {
         })
     }
 
-    async fn write_manifest(&self, shards: Vec<CommittedShard>) -> Result<String, ManifestError> {
-        let manifest = Manifest::from_entries(shards.into_iter().map(entry).collect());
+    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError> {
+        let manifest = Manifest::from_shards(shards);
         self.0
             .write(MANIFEST_FILE, manifest.to_json().into_bytes())
             .await
             .map_err(|e| ManifestError(Box::new(e)))
-    }
-}
-
-/// A committed shard as the manifest lists it.
-fn entry(s: CommittedShard) -> ShardEntry {
-    ShardEntry {
-        file: s.file,
-        sha256: s.completion.sha256,
-        bytes: s.completion.bytes,
-        objects: s.completion.objects as u64,
-        views: s.completion.views as u64,
-        object_ids: s.object_ids,
-        shard_index: s.shard as u64,
-        params_sha256: s.params_sha256,
-        generator_version: s.completion.generator_version,
-        audit: s.completion.audit,
     }
 }

@@ -10,8 +10,8 @@
 //! - `coordinator`: the state machine itself ([`Coordinator`]), opening and resuming it;
 //! - `lease`: handing out, renewing, releasing and expiring leases ([`Lease`], [`LeaseOutcome`]);
 //! - `workers`: the worker registry, worker faults and fencing ([`WorkerInfo`]);
-//! - `commits`: what a worker reports when a shard is committed ([`Completion`]) and what the
-//!   committed shards hold;
+//! - `commits`: recording what a worker reports when a shard is committed (the wire's
+//!   `CompleteRequest`, with the writer's `ShardSummary`) and what the committed shards hold;
 //! - `status`: the run at a glance ([`Status`]).
 
 mod commits;
@@ -25,7 +25,7 @@ mod workers;
 #[cfg(test)]
 mod tests;
 
-pub use commits::{Completion, ObjectFailure};
+pub use commits::ObjectFailure;
 pub use coordinator::{Coordinator, RESTART_GRACE_MS};
 pub use lease::{Lease, LeaseOutcome, SPECULATE_AFTER_MEDIAN};
 pub use spec::JobSpec;

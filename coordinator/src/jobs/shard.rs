@@ -2,9 +2,10 @@
 //! quarantined, as one enum whose variants carry their data, so that "done without a commit" or
 //! "pending with a live lease" cannot be represented; and the layout it is stored in.
 
-use super::commits::Completion;
+use super::commits::ObjectFailure;
 use crate::error::StaleReason;
 use serde::{Deserialize, Serialize};
+use uop_proto::farm::v1::ShardSummary;
 
 /// Errors kept per shard: the first ones and the latest, so a shard that keeps coming back
 /// cannot grow its record (and the status) without bound.
@@ -19,34 +20,68 @@ pub(super) struct ActiveLease {
     pub(super) deadline_ms: u64,
 }
 
-/// The completion a shard was committed with: which attempt of which worker, and when.
+/// What a shard was committed with: which attempt of which worker and when, where it was
+/// published, the objects that could not be labelled, and the writer's summary of the shard.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 // Stored as the tuple earlier versions wrote, so a coordinator resumes their state files.
 #[serde(from = "StoredCommit", into = "StoredCommit")]
 pub(super) struct Commit {
     pub(super) attempt: u32,
     pub(super) worker: String,
-    pub(super) completion: Completion,
     pub(super) at_ms: u64,
+    /// Where the shard was published (a path or an object-store URL).
+    pub(super) location: String,
+    /// The object store's ETag of the shard (empty for a directory output).
+    pub(super) etag: String,
+    /// The shard's objects that could not be labelled, as the worker reported them.
+    pub(super) failures: Vec<ObjectFailure>,
+    /// The shard as its writer summarised it: what the manifest lists. In a commit stored
+    /// before summaries existed, `file` is empty and only the fields earlier completions
+    /// carried are set (see `Coordinator::summaries`).
+    pub(super) summary: ShardSummary,
 }
 
 /// [`Commit`]'s layout in the job state: `[attempt, worker, completion, at_ms]`.
-type StoredCommit = (u32, String, Completion, u64);
+type StoredCommit = (u32, String, StoredCompletion, u64);
+
+/// The completion as the job state holds it: one JSON object with the fields earlier versions
+/// wrote (`location`, `sha256`, `bytes`, `objects`, `views`, `failures`, `etag`,
+/// `generator_version`, `audit`), which the summary's own names match, plus the summary's
+/// newer ones (`file`, `object_ids`, `shard_index`, `params_sha256`). Older files load (the
+/// newer fields default), and an older coordinator reads this one (it ignores them).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+struct StoredCompletion {
+    location: String,
+    #[serde(flatten)]
+    summary: ShardSummary,
+    failures: Vec<ObjectFailure>,
+    #[serde(default)]
+    etag: String,
+}
 
 impl From<StoredCommit> for Commit {
-    fn from((attempt, worker, completion, at_ms): StoredCommit) -> Self {
+    fn from((attempt, worker, c, at_ms): StoredCommit) -> Self {
         Commit {
             attempt,
             worker,
-            completion,
             at_ms,
+            location: c.location,
+            etag: c.etag,
+            failures: c.failures,
+            summary: c.summary,
         }
     }
 }
 
 impl From<Commit> for StoredCommit {
     fn from(c: Commit) -> Self {
-        (c.attempt, c.worker, c.completion, c.at_ms)
+        let stored = StoredCompletion {
+            location: c.location,
+            summary: c.summary,
+            failures: c.failures,
+            etag: c.etag,
+        };
+        (c.attempt, c.worker, stored, c.at_ms)
     }
 }
 
@@ -246,22 +281,68 @@ mod tests {
 
     #[test]
     fn records_are_stored_in_the_layout_earlier_versions_wrote() {
-        // Written by the coordinator before the state became one enum.
+        // Written by the coordinator before the state became one enum (and before completions
+        // carried the audit or the writer's summary).
         let leased = r#"{"state":"leased","attempts":2,"failed":1,"active":[{"attempt":2,"worker":"w-1","started_ms":5,"deadline_ms":9}],"completion":null,"errors":["lease expired at attempt 1"],"fault_workers":[]}"#;
         let done = r#"{"state":"done","attempts":1,"failed":0,"active":[],"completion":[1,"w-1",{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[],"etag":"","generator_version":""},7],"errors":[],"fault_workers":["w-2"]}"#;
         let pending = r#"{"state":"pending","attempts":0,"failed":0,"active":[],"completion":null,"errors":[]}"#;
-        for old in [leased, done] {
-            let rec: ShardRecord = serde_json::from_str(old).unwrap();
-            assert_eq!(serde_json::to_string(&rec).unwrap(), old);
-        }
         let rec: ShardRecord = serde_json::from_str(leased).unwrap();
+        assert_eq!(serde_json::to_string(&rec).unwrap(), leased);
         assert_eq!(rec.leases().len(), 1);
         assert_eq!(rec.leases()[0].deadline_ms, 9);
         let rec: ShardRecord = serde_json::from_str(done).unwrap();
-        assert_eq!(rec.commit().map(|c| (c.attempt, c.at_ms)), Some((1, 7)));
+        let c = rec.commit().unwrap();
+        assert_eq!((c.attempt, c.worker.as_str(), c.at_ms), (1, "w-1", 7));
+        assert_eq!(c.location, "x");
+        let want = ShardSummary {
+            sha256: "s".into(),
+            bytes: 1,
+            objects: 4,
+            ..Default::default()
+        };
+        assert_eq!(c.summary, want);
+        assert_eq!(rec.fault_workers, ["w-2"]);
+        // Written back, the completion keeps every field an earlier version reads, with the
+        // summary's own beside them, and loads as it was.
+        let text = serde_json::to_string(&rec).unwrap();
+        assert!(
+            text.contains(r#"{"location":"x","file":"","sha256":"s","bytes":1,"objects":4,"views":0,"object_ids":[],"shard_index":0,"params_sha256":"","generator_version":"","failures":[],"etag":""}"#),
+            "{text}"
+        );
+        assert_eq!(serde_json::from_str::<ShardRecord>(&text).unwrap(), rec);
         // Files from before fault_workers existed.
         let rec: ShardRecord = serde_json::from_str(pending).unwrap();
         assert_eq!(rec, ShardRecord::new());
+    }
+
+    #[test]
+    fn a_commit_with_its_summary_round_trips() {
+        let mut rec = ShardRecord::new();
+        rec.state = ShardState::Done(Box::new(Commit {
+            attempt: 2,
+            worker: "w-3".into(),
+            at_ms: 11,
+            location: "s3://b/shard-00002.mcap".into(),
+            etag: "\"e\"".into(),
+            failures: vec![ObjectFailure {
+                object_id: "o9".into(),
+                kind: uop_proto::farm::v1::FailureKind::Timeout.into(),
+                ..Default::default()
+            }],
+            summary: ShardSummary {
+                file: "shard-00002.mcap".into(),
+                object_ids: vec!["o1".into(), "o2".into()],
+                shard_index: 2,
+                audit: Some(uop_proto::farm::v1::LabelAudit {
+                    planes: 3,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            },
+        }));
+        let text = serde_json::to_string(&rec).unwrap();
+        assert!(text.contains(r#""audit":{"planes":3,"#), "{text}");
+        assert_eq!(serde_json::from_str::<ShardRecord>(&text).unwrap(), rec);
     }
 
     #[test]

@@ -51,7 +51,7 @@ impl Coordinator {
         let mut listed = Vec::new();
         let mut counts: BTreeMap<String, u64> = BTreeMap::new();
         for c in self.shards.iter().filter_map(ShardRecord::commit) {
-            for f in &c.completion.failures {
+            for f in &c.failures {
                 *counts
                     .entry(f.kind().counted().name().to_string())
                     .or_default() += 1;
@@ -77,7 +77,7 @@ impl Coordinator {
             if let Some(c) = s.commit() {
                 let n = self.plan.objects(&self.catalog, k as u32).len() as u64;
                 objects_done += n;
-                objects_failed += c.completion.failures.len() as u64;
+                objects_failed += c.failures.len() as u64;
                 if c.at_ms >= self.opened_ms {
                     done_since_open += n;
                 }

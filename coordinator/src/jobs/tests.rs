@@ -2,9 +2,9 @@
 //! and status, through the same calls the service makes.
 
 use super::*;
-use crate::catalog::Catalog;
+use crate::catalog::{Catalog, CatalogEntry};
 use crate::error::{CoordinatorError, StaleReason};
-use uop_proto::farm::v1::FailureKind;
+use uop_proto::farm::v1::{CompleteRequest, FailureKind, LabelAudit, ShardSummary};
 use uop_proto::rpc::{MAX_NAME_BYTES, MAX_REASON_BYTES};
 
 fn catalog(n: usize) -> Catalog {
@@ -32,35 +32,30 @@ fn spec() -> JobSpec {
     }
 }
 
-fn done() -> Completion {
-    Completion {
+/// A worker's report of a four-object shard; [`report`] names the worker, shard and attempt.
+fn done() -> CompleteRequest {
+    CompleteRequest {
         location: "x".into(),
-        sha256: "s".into(),
-        bytes: 1,
-        objects: 4,
-        views: 0,
-        failures: vec![],
-        etag: String::new(),
-        generator_version: String::new(),
-        audit: None,
+        summary: Some(ShardSummary {
+            file: "shard-x".into(),
+            sha256: "s".into(),
+            bytes: 1,
+            objects: 4,
+            ..Default::default()
+        }),
+        ..Default::default()
     }
 }
 
-#[test]
-fn completions_from_before_the_audit_load_and_audits_round_trip() {
-    let old = r#"{"location":"x","sha256":"s","bytes":1,"objects":4,"views":0,"failures":[]}"#;
-    let c: Completion = serde_json::from_str(old).unwrap();
-    assert_eq!(c, done());
-    assert!(!serde_json::to_string(&done()).unwrap().contains("audit"));
-    let mut with = done();
-    with.audit = Some(uop_proto::audit::AuditCounts {
-        planes: 7,
-        disagreements: 1,
-        slid: 1,
-        ..Default::default()
-    });
-    let back: Completion = serde_json::from_str(&serde_json::to_string(&with).unwrap()).unwrap();
-    assert_eq!(back, with);
+/// `d` as `worker` reports it for `attempt` of `shard`.
+fn report(worker: &str, shard: u32, attempt: u32, mut d: CompleteRequest) -> CompleteRequest {
+    d.worker_id = worker.to_string();
+    d.shard = shard;
+    d.attempt = attempt;
+    if let Some(s) = &mut d.summary {
+        s.shard_index = shard as u64;
+    }
+    d
 }
 
 fn lease(c: &mut Coordinator, w: &str, t: u64) -> Lease {
@@ -89,15 +84,16 @@ fn shards_are_handed_out_once_and_expire() {
     assert_eq!(l2.shard, 2);
     // b wakes up: its stale attempt is refused, a's is accepted; then b's again refused.
     assert!(matches!(
-        c.complete(&b, l1.shard, l1.attempt, done(), 1700),
+        c.complete(report(&b, l1.shard, l1.attempt, done()), 1700),
         Err(CoordinatorError::StaleLease {
             reason: StaleReason::Superseded,
             ..
         })
     ));
-    c.complete(&a, l3.shard, l3.attempt, done(), 1700).unwrap();
+    c.complete(report(&a, l3.shard, l3.attempt, done()), 1700)
+        .unwrap();
     let e = c
-        .complete(&b, l1.shard, l1.attempt, done(), 1800)
+        .complete(report(&b, l1.shard, l1.attempt, done()), 1800)
         .unwrap_err();
     assert!(
         matches!(
@@ -110,8 +106,10 @@ fn shards_are_handed_out_once_and_expire() {
         "{e}"
     );
     assert!(e.to_string().contains("already done"), "{e}");
-    c.complete(&a, l0.shard, l0.attempt, done(), 1800).unwrap();
-    c.complete(&a, l2.shard, l2.attempt, done(), 1800).unwrap();
+    c.complete(report(&a, l0.shard, l0.attempt, done()), 1800)
+        .unwrap();
+    c.complete(report(&a, l2.shard, l2.attempt, done()), 1800)
+        .unwrap();
     assert_eq!(c.lease(&a, 1900).unwrap(), LeaseOutcome::Finished);
     assert_eq!(c.status(2000).done, 3);
 }
@@ -124,7 +122,8 @@ fn restart_keeps_commits_and_live_leases() {
         let mut c = Coordinator::open(&path, spec(), catalog(10), 0).unwrap();
         let a = c.register("a", 1, 0).unwrap();
         let l0 = lease(&mut c, &a, 0);
-        c.complete(&a, l0.shard, l0.attempt, done(), 10).unwrap();
+        c.complete(report(&a, l0.shard, l0.attempt, done()), 10)
+            .unwrap();
         let l1 = lease(&mut c, &a, 20);
         (a, l0, l1)
     };
@@ -140,7 +139,8 @@ fn restart_keeps_commits_and_live_leases() {
     // The last shard (2 objects) committed 1 s after the restart: 2 objects/s, and the
     // 4 objects of the still leased shard take 2 s more.
     assert_eq!(c.plan().objects(c.catalog(), l2.shard).len(), 2);
-    c.complete(&a, l2.shard, l2.attempt, done(), 1030).unwrap();
+    c.complete(report(&a, l2.shard, l2.attempt, done()), 1030)
+        .unwrap();
     let s = c.status(1030);
     assert_eq!(s.objects_done, 6);
     assert!((s.objects_per_sec - 2.0).abs() < 1e-9, "{s:?}");
@@ -187,15 +187,17 @@ fn release_does_not_count_as_an_attempt_and_speculation_duplicates_stragglers() 
     let l0 = lease(&mut c, &a, 0);
     let l1 = lease(&mut c, &b, 0);
     assert_eq!(c.lease(&a, 50).unwrap(), LeaseOutcome::Wait);
-    c.complete(&a, l0.shard, l0.attempt, done(), 100).unwrap();
+    c.complete(report(&a, l0.shard, l0.attempt, done()), 100)
+        .unwrap();
     // b's shard, 150 ms old, is not yet 1.5 × the median; at 160 ms it is.
     assert_eq!(c.lease(&a, 150).unwrap(), LeaseOutcome::Wait);
     let dup = lease(&mut c, &a, 161);
     assert!(dup.duplicate && dup.shard == l1.shard && dup.attempt != l1.attempt);
     assert_eq!(c.lease(&a, 170).unwrap(), LeaseOutcome::Wait);
-    c.complete(&a, dup.shard, dup.attempt, done(), 180).unwrap();
+    c.complete(report(&a, dup.shard, dup.attempt, done()), 180)
+        .unwrap();
     assert!(matches!(
-        c.complete(&b, l1.shard, l1.attempt, done(), 190),
+        c.complete(report(&b, l1.shard, l1.attempt, done()), 190),
         Err(CoordinatorError::StaleLease {
             reason: StaleReason::Done,
             ..
@@ -224,7 +226,8 @@ fn a_coordinator_down_for_several_leases_counts_no_attempt() {
     assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
     c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
     c.renew(&a, l.shard, l.attempt, 4000).unwrap();
-    c.complete(&a, l.shard, l.attempt, done(), 4100).unwrap();
+    c.complete(report(&a, l.shard, l.attempt, done()), 4100)
+        .unwrap();
     let s = c.status(4100);
     assert_eq!((s.done, s.quarantined), (1, 0));
     // A committed shard's attempt is no longer current.
@@ -266,34 +269,117 @@ fn an_expiry_while_no_worker_got_through_counts_no_attempt() {
 }
 
 #[test]
-fn committed_records_list_the_objects_written() {
+fn committed_shards_are_listed_by_their_writers_summaries() {
     let dir = tempfile::tempdir().unwrap();
     let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
     let a = c.register("a", 1, 0).unwrap();
     let l = lease(&mut c, &a, 0);
     let bad = l.objects[1].clone();
-    let with_failure = Completion {
+    // The writer's order, whatever the plan's: the coordinator lists what it was told.
+    let written: Vec<String> = l
+        .objects
+        .iter()
+        .rev()
+        .filter(|e| e.object_id != bad.object_id)
+        .map(|e| e.object_id.clone())
+        .collect();
+    let summary = ShardSummary {
+        file: "shard-00000.mcap".into(),
+        objects: 3,
+        object_ids: written.clone(),
+        params_sha256: "p".into(),
+        audit: Some(LabelAudit {
+            planes: 7,
+            slid: 1,
+            disagreements: 1,
+            ..Default::default()
+        }),
+        ..done().summary.unwrap()
+    };
+    let with_failure = CompleteRequest {
         failures: vec![ObjectFailure {
             object_id: bad.object_id.clone(),
             rel_path: bad.rel_path.clone(),
             reason: "no faces".into(),
             kind: FailureKind::Mesh.into(),
         }],
-        objects: 3,
+        summary: Some(summary),
         ..done()
     };
-    c.complete(&a, l.shard, l.attempt, with_failure, 10)
+    c.complete(report(&a, l.shard, l.attempt, with_failure), 10)
         .unwrap();
-    let committed = c.committed(|k| format!("shard-{k}"));
-    assert_eq!(committed.len(), 1);
-    let want: Vec<String> = l
-        .objects
+    let expect = c.summaries(|_| unreachable!("the summary names its file"));
+    assert_eq!(expect.len(), 1);
+    assert_eq!(expect[0].object_ids, written);
+    assert_eq!(expect[0].file, "shard-00000.mcap");
+    assert_eq!(c.audits(), vec![(0, expect[0].audit.unwrap())]);
+    // ... and the same after a restart, from the job state.
+    drop(c);
+    let c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 20).unwrap();
+    assert_eq!(c.summaries(|_| unreachable!()), expect);
+    assert_eq!(c.status(20).objects_failed, 1);
+}
+
+#[test]
+fn a_completion_without_a_summary_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let old = CompleteRequest {
+        summary: None,
+        ..done()
+    };
+    assert!(matches!(
+        c.complete(report(&a, l.shard, l.attempt, old), 10),
+        Err(CoordinatorError::NoSummary { shard: 0 })
+    ));
+    assert_eq!(c.status(10).done, 0);
+}
+
+/// A shard's record as the coordinator stored it before completions carried the writer's
+/// summary (main at 1c732c9): committed by `w-1`, with one failed object.
+fn old_done_record(failed: &CatalogEntry) -> String {
+    format!(
+        r#"{{"state":"done","attempts":1,"failed":0,"active":[],"completion":[1,"w-1",{{"location":"/out/shard-00000.mcap","sha256":"s","bytes":1,"objects":3,"views":6,"failures":[{{"object_id":"{}","rel_path":"{}","reason":"no faces","kind":"mesh"}}],"etag":"","generator_version":"uop-farm 0.1.0","audit":{{"planes":7,"disagreements":1,"rocked_past_allowance":0,"slid":1,"never_settled":0,"held_but_tips":0,"no_candidate":0}}}},7],"errors":[],"fault_workers":[]}}"#,
+        failed.object_id, failed.rel_path
+    )
+}
+
+#[test]
+fn state_stored_before_summaries_resumes_with_the_manifest_it_had() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("s.redb");
+    let cat = catalog(6);
+    let plan = crate::plan::ShardPlan::new(&cat, spec().shard_size);
+    let objects: Vec<CatalogEntry> = plan.objects(&cat, 0).to_vec();
+    drop(Coordinator::open(&state, spec(), cat.clone(), 0).unwrap());
+    {
+        // The shard record written as the earlier version wrote it.
+        let store = crate::store::Store::open(&state).unwrap();
+        let old: serde_json::Value = serde_json::from_str(&old_done_record(&objects[1])).unwrap();
+        let mut b = crate::store::Batch::default();
+        b.shard(0, &old);
+        store.commit(b).unwrap();
+    }
+    let c = Coordinator::open(&state, spec(), cat, 10).unwrap();
+    assert_eq!(c.status(10).done, 1);
+    assert_eq!(c.status(10).objects_failed, 1);
+    let listed = c.summaries(|k| format!("shard-{k:05}.mcap"));
+    assert_eq!(listed.len(), 1);
+    let s = &listed[0];
+    assert_eq!(s.file, "shard-00000.mcap");
+    assert_eq!((s.shard_index, s.objects, s.views, s.bytes), (0, 3, 6, 1));
+    assert_eq!(s.params_sha256, "p");
+    assert_eq!(s.generator_version, "uop-farm 0.1.0");
+    assert_eq!(s.audit.map(|a| (a.planes, a.slid)), Some((7, 1)));
+    // The ids that version listed: the plan's, less the failure.
+    let want: Vec<String> = objects
         .iter()
-        .filter(|e| e.object_id != bad.object_id)
+        .filter(|e| e.object_id != objects[1].object_id)
         .map(|e| e.object_id.clone())
         .collect();
-    assert_eq!(committed[0].object_ids, want);
-    assert_eq!(committed[0].file, format!("shard-{}", l.shard));
+    assert_eq!(s.object_ids, want);
 }
 
 #[test]
@@ -330,7 +416,7 @@ fn worker_faults_fence_the_worker_and_spare_the_shard() {
     // failures.
     assert_eq!(c.lease(&bad, t).unwrap(), LeaseOutcome::Wait);
     let l = lease(&mut c, &good, t);
-    c.complete(&good, l.shard, l.attempt, done(), t + 1)
+    c.complete(report(&good, l.shard, l.attempt, done()), t + 1)
         .unwrap();
     assert_eq!(c.lease(&bad, t + 2).unwrap(), LeaseOutcome::Finished);
     assert_eq!(c.status(t + 2).quarantined, 0);
@@ -375,7 +461,8 @@ fn output_faults_on_any_number_of_workers_never_quarantine_the_shard() {
         let rec = &c.shards[l.shard as usize];
         assert_eq!(rec.failed, 0);
         assert!(rec.fault_workers.is_empty() && rec.errors.is_empty());
-        c.complete(&good, l.shard, l.attempt, done(), t).unwrap();
+        c.complete(report(&good, l.shard, l.attempt, done()), t)
+            .unwrap();
     }
     let s = c.status(20);
     assert_eq!((s.done, s.quarantined), (2, 0));
@@ -433,8 +520,8 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
                 .into(),
             })
             .collect();
-        let done = Completion { failures, ..done() };
-        c.complete(&a, l.shard, l.attempt, done, t).unwrap();
+        let done = CompleteRequest { failures, ..done() };
+        c.complete(report(&a, l.shard, l.attempt, done), t).unwrap();
     }
     let (first, counts) = c.failures(Some(3));
     assert_eq!(first.len(), 3);

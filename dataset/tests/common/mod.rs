@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use uop_dataset::{
     CameraIntrinsics, CameraPose, DropStats, MassSource, MeshStats, ObjectAnnotation, ObjectRecord,
-    PartialView, Plane, ShardInfo, ShardMeta, ShardWriter, SurfaceCloud, TiltTrial,
+    PartialView, Plane, ShardMeta, ShardSummary, ShardWriter, SurfaceCloud, TiltTrial,
 };
 
 /// xorshift64*: deterministic and dependency-free.
@@ -304,7 +304,7 @@ pub fn meta(shard_index: u64) -> ShardMeta {
     }
 }
 
-pub fn write_shard(dir: &Path, shard_index: u64, recs: &[ObjectRecord]) -> ShardInfo {
+pub fn write_shard(dir: &Path, shard_index: u64, recs: &[ObjectRecord]) -> ShardSummary {
     let mut w = ShardWriter::create(
         dir,
         &uop_dataset::shard_file_name(shard_index),
