@@ -71,6 +71,22 @@ pub struct ServeConfig {
     pub commits: Arc<dyn CommitStore>,
 }
 
+// The token is a secret: a debug print says only whether there is one.
+impl std::fmt::Debug for ServeConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ServeConfig")
+            .field("listen", &self.listen)
+            .field("metrics_listen", &self.metrics_listen)
+            .field("token", &self.token.as_ref().map(|_| "<redacted>"))
+            .field("max_message_bytes", &self.max_message_bytes)
+            .field("tls", &self.tls.is_some())
+            .field("health_listen", &self.health_listen)
+            .field("client_auth", &self.client_auth)
+            .field("insecure", &self.insecure)
+            .finish_non_exhaustive()
+    }
+}
+
 impl ServeConfig {
     /// Refuses an unauthenticated listener on a non-loopback address unless `insecure` says
     /// it is meant.
@@ -259,6 +275,18 @@ mod tests {
             insecure,
             commits: Arc::new(Nowhere),
         }
+    }
+
+    #[test]
+    fn a_debug_print_does_not_show_the_token() {
+        let shown = format!(
+            "{:?}",
+            cfg("127.0.0.1:0", Some("s3cr3t-t0ken"), false, false)
+        );
+        assert!(!shown.contains("s3cr3t-t0ken"), "{shown}");
+        assert!(shown.contains("token: Some(\"<redacted>\")"), "{shown}");
+        let none = format!("{:?}", cfg("127.0.0.1:0", None, false, false));
+        assert!(none.contains("token: None"), "{none}");
     }
 
     #[test]

@@ -36,6 +36,14 @@ pub struct FarmService {
     root: Option<PathBuf>,
 }
 
+impl std::fmt::Debug for FarmService {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FarmService")
+            .field("root", &self.root)
+            .finish_non_exhaustive()
+    }
+}
+
 impl FarmService {
     /// The service over a job; `commits` reaches the output the job writes to.
     pub fn new(

@@ -16,8 +16,16 @@ pub struct Store {
     path: String,
 }
 
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Store")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
+    }
+}
+
 /// One batch of writes, committed atomically by [`Store::commit`].
-#[derive(Default)]
+#[derive(Debug, Default)]
 pub struct Batch {
     meta: Vec<(String, Vec<u8>)>,
     shards: Vec<(u32, Vec<u8>)>,

@@ -50,6 +50,16 @@ pub struct ShardWriter {
     audit_limits: Option<AuditLimits>,
 }
 
+impl std::fmt::Debug for ShardWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShardWriter")
+            .field("final_path", &self.final_path)
+            .field("objects", &self.meta.objects)
+            .field("validate", &self.validate)
+            .finish_non_exhaustive()
+    }
+}
+
 static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
 fn unique_suffix() -> String {

@@ -117,6 +117,7 @@ impl Window<'_> {
 
 /// The hull a roll needs: its vertices, the contact tolerance, its radius and window band,
 /// measured once for every plane of an object.
+#[derive(Debug)]
 pub struct RollHull<'a> {
     vertices: &'a [DVec3],
     diag: f64,
@@ -438,6 +439,7 @@ pub struct RockingSettings {
 /// The rolls of one plane: the hull and the window of vertices near the table with the plane
 /// down, measured once and shared by every azimuth and tilt (a turn about the table normal
 /// changes no height).
+#[derive(Debug)]
 pub struct PlaneRolls<'a> {
     hull: &'a RollHull<'a>,
     window: Vec<DVec3>,

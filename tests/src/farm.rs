@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 pub use crate::bin::uop;
 
 /// A child process killed when dropped; its stderr goes to a log file.
+#[derive(Debug)]
 pub struct Proc {
     /// The running process.
     pub child: Child,

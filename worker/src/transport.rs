@@ -31,6 +31,15 @@ pub struct Link {
 #[derive(Clone)]
 pub struct Auth(Option<tonic::metadata::MetadataValue<tonic::metadata::Ascii>>);
 
+// The token is a secret: a debug print says only whether there is one.
+impl std::fmt::Debug for Auth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_tuple("Auth")
+            .field(&self.0.as_ref().map(|_| "<redacted>"))
+            .finish()
+    }
+}
+
 impl tonic::service::Interceptor for Auth {
     fn call(&mut self, mut req: Request<()>) -> Result<Request<()>, Status> {
         if let Some(v) = &self.0 {

@@ -39,6 +39,17 @@ pub struct Coordinator {
     pub(super) heard_ms: VecDeque<u64>,
 }
 
+// The whole job state would be megabytes at scale; a debug print says which job and how big.
+impl std::fmt::Debug for Coordinator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Coordinator")
+            .field("store", &self.store)
+            .field("shards", &self.shards.len())
+            .field("workers", &self.workers.len())
+            .finish_non_exhaustive()
+    }
+}
+
 impl Coordinator {
     /// Opens the job state at `state`, creating the job if the store is new. A store that holds
     /// another job (other catalog, parameters, seed or shard size) is refused rather than mixed.

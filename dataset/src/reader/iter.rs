@@ -53,6 +53,17 @@ pub struct Objects<'r> {
     only: Option<String>,
 }
 
+impl std::fmt::Debug for Objects<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Objects")
+            .field("emitted", &self.emitted)
+            .field("done", &self.done)
+            .field("only", &self.only)
+            .field("error", &self.error)
+            .finish_non_exhaustive()
+    }
+}
+
 impl<'r> Objects<'r> {
     /// Objects of the chunks logged in `window` (all when `None`); with `only`, just that one.
     pub(super) fn new(
@@ -132,6 +143,17 @@ pub struct Annotations<'r> {
     emitted: usize,
     done: bool,
     error: Option<DatasetError>,
+}
+
+// The cursor holds the shard's bytes; what a debug print needs is where the iteration stands.
+impl std::fmt::Debug for Annotations<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Annotations")
+            .field("emitted", &self.emitted)
+            .field("done", &self.done)
+            .field("error", &self.error)
+            .finish_non_exhaustive()
+    }
 }
 
 impl<'r> Annotations<'r> {

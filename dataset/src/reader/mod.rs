@@ -58,6 +58,16 @@ pub struct ShardReader {
     metadata_problem: Option<String>,
 }
 
+impl std::fmt::Debug for ShardReader {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShardReader")
+            .field("path", &self.path)
+            .field("file_len", &self.file_len)
+            .field("metadata_problem", &self.metadata_problem)
+            .finish_non_exhaustive()
+    }
+}
+
 impl ShardReader {
     /// Opens a shard. Fails only when the file cannot be read or is not MCAP at all; a truncated
     /// or damaged shard opens (in recovery mode) and its reads report the damage.

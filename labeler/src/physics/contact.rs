@@ -59,6 +59,19 @@ pub struct SupportContacts {
     scratch: Mutex<Scratch>,
 }
 
+// The scratch buffers and per-body hints are the search's working memory, not its state.
+impl std::fmt::Debug for SupportContacts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SupportContacts")
+            .field("table", &self.table)
+            .field("hull_vertices", &self.hull.len())
+            .field("band", &self.band)
+            .field("slack", &self.slack)
+            .field("dt", &self.dt)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Reused buffers of the search: per vertex, the step at which it was evaluated and its
 /// world position and predicted heights.
 #[derive(Default)]

@@ -22,6 +22,7 @@ pub fn threshold_grid() -> Vec<f64> {
 }
 
 /// A validation view: its points and the outward normals of the stable planes seen in it.
+#[derive(Debug)]
 pub struct LabelledView {
     /// Points, object frame.
     pub points: Vec<[f32; 3]>,

@@ -90,6 +90,7 @@ pub fn rotation_onto_gravity(normal: DVec3) -> DQuat {
 }
 
 /// What the network (or a test) says about each point of a cloud.
+#[derive(Debug)]
 pub struct PointEvidence<'a> {
     /// Input frame.
     pub points: &'a [DVec3],
@@ -230,6 +231,15 @@ pub struct Predictor {
     device: burn::backend::flex::FlexDevice,
 }
 
+// The network's weights are not worth printing; its parameters are.
+impl std::fmt::Debug for Predictor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Predictor")
+            .field("params", &self.params)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Predictor {
     /// Loads a checkpoint written by training, on CPU, whatever device trained it.
     pub fn load(model: &Path) -> Result<Predictor, TrainerError> {
@@ -335,6 +345,7 @@ impl Predictor {
 }
 
 /// [`PointEvidence`] that owns its arrays: what [`Predictor::evidence`] returns.
+#[derive(Debug)]
 pub struct CloudEvidence {
     /// The resampled points, input frame.
     pub points: Vec<DVec3>,

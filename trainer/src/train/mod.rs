@@ -119,6 +119,7 @@ impl TrainConfig {
 }
 
 /// Where training writes.
+#[derive(Debug)]
 pub struct OutputPaths {
     /// The run's output directory.
     pub dir: PathBuf,

@@ -24,6 +24,15 @@ pub struct BatchTensors<B: Backend> {
     pub instances: InstanceTargets<B>,
 }
 
+impl<B: Backend> std::fmt::Debug for BatchTensors<B> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BatchTensors")
+            .field("points", &self.points.dims())
+            .field("semantic", &self.semantic.dims())
+            .finish_non_exhaustive()
+    }
+}
+
 /// Uploads a host batch to `device`.
 pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTensors<B> {
     BatchTensors {
