@@ -105,7 +105,7 @@ fn uop_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + 
     let Some(model) = model else {
         let predictor = uop_trainer::shipped::predictor()
             .context("loading the UOP-Net shipped in this binary")?;
-        return Ok(Box::new(UopNet {
+        return Ok(Box::new(UopNetPlacement {
             predictor,
             checkpoint: format!(
                 "{} with SHA-256 {}",
@@ -124,20 +124,21 @@ fn uop_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + 
         model.display(),
         hex::encode(sha2::Sha256::digest(&bytes))
     );
-    Ok(Box::new(UopNet {
+    Ok(Box::new(UopNetPlacement {
         predictor,
         checkpoint,
     }))
 }
 
-/// UOP-Net as a placement method: the best-scored plane of the trainer's inference.
-struct UopNet {
+/// UOP-Net as a placement method (an adapter around the trainer's `Predictor`, not the
+/// network `uop_trainer::model::UopNet`): the best-scored plane of its inference.
+struct UopNetPlacement {
     predictor: uop_trainer::infer::Predictor,
     /// The checkpoint's path and SHA-256, for the protocol.
     checkpoint: String,
 }
 
-impl PlacementMethod for UopNet {
+impl PlacementMethod for UopNetPlacement {
     fn name(&self) -> &str {
         "uop"
     }

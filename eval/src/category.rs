@@ -10,7 +10,7 @@
 //! The annotation itself records no category or shape kind, so the manifest is the only stored
 //! source of a generated mesh's kind.
 
-use crate::data::mesh_path;
+use crate::source::mesh_path;
 use crate::EvalError;
 use serde::Deserialize;
 use std::collections::BTreeMap;

@@ -4,19 +4,11 @@ use crate::category::Categories;
 use crate::EvalError;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use uop_dataset::{ObjectAnnotation, ObjectRecord};
 use uop_labeler::{Params, PreparedObject};
 
-/// Where the mesh of `ann` lives under the catalog root.
-pub fn mesh_path(meshes_root: &Path, ann: &ObjectAnnotation) -> PathBuf {
-    let rel = Path::new(&ann.source_path);
-    if rel.is_absolute() {
-        rel.to_path_buf()
-    } else {
-        meshes_root.join(rel)
-    }
-}
+pub use crate::source::mesh_path;
 
 /// The labelling parameters recorded in the annotation.
 pub fn params_of(ann: &ObjectAnnotation) -> Result<Params, EvalError> {

@@ -18,6 +18,7 @@ pub mod plots;
 pub mod protocol;
 pub mod report;
 pub mod run;
+pub mod source;
 pub mod stability;
 pub mod trial;
 

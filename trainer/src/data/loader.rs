@@ -12,9 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use super::augment::{augment, AugmentConfig};
 use super::cloud::{Cloud, ObjectData};
-use super::normalise::normalise;
+use super::normalise::{normalise, resample};
 use super::synth_view::{random_direction, visible_points};
-use crate::infer::resample;
 
 /// What the loader feeds the network: cloud size, batch, which views, augmentation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

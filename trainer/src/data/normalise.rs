@@ -1,5 +1,11 @@
-//! The network's input frame: centred on the cloud's centroid and scaled so the farthest point
-//! is at distance 1. Training and inference share this one function.
+//! The network's input: the cloud resampled to the network's point count ([`resample`]), in a
+//! frame centred on its centroid and scaled so the farthest point is at distance 1
+//! ([`normalise`]). Training and inference share these functions, so the data loading does not
+//! depend on the inference.
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// The translation and scale from a cloud's frame to the network's.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -49,4 +55,23 @@ pub fn normalise(points: &mut [[f32; 3]]) -> Normalisation {
         *p = n.apply(*p);
     }
     n
+}
+
+/// `want` indices into `0..have`: a seeded subset without repeats when there are enough
+/// points, otherwise every point once and seeded repeats to fill up.
+pub fn resample(have: usize, want: usize, seed: u64) -> Vec<usize> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut all: Vec<usize> = (0..have).collect();
+    all.shuffle(&mut rng);
+    if have >= want {
+        all.truncate(want);
+        all
+    } else {
+        use rand::Rng;
+        let mut out = all;
+        while out.len() < want {
+            out.push(rng.gen_range(0..have));
+        }
+        out
+    }
 }

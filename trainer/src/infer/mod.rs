@@ -13,12 +13,9 @@ use std::path::Path;
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 use glam::{DQuat, DVec3};
-use rand::seq::SliceRandom;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::data::normalise::Normalisation;
+use crate::data::normalise::{resample, Normalisation};
 use crate::model::UopNet;
 use crate::{CpuBackend, TrainerError};
 pub use params::{InferParams, ThresholdCalibration, ThresholdScore};
@@ -366,24 +363,5 @@ impl CloudEvidence {
             embeddings: &self.embeddings,
             dim: self.dim,
         }
-    }
-}
-
-/// `want` indices into `0..have`: a seeded subset without repeats when there are enough
-/// points, otherwise every point once and seeded repeats to fill up.
-pub fn resample(have: usize, want: usize, seed: u64) -> Vec<usize> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut all: Vec<usize> = (0..have).collect();
-    all.shuffle(&mut rng);
-    if have >= want {
-        all.truncate(want);
-        all
-    } else {
-        use rand::Rng;
-        let mut out = all;
-        while out.len() < want {
-            out.push(rng.gen_range(0..have));
-        }
-        out
     }
 }
