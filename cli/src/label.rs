@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
-use uop_labeler::audit::{audit, AuditCounts, Disagreement};
+use uop_labeler::audit::{audit, Disagreement, LabelAudit};
 use uop_labeler::{label_file, Annotation};
 use uop_worker::shard::{label_shard, shard_meta, Input, MeshSource};
 
@@ -126,9 +126,9 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
             print_summary(&ann);
         }
         if a.audit {
-            let mut counts = AuditCounts::default();
+            let mut counts = LabelAudit::default();
             report_audit(&ann, &mut counts);
-            eprintln!("{}", counts.summary());
+            eprintln!("{}", uop_labeler::audit::summary(&counts));
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -150,10 +150,10 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
         bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     }
     let mut failed = Vec::new();
-    let mut audited = AuditCounts::default();
+    let mut audited = LabelAudit::default();
     // In chunks so output stays in input order without holding every annotation in memory.
     for chunk in meshes.chunks(64) {
-        type Labelled = Result<(String, Vec<String>, AuditCounts), String>;
+        type Labelled = Result<(String, Vec<String>, LabelAudit), String>;
         let lines: Vec<(PathBuf, Labelled)> = pool.install(|| {
             chunk
                 .par_iter()
@@ -162,7 +162,7 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
                         .map_err(|e| e.to_string())
                         .and_then(|ann| {
                             let json = serde_json::to_string(&ann).map_err(|e| e.to_string())?;
-                            let mut counts = AuditCounts::default();
+                            let mut counts = LabelAudit::default();
                             let listed = if a.audit {
                                 audit_lines(&ann, &mut counts)
                             } else {
@@ -204,7 +204,7 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
             .unwrap_or_default()
     );
     if a.audit {
-        eprintln!("{}", audited.summary());
+        eprintln!("{}", uop_labeler::audit::summary(&audited));
     }
     Ok(if failed.is_empty() {
         ExitCode::SUCCESS
@@ -215,19 +215,19 @@ pub fn run(a: LabelArgs) -> Result<ExitCode> {
 }
 
 /// One line per disagreement of `ann`'s audit, its counts added to `counts`.
-fn audit_lines(ann: &Annotation, counts: &mut AuditCounts) -> Vec<String> {
+fn audit_lines(ann: &Annotation, counts: &mut LabelAudit) -> Vec<String> {
     counts.planes += ann.planes.len() as u64;
     audit(ann)
         .iter()
         .map(|d| {
-            counts.count(d.reason);
+            uop_labeler::audit::count(counts, d.reason);
             audit_line(&ann.mesh, d)
         })
         .collect()
 }
 
 /// Prints `ann`'s audit to stderr, its counts added to `counts`.
-fn report_audit(ann: &Annotation, counts: &mut AuditCounts) {
+fn report_audit(ann: &Annotation, counts: &mut LabelAudit) {
     for l in audit_lines(ann, counts) {
         eprintln!("{l}");
     }

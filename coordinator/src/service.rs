@@ -10,7 +10,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{SystemTime, UNIX_EPOCH};
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
-use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
 use uop_proto::rpc::{cap, Refusal, MAX_REASON_BYTES};
@@ -514,14 +513,7 @@ impl Farm for FarmService {
                 .into_iter()
                 .map(|(kind, count)| pb::FailureCount { kind, count })
                 .collect(),
-            audit: AuditCounts::sum(
-                audits
-                    .iter()
-                    .map(|(_, a)| AuditCounts::from(*a))
-                    .collect::<Vec<_>>()
-                    .iter(),
-            )
-            .map(Into::into),
+            audit: pb::LabelAudit::sum(audits.iter().map(|(_, a)| a)),
             shard_audits: audits
                 .iter()
                 .map(|(k, a)| pb::ShardAudit {

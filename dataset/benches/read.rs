@@ -180,6 +180,7 @@ fn record(i: usize, params: &str) -> ObjectRecord {
             plane_mask,
         },
         views,
+        audit: None,
     }
 }
 

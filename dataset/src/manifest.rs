@@ -7,7 +7,6 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1::{LabelAudit, ShardSummary};
 
 /// Value of [`Manifest::format`].
@@ -56,14 +55,7 @@ impl Manifest {
             total_objects: shards.iter().map(|s| s.objects).sum(),
             total_views: shards.iter().map(|s| s.views).sum(),
             total_bytes: shards.iter().map(|s| s.bytes).sum(),
-            total_audit: AuditCounts::sum(
-                shards
-                    .iter()
-                    .filter_map(|s| s.audit.map(AuditCounts::from))
-                    .collect::<Vec<_>>()
-                    .iter(),
-            )
-            .map(Into::into),
+            total_audit: LabelAudit::sum(shards.iter().filter_map(|s| s.audit.as_ref())),
             shards,
         }
     }
@@ -154,6 +146,6 @@ fn scan_one(path: &Path) -> Result<ShardSummary> {
         shard_index: meta.shard_index,
         params_sha256: meta.params_sha256,
         generator_version: meta.generator_version,
-        audit: meta.audit.map(Into::into),
+        audit: meta.audit,
     })
 }

@@ -1,7 +1,7 @@
 use crate::SHARD_FORMAT;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use uop_proto::audit::AuditCounts;
+use uop_proto::farm::v1::LabelAudit;
 /// One object as stored in a shard; defined in `uop-proto`, which the labeler shares.
 pub use uop_proto::ObjectRecord;
 
@@ -292,9 +292,10 @@ pub struct ShardMetadata {
     pub object_ids: Vec<String>,
     /// Objects per source.
     pub sources: BTreeMap<String, u64>,
-    /// The label-fidelity audit over all objects (see `uop_proto::audit`); `None` in shards
-    /// written before it existed or whose parameters lack the tilt limits.
-    pub audit: Option<AuditCounts>,
+    /// The label-fidelity audit summed over the objects that carried one (the labeler counts it
+    /// per object, `uop_labeler::audit`); `None` in shards written before it existed or whose
+    /// records carry none.
+    pub audit: Option<LabelAudit>,
 }
 
 impl ShardMetadata {

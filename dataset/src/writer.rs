@@ -13,7 +13,6 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
-use uop_proto::audit::{AuditCounts, AuditLimits};
 use uop_proto::farm::v1::ShardSummary;
 
 /// The conventional file name of shard `index`.
@@ -46,8 +45,6 @@ pub struct ShardWriter {
     ids: HashSet<String>,
     sequence: u32,
     validate: bool,
-    /// The audit limits of the shard's parameters, when they name them.
-    audit_limits: Option<AuditLimits>,
 }
 
 impl std::fmt::Debug for ShardWriter {
@@ -125,13 +122,10 @@ impl ShardWriter {
             final_path,
             tmp_path,
             mcap: Some(w),
-            audit_limits: AuditLimits::from_params_json(&meta.params_json),
             meta: ShardMetadata {
                 format: SHARD_FORMAT.into(),
                 generator_version: meta.generator_version,
                 shard_index: meta.shard_index,
-                audit: AuditLimits::from_params_json(&meta.params_json)
-                    .map(|_| AuditCounts::default()),
                 params_json: meta.params_json,
                 params_sha256: meta.params_sha256,
                 seed: meta.seed,
@@ -258,8 +252,9 @@ impl ShardWriter {
         m.surface_points += (r.surface.points.len() / 3) as u64;
         m.object_ids.push(id.clone());
         *m.sources.entry(a.source.clone()).or_insert(0) += 1;
-        if let (Some(total), Some(l)) = (m.audit.as_mut(), &self.audit_limits) {
-            total.add(&AuditCounts::of_annotation(a, l));
+        // The labeler counted the object's audit where it made the labels; here it is only added.
+        if let Some(audit) = &r.audit {
+            m.audit.get_or_insert_with(Default::default).add(audit);
         }
         self.ids.insert(id);
         Ok(())
@@ -305,7 +300,7 @@ impl ShardWriter {
             shard_index: m.shard_index,
             params_sha256: m.params_sha256,
             generator_version: m.generator_version,
-            audit: m.audit.map(Into::into),
+            audit: m.audit,
         })
     }
 }

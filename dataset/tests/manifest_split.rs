@@ -286,59 +286,53 @@ fn ply_export_carries_the_labels() {
 }
 
 #[test]
-fn shards_and_manifests_count_the_label_audit() {
+fn shards_and_manifests_sum_the_label_audit() {
+    // The labeler counts each object's audit where it makes the labels; the writer, the
+    // manifest and its scan only add the counts.
     let dir = tempdir();
-    let mut recs = records(2, 40, 1);
-    // Plane 0 held though the rolled hull tips at 4°; plane 1 rejected after turning 3° where the
-    // rolled hull holds to 20°; plane 2 rejected after sliding; plane 3 held, rocking margin 11°
-    // (inside the band); and one face no drop found.
-    for r in &mut recs {
-        let planes = &mut r.annotation.planes;
-        for (k, (stable, margin)) in [(true, 4.0), (false, 20.0), (false, 15.0), (true, 11.0)]
-            .into_iter()
-            .enumerate()
-        {
-            planes[k].stable = stable;
-            planes[k].rocking_margin_deg = margin;
-            for t in &mut planes[k].tilt_trials {
-                t.stable = stable;
-                t.rotation_deg = if k == 1 { 3.0 } else { 0.5 };
-                t.slide_m = if k == 2 { 0.01 } else { 1e-4 };
-            }
-        }
-        for p in planes.iter_mut().skip(4) {
-            p.stable = false;
-            p.rocking_margin_deg = 2.0;
-        }
-        r.annotation.uncovered_face_normals = vec![0.0, 0.0, -1.0];
-    }
-    let mut meta = meta(0);
-    meta.params_json =
-        r#"{"tilt_deg":10.0,"tilt_max_rotation_deg":2.0,"tilt_max_slide":0.025,"target_size":0.2}"#
-            .into();
-    let mut w = ShardWriter::create(dir.path(), &shard_file_name(0), meta).unwrap();
-    // The verdicts were rewritten without relabelling the points.
-    w.set_validate(false);
+    let mut recs = records(3, 40, 1);
+    let one = LabelAudit {
+        planes: 6,
+        disagreements: 3,
+        rocked_past_allowance: 1,
+        slid: 1,
+        never_settled: 0,
+        held_but_tips: 1,
+        no_candidate: 1,
+    };
+    recs[0].audit = Some(one);
+    recs[1].audit = Some(LabelAudit {
+        planes: 4,
+        never_settled: 2,
+        disagreements: 2,
+        ..Default::default()
+    });
+    // A record without an audit (one not made by the labeler) adds nothing.
+    recs[2].audit = None;
+    let mut w = ShardWriter::create(dir.path(), &shard_file_name(0), meta(0)).unwrap();
     for r in &recs {
         w.write(r).unwrap();
     }
     let info = w.finish().unwrap();
     let expect = LabelAudit {
-        planes: 12,
-        disagreements: 6,
-        rocked_past_allowance: 2,
-        slid: 2,
-        never_settled: 0,
-        held_but_tips: 2,
-        no_candidate: 2,
+        planes: 10,
+        disagreements: 5,
+        rocked_past_allowance: 1,
+        slid: 1,
+        never_settled: 2,
+        held_but_tips: 1,
+        no_candidate: 1,
     };
     assert_eq!(info.audit, Some(expect));
     let m = Manifest::scan(dir.path()).unwrap();
     assert_eq!(m.shards[0].audit, Some(expect));
     assert_eq!(m.total_audit, Some(expect));
     assert_eq!(m, Manifest::from_shards(vec![info]));
-    assert!(m.to_json().contains("\"held_but_tips\": 2"));
-    // Shards whose parameters lack the tilt limits carry no audit, and the manifest omits it.
+    assert!(m.to_json().contains("\"held_but_tips\": 1"));
+    // The records read back carry no per-object audit: the shard's metadata holds the sum.
+    let reader = ShardReader::open(dir.path().join(shard_file_name(0))).unwrap();
+    assert!(reader.objects().all(|r| r.unwrap().audit.is_none()));
+    // Shards whose records carry no audit have none, and the manifest omits it.
     let other = tempdir();
     write_shard(other.path(), 0, &records(1, 40, 1));
     let m = Manifest::scan(other.path()).unwrap();

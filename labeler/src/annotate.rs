@@ -1,11 +1,10 @@
 //! The labelling pipeline for one object: mesh in, annotation out.
 
-use crate::audit::AUDIT_BAND_DEG;
 use crate::cluster::{candidates, Candidate};
 use crate::hull::ConvexHull;
 use crate::mass::{mass_properties, MassSource};
 use crate::mesh::{Mesh, MeshError};
-use crate::params::{Params, ParamsError};
+use crate::params::{Params, ParamsError, AUDIT_BAND_DEG};
 use crate::physics::orientations::{dedupe_by_down, down_in_object, sample};
 use crate::physics::{run_trials, RigidModel, SimSettings, TrialResult};
 use crate::rocking::{

@@ -7,6 +7,11 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use thiserror::Error;
 
+/// Half-width of the band around the test tilt inside which the label-fidelity audit does not
+/// count a disagreement, degrees; the uncovered-face search looks at `tilt_deg` plus this.
+/// A constant of the method, not a parameter: `crate::audit` re-exports it.
+pub const AUDIT_BAND_DEG: f64 = 2.0;
+
 /// How the drop orientations are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

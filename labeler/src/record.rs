@@ -136,5 +136,6 @@ pub fn to_records(a: &Annotation, object_id: &str, source: &str) -> ObjectRecord
         annotation,
         surface,
         views,
+        audit: Some(crate::audit::audit_counts(a)),
     }
 }

@@ -3,6 +3,7 @@
 //! each other.
 
 use crate::dataset::v1::{ObjectAnnotation, PartialView, SurfaceCloud};
+use crate::farm::v1::LabelAudit;
 use serde::Serialize;
 
 /// One object as stored in a shard: its annotation, labelled surface cloud and partial views.
@@ -14,6 +15,11 @@ pub struct ObjectRecord {
     pub surface: SurfaceCloud,
     /// The labelled single-view point clouds, `view_index` 0, 1, … in order.
     pub views: Vec<PartialView>,
+    /// The label-fidelity audit of the object, counted by the labeler where it made the labels
+    /// (`uop_labeler::audit`). Not stored per object: the shard writer adds it into the shard's
+    /// metadata, so a record read back from a shard has `None`, as does one made elsewhere.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub audit: Option<LabelAudit>,
 }
 
 impl ObjectRecord {

@@ -256,7 +256,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     if let Some(a) = final_status.audit {
         eprintln!(
             "labels: {} (per shard: manifest.json, uop farm status)",
-            uop_proto::audit::AuditCounts::from(a).summary()
+            uop_labeler::audit::summary(&a)
         );
     }
     for q in &final_status.quarantine {

@@ -6,7 +6,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::process::ExitCode;
-use uop_proto::audit::AuditCounts;
 use uop_proto::farm::v1 as pb;
 use uop_proto::rpc::{error_chain, status_chain, MAX_MESSAGE_BYTES};
 
@@ -144,9 +143,9 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
         "quarantine": s.quarantine.iter().map(|q| serde_json::json!({
             "shard": q.shard, "errors": q.errors})).collect::<Vec<_>>(),
         "failures": s.failures.iter().map(failure_json).collect::<Vec<_>>(),
-        "audit": s.audit.map(AuditCounts::from),
+        "audit": s.audit,
         "shard_audits": s.shard_audits.iter().map(|a| serde_json::json!({
-            "shard": a.shard, "audit": a.audit.map(AuditCounts::from)}))
+            "shard": a.shard, "audit": a.audit}))
             .collect::<Vec<_>>(),
     })
 }
@@ -169,7 +168,7 @@ fn print_status(s: &pb::StatusResponse) {
         }
     );
     if let Some(a) = s.audit {
-        println!("labels   {}", AuditCounts::from(a).summary());
+        println!("labels   {}", uop_labeler::audit::summary(&a));
     }
     println!("output   {}", s.output);
     println!("workers  {}", s.workers.len());

@@ -119,6 +119,8 @@ impl Assembler {
                 annotation: p.annotation?,
                 surface: p.surface?,
                 views: p.views,
+                // Not stored per object: the shard's metadata holds the sum.
+                audit: None,
             });
         }
         None

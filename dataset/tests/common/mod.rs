@@ -285,6 +285,7 @@ pub fn record(index: usize, surface_points: usize, views: usize) -> ObjectRecord
             plane_mask: l.plane_mask,
         },
         views,
+        audit: None,
     }
 }
 
