@@ -566,8 +566,9 @@ case_partition_coordinator() {
 # is released within seconds (measured: SIGTERM to the coordinator's "lease released"), and no
 # attempt is counted (one allowed per shard; the 60 s lease would not lapse by itself).
 case_rolling_restart() {
-  # Enough shards that every worker still gets one after the others' restarts.
-  prepare $((MESHES_N * 3))
+  # Enough shards that the run outlasts all three stops and restarts: with 72 meshes (18
+  # shards of well under a second each) it once finished before the third worker was stopped.
+  prepare $((MESHES_N * 16))
   net_up
   run_coordinator --shard-size=4 --lease-secs=60 --max-attempts=1 --no-speculate
   local i c shard id t0 t1 secs worst=0
