@@ -141,6 +141,10 @@ fn sim_settings(model: &RigidModel, s: &PlacementSettings) -> SimSettings {
         gap: s.clearance * model.size,
         abort_beyond: None,
         full_support_contacts: s.physics.full_support_contacts,
+        // A placement is judged on the rotation it accumulates, never on coming to rest, so the
+        // rest chatter that held contacts end in the tilt trials does not bear on it; it keeps
+        // the contacts the published tables were measured with.
+        held_contacts: false,
     }
 }
 

@@ -410,6 +410,7 @@ pub fn label_mesh(
         gap: params.release_gap * size,
         abort_beyond: None,
         full_support_contacts: params.full_support_contacts,
+        held_contacts: false,
     };
     let results = run_trials(&model, &starts, &drop_settings);
     out_of_time(name)?;
@@ -660,6 +661,7 @@ fn tilt_verify(
             params.tilt_max_slide * size,
         )),
         full_support_contacts: params.full_support_contacts,
+        held_contacts: true,
     };
     let results: Vec<TrialResult> = if starts.is_empty() {
         Vec::new()

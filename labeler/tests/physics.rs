@@ -219,9 +219,11 @@ fn contact_search_simulates_exactly_what_a_full_scan_does() {
         let starts: Vec<DQuat> = (0..6)
             .map(|k| DQuat::from_euler(glam::EulerRot::XYZ, 0.7 * k as f64, 0.4 * k as f64, 0.1))
             .collect();
-        for gravity in [
-            glam::DVec3::new(0.0, 0.0, -9.81),
-            uop_labeler::annotate::tilted_gravity(10.0),
+        // Drops on the level table; tilt trials, with and without held contacts, on the 10° one.
+        for (gravity, held) in [
+            (glam::DVec3::new(0.0, 0.0, -9.81), false),
+            (uop_labeler::annotate::tilted_gravity(10.0), false),
+            (uop_labeler::annotate::tilted_gravity(10.0), true),
         ] {
             let settings = SimSettings {
                 dt: params.dt,
@@ -235,6 +237,7 @@ fn contact_search_simulates_exactly_what_a_full_scan_does() {
                 gap: params.release_gap * p.size,
                 abort_beyond: None,
                 full_support_contacts: true,
+                held_contacts: held,
             };
             let searched = run_trials(&p.model, &starts, &settings);
             let mut scan = p.model.clone();
@@ -248,4 +251,70 @@ fn contact_search_simulates_exactly_what_a_full_scan_does() {
         }
     }
     assert!(checked >= 3, "generated meshes with large hulls: {checked}");
+}
+
+/// The generated prism whose hexagonal caps never came to rest on the 10° table (`uop synth
+/// --seed 0`, object 75: README, "Why never_settled trials never rest"): with four slots the
+/// contacts were re-chosen every step and left out the sinking downhill corner in a 12-step
+/// cycle. The tilt trials now hold their contacts on eight slots, and every plane the rolled hull
+/// holds by more than the audit's band is held by the simulation too, each trial at rest.
+#[test]
+fn the_generated_prism_rests_on_its_hexagonal_caps() {
+    use uop_labeler::audit::{audit, Reason};
+    let o = uop_synth::generate(0, 75);
+    assert_eq!(o.name, "000075_prism");
+    let params = Params::default();
+    let a = label(&o.mesh, &params);
+    let caps: Vec<_> = a
+        .planes
+        .iter()
+        .filter(|p| p.rocking_margin_deg > params.tilt_deg + 2.0)
+        .collect();
+    assert!(caps.len() >= 2, "{:#?}", a.planes);
+    for p in caps {
+        assert!(p.stable, "{p:?}");
+        for t in &p.tilt_trials {
+            assert!(t.instability.is_some_and(|u| u < params.eps_tilt), "{t:?}");
+        }
+    }
+    let never: Vec<_> = audit(&a)
+        .into_iter()
+        .filter(|d| d.reason == Reason::NeverSettled)
+        .collect();
+    assert!(never.is_empty(), "{never:?}");
+}
+
+/// Tall prisms with five to twelve sides: more cap corners than one manifold's four slots, and
+/// caps whose margin (13–18°) is not far above the 10° table's, the shapes on which contacts
+/// re-chosen every step left 7 of these 16 caps rocking to the end of some trial. Every trial on
+/// every cap now comes to rest, unturned, and every cap is held.
+#[test]
+fn tall_prism_caps_with_more_corners_than_slots_come_to_rest_on_the_tilted_table() {
+    let params = Params::default();
+    let radius = 0.03;
+    for n in 5..=12 {
+        for height_over_radius in [6.0, 7.0] {
+            let a = label(&prism(n, radius, height_over_radius * radius), &params);
+            let caps: Vec<_> = a
+                .planes
+                .iter()
+                .filter(|p| p.normal[2].abs() > 0.99)
+                .collect();
+            assert_eq!(
+                caps.len(),
+                2,
+                "{n}-gon, h/r {height_over_radius}: {:#?}",
+                a.planes
+            );
+            for cap in caps {
+                assert!(cap.stable, "{n}-gon, h/r {height_over_radius}: {cap:?}");
+                for t in &cap.tilt_trials {
+                    assert!(
+                        t.instability.is_some_and(|u| u < params.eps_tilt) && t.rotation_deg < 0.5,
+                        "{n}-gon, h/r {height_over_radius}: {t:?}"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -174,11 +174,12 @@ fn shared_meshes_whose_single_facet_margins_mislead_are_explained_by_the_rocking
     // judged at the end of the trial.
     let p = plane_near(&labelled["005"], [0.907, 0.421, -0.019]);
     assert!(p.stable && p.rocking_stable, "{p:?}");
-    // What the audit still lists on these four: 057's top face, where one trial never comes to
-    // rest though the rolled hull holds it up to 45° (the contacts chatter; see the README).
+    // The audit lists nothing on these four. 057's top face, which the rolled hull holds up to
+    // 45°, never came to rest in one trial while the contacts were re-chosen every step
+    // (`never_settled`); the tilt trials now hold their contacts (README).
     let listed: Vec<(&str, Reason)> = labelled
         .iter()
         .flat_map(|(m, a)| audit(a).into_iter().map(move |d| (*m, d.reason)))
         .collect();
-    assert_eq!(listed, vec![("057", Reason::NeverSettled)], "{listed:?}");
+    assert!(listed.is_empty(), "{listed:?}");
 }

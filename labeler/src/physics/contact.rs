@@ -13,6 +13,14 @@
 //! distance larger than the object, which makes parry always emit the whole (≤ 4 vertex)
 //! feature. `SolverContact` has a private field, so new contacts are copies of existing ones.
 //!
+//! A face with more candidates than slots keeps a choice of them, and one that changes from step
+//! to step can rock the body in a limit cycle that never comes to rest (README, "Why
+//! never_settled trials never rest"). Tilt trials, which test a face resting on the table, so
+//! give the hook more slots, a second table collider in the same plane adding a second manifold
+//! (eight slots), and let it keep each body's contacts in their slots from step to step
+//! ([`SupportContacts::holding`]). Drops keep the single table and the per-step choice: a tumbling
+//! or rolling body must not be held on vertices it is rolling away from.
+//!
 //! Only the vertices near the table are looked at. The lowest predicted height is found by
 //! descending the hull's edge graph from the vertex that was lowest at the body's last step, and
 //! the candidates by a search over the graph that never leaves the band: on a convex polytope a
@@ -39,8 +47,13 @@ use std::sync::Mutex;
 /// the same arithmetic, in the same (index) order, as a scan of every vertex, so the contacts,
 /// and the simulation, are the same bits.
 pub struct SupportContacts {
-    /// The table's collider: only its contacts are modified.
+    /// The table's collider: only its contacts (and those of `extra_tables`) are modified.
     pub table: ColliderHandle,
+    /// More table colliders in the table's plane, each adding a manifold and so up to four
+    /// slots; the object's contacts are shared out over all of them (see [`Self::holding`]).
+    pub extra_tables: Vec<ColliderHandle>,
+    /// Keep each body's contacts from step to step ([`hold`]) instead of choosing them afresh.
+    pub keep_held: bool,
     /// Hull vertices in the collider's frame.
     pub hull: Vec<Vector>,
     /// The hull's edge graph, over the vertices of `hull`.
@@ -56,7 +69,29 @@ pub struct SupportContacts {
     /// Per body (by handle index): the vertex that was lowest at its last step, where the next
     /// descent starts. Only speed depends on it, never the result.
     hints: Mutex<Vec<u32>>,
+    /// Per body (by handle index), with `keep_held`: the contacts it holds.
+    held: Mutex<Vec<Held>>,
     scratch: Mutex<Scratch>,
+}
+
+/// A body's held contacts over all its table manifolds: the vertex in each slot (or [`EMPTY`]),
+/// and the pose they were chosen at with the chosen (slot, world point) pairs. Every manifold
+/// of one step sees the same pose: the first chooses, the others take their share.
+#[derive(Debug, Clone)]
+struct Held {
+    slots: [u32; MAX_HELD],
+    pose_bits: [u32; 7],
+    chosen: Vec<(usize, Vector)>,
+}
+
+impl Default for Held {
+    fn default() -> Self {
+        Self {
+            slots: [EMPTY; MAX_HELD],
+            pose_bits: [u32::MAX; 7],
+            chosen: Vec::new(),
+        }
+    }
 }
 
 // The scratch buffers and per-body hints are the search's working memory, not its state.
@@ -64,6 +99,8 @@ impl std::fmt::Debug for SupportContacts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SupportContacts")
             .field("table", &self.table)
+            .field("extra_tables", &self.extra_tables)
+            .field("keep_held", &self.keep_held)
             .field("hull_vertices", &self.hull.len())
             .field("band", &self.band)
             .field("slack", &self.slack)
@@ -103,18 +140,47 @@ impl SupportContacts {
     ) -> Self {
         Self {
             table,
+            extra_tables: Vec::new(),
+            keep_held: false,
             hull,
             graph,
             band,
             slack,
             dt,
             hints: Mutex::new(Vec::new()),
+            held: Mutex::new(Vec::new()),
             scratch: Mutex::new(Scratch::default()),
+        }
+    }
+
+    /// The hook of a tilt trial: the object's contacts are shared out over the manifolds of
+    /// `table` and `extra_tables` (colliders in the same plane) and each body keeps its contacts
+    /// from step to step ([`hold`]).
+    pub fn holding(mut self, extra_tables: Vec<ColliderHandle>) -> Self {
+        self.extra_tables = extra_tables;
+        self.keep_held = true;
+        self
+    }
+
+    /// Which table collider `c` is: 0 for `table`, `k + 1` for `extra_tables[k]`.
+    fn table_index(&self, c: ColliderHandle) -> Option<usize> {
+        if c == self.table {
+            Some(0)
+        } else {
+            self.extra_tables
+                .iter()
+                .position(|&t| t == c)
+                .map(|k| k + 1)
         }
     }
 }
 
+/// parry emits at most four points per manifold, so a manifold has at most four slots.
 const MAX_SLOTS: usize = 4;
+/// The most slots a held body has over all its table manifolds.
+const MAX_HELD: usize = 16;
+/// An empty slot of [`Held`].
+const EMPTY: u32 = u32::MAX;
 
 impl Scratch {
     /// World position and the two predicted heights of vertex `i`, computed once per call.
@@ -150,13 +216,14 @@ fn predicted((z, zv): (f32, f32)) -> f32 {
 
 impl PhysicsHooks for SupportContacts {
     fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
-        let (object, body, object_is_first) = if ctx.collider1 == self.table {
-            (ctx.collider2, ctx.rigid_body2, false)
-        } else if ctx.collider2 == self.table {
-            (ctx.collider1, ctx.rigid_body1, true)
-        } else {
-            return;
-        };
+        let (object, body, object_is_first, table_j) =
+            if let Some(j) = self.table_index(ctx.collider1) {
+                (ctx.collider2, ctx.rigid_body2, false, j)
+            } else if let Some(j) = self.table_index(ctx.collider2) {
+                (ctx.collider1, ctx.rigid_body1, true, j)
+            } else {
+                return;
+            };
         let (colliders, bodies) = (ctx.colliders, ctx.bodies);
         let Some(body) = body else {
             return;
@@ -175,6 +242,19 @@ impl PhysicsHooks for SupportContacts {
 
         let n = self.hull.len();
         let body_index = body.into_raw_parts().0 as usize;
+        let total = (slots * (1 + self.extra_tables.len())).min(MAX_HELD);
+        let (t, r) = (pose.translation, pose.rotation);
+        let pose_bits = [t.x, t.y, t.z, r.x, r.y, r.z, r.w].map(f32::to_bits);
+        if self.keep_held {
+            // Another manifold of this step already chose: take this manifold's share.
+            let held = self.held.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(h) = held.get(body_index).filter(|h| h.pose_bits == pose_bits) {
+                let share = share(&h.chosen, table_j, slots);
+                drop(held);
+                write_contacts(rigid, &share, object_is_first);
+                return;
+            }
+        }
         let hint = {
             let hints = self.hints.lock().unwrap_or_else(|e| e.into_inner());
             hints.get(body_index).map_or(0, |&h| h as usize).min(n - 1)
@@ -291,12 +371,54 @@ impl PhysicsHooks for SupportContacts {
             }
             hints[body_index] = low;
         }
-        let chosen = spread(&s.pos, &cand, slots);
+        let chosen: Vec<(usize, Vector)> = if self.keep_held {
+            let mut held = self.held.lock().unwrap_or_else(|e| e.into_inner());
+            if held.len() <= body_index {
+                held.resize(body_index + 1, Held::default());
+            }
+            let h = &mut held[body_index];
+            let c = hold(&s.pos, &s.heights, &cand, &h.slots[..total], self.band);
+            h.slots = [EMPTY; MAX_HELD];
+            for &(k, v) in &c {
+                h.slots[k] = v as u32;
+            }
+            h.pose_bits = pose_bits;
+            h.chosen = c.iter().map(|&(k, v)| (k, s.pos[v])).collect();
+            share(&h.chosen, table_j, slots)
+        } else {
+            spread(&s.pos, &cand, slots)
+                .into_iter()
+                .enumerate()
+                .map(|(k, v)| (k, s.pos[v]))
+                .collect()
+        };
+        drop(guard);
+        write_contacts(rigid, &chosen, object_is_first);
+    }
+}
 
+/// Manifold `j`'s share of a body's chosen (slot, point) pairs over all its manifolds of
+/// `slots` slots each, renumbered to the manifold's own slots.
+fn share(chosen: &[(usize, Vector)], j: usize, slots: usize) -> Vec<(usize, Vector)> {
+    let (lo, hi) = (j * slots, (j + 1) * slots);
+    chosen
+        .iter()
+        .filter(|&&(k, _)| k >= lo && k < hi)
+        .map(|&(k, p)| (k - lo, p))
+        .collect()
+}
+
+/// Replaces the manifold's solver contacts with one per (slot, world point) pair, each on the
+/// table straight below its point.
+fn write_contacts(
+    rigid: &mut rapier3d::pipeline::ModifiableManifold<'_>,
+    chosen: &[(usize, Vector)],
+    object_is_first: bool,
+) {
+    {
         let template = rigid.solver_contacts[0];
         let old: Vec<SolverContact> = std::mem::take(rigid.solver_contacts);
-        for (slot, &vi) in chosen.iter().enumerate() {
-            let p = s.pos[vi];
+        for &(slot, p) in chosen {
             let on_table = Vector::new(p.x, p.y, 0.0);
             let mut sc = old
                 .iter()
@@ -324,6 +446,94 @@ impl PhysicsHooks for SupportContacts {
             Vector::Z
         };
     }
+}
+
+/// The contacts of a body that held `held` (a vertex or [`EMPTY`] per slot, over all its
+/// manifolds) at its last step, as (slot, vertex).
+///
+/// With nothing held (the first step), [`spread`] picks the first four and the farthest-point
+/// rule below the rest. Afterwards a held vertex keeps its slot while it is a candidate and not
+/// lifting off (above the table and rising more than a tenth of the band in the step). The
+/// deepest candidate not held takes a free slot, or, once it is twice the band deeper than every
+/// held vertex (a corner sinking without support), the slot of the held vertex nearest to it.
+/// Free slots then go, one by one, to the candidate farthest from those chosen.
+fn hold(
+    pos: &[Vector],
+    heights: &[(f32, f32)],
+    cand: &[usize],
+    held: &[u32],
+    band: f32,
+) -> Vec<(usize, usize)> {
+    let slots = held.len();
+    let fresh = held.iter().all(|&v| v == EMPTY);
+    let lifting = |i: usize| heights[i].0 > 0.0 && heights[i].1 > heights[i].0 + 0.1 * band;
+    let xy = |i: usize, j: usize| (pos[i].x - pos[j].x).hypot(pos[i].y - pos[j].y);
+    let mut out: Vec<Option<usize>> = if fresh {
+        let mut o: Vec<Option<usize>> = spread(pos, cand, slots.min(MAX_SLOTS))
+            .into_iter()
+            .map(Some)
+            .collect();
+        o.resize(slots, None);
+        o
+    } else {
+        held.iter()
+            .map(|&v| {
+                let v = v as usize;
+                (v != EMPTY as usize && cand.contains(&v) && !lifting(v)).then_some(v)
+            })
+            .collect()
+    };
+    if !fresh {
+        let deepest = cand
+            .iter()
+            .copied()
+            .filter(|v| !out.contains(&Some(*v)))
+            .min_by(|a, b| {
+                predicted(heights[*a])
+                    .total_cmp(&predicted(heights[*b]))
+                    .then(a.cmp(b))
+            });
+        let held_lowest = out
+            .iter()
+            .flatten()
+            .map(|&v| predicted(heights[v]))
+            .fold(f32::INFINITY, f32::min);
+        if let Some(d) = deepest {
+            if let Some(free) = out.iter().position(Option::is_none) {
+                out[free] = Some(d);
+            } else if predicted(heights[d]) < held_lowest - 2.0 * band {
+                let nearest = (0..slots)
+                    .min_by(|&a, &b| {
+                        let (va, vb) = (out[a].unwrap_or(d), out[b].unwrap_or(d));
+                        xy(va, d).total_cmp(&xy(vb, d)).then(a.cmp(&b))
+                    })
+                    .unwrap_or(0);
+                out[nearest] = Some(d);
+            }
+        }
+    }
+    while let Some(free) = out.iter().position(Option::is_none) {
+        let chosen: Vec<usize> = out.iter().flatten().copied().collect();
+        let rest: Vec<usize> = cand
+            .iter()
+            .copied()
+            .filter(|i| !chosen.contains(i))
+            .collect();
+        if rest.is_empty() {
+            break;
+        }
+        let best = argmax(&rest, |i| {
+            chosen
+                .iter()
+                .map(|&c| xy(i, c))
+                .fold(f32::INFINITY, f32::min)
+        });
+        out[free] = Some(best);
+    }
+    out.into_iter()
+        .enumerate()
+        .filter_map(|(k, v)| v.map(|v| (k, v)))
+        .collect()
 }
 
 /// Up to `k` candidates that spread the contact patch: the one farthest from the candidates'

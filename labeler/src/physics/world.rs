@@ -48,6 +48,10 @@ pub struct SimSettings {
     pub abort_beyond: Option<(f64, f64)>,
     /// Use the support-polygon contact hook (see `contact`).
     pub full_support_contacts: bool,
+    /// With the hook: a second table collider in the table's plane (eight contact slots), and
+    /// each body keeps its contacts from step to step (tilt trials: a face resting on the
+    /// table; see `contact`).
+    pub held_contacts: bool,
 }
 
 /// How one trial ended.
@@ -183,7 +187,7 @@ pub fn run_trials_observed(
         observe(i, 0, *q, DVec3::ZERO);
     }
 
-    let hooks = SupportContacts::new(
+    let mut hooks = SupportContacts::new(
         table,
         hull32,
         HullGraph::new(model.hull.len(), &model.triangles),
@@ -191,6 +195,17 @@ pub fn run_trials_observed(
         (SEARCH_SLACK * model.size) as f32,
         s.dt as f32,
     );
+    if s.full_support_contacts && s.held_contacts {
+        let second = world.insert_collider(
+            ColliderBuilder::new(SharedShape::halfspace(Vector::Z))
+                .friction(s.friction as f32)
+                .restitution(0.0)
+                .collision_groups(table_groups)
+                .build(),
+            None,
+        );
+        hooks = hooks.holding(vec![second]);
+    }
     let mut trackers: Vec<InstabilityTracker> = starts
         .iter()
         .map(|_| InstabilityTracker::new(s.window))
