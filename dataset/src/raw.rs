@@ -15,6 +15,125 @@
 //! over at the end of a record body, which this parser refuses as damage.
 
 use std::collections::BTreeMap;
+use thiserror::Error;
+
+/// What is wrong with a shard's bytes, found while parsing its MCAP records or its `uop.shard`
+/// metadata. The reader turns it into the reason of a [`crate::DatasetError`] with the file and
+/// byte offset added, or keeps it as the reason the summary cannot be used (a linear walk then
+/// reads the shard instead).
+#[derive(Debug, Error)]
+pub enum FormatError {
+    /// The file is shorter than a footer.
+    #[error("file too short for a footer")]
+    ShortFile,
+    /// The last 8 bytes are not the MCAP magic.
+    #[error("no end magic")]
+    NoEndMagic,
+    /// A record whose fields do not parse (`what` names it and where it was found).
+    #[error("malformed {0}")]
+    Malformed(&'static str),
+    /// Reading part of the file failed.
+    #[error("reading {what}: {source}")]
+    Read {
+        /// The part being read.
+        what: &'static str,
+        /// What the operating system said.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A chunk declares more uncompressed bytes than any shard chunk can hold.
+    #[error("chunk claims {0} uncompressed bytes")]
+    ChunkTooLarge(u64),
+    /// zstd could not set up or decompress.
+    #[error("zstd{}: {source}", if *.context { " context" } else { "" })]
+    Zstd {
+        /// Whether creating the decompression context failed (not the data).
+        context: bool,
+        /// zstd's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A chunk's data is not the size its header declares.
+    #[error("chunk {state} to {got} bytes, header says {expected}")]
+    ChunkSize {
+        /// "decompressed" or "holds".
+        state: &'static str,
+        /// Bytes found.
+        got: usize,
+        /// Bytes declared.
+        expected: usize,
+    },
+    /// A compression this reader does not decode.
+    #[error("unsupported chunk compression {0:?}")]
+    Compression(String),
+    /// A CRC stored in the file does not match its bytes.
+    #[error("{what} CRC mismatch (stored {stored:08x}, computed {computed:08x})")]
+    Crc {
+        /// "chunk" or "summary".
+        what: &'static str,
+        /// The stored CRC.
+        stored: u32,
+        /// The CRC of the bytes.
+        computed: u32,
+    },
+    /// A record's length runs past the end of the chunk holding it.
+    #[error("record at chunk offset {0} overruns the chunk")]
+    ChunkRecordOverrun(usize),
+    /// A record's length runs past the end of the summary section.
+    #[error("summary record at {0} overruns the summary")]
+    SummaryRecordOverrun(usize),
+    /// A record inside a chunk does not parse.
+    #[error("malformed {what} at chunk offset {pos}")]
+    MalformedInChunk {
+        /// The record kind.
+        what: &'static str,
+        /// Its offset in the chunk.
+        pos: usize,
+    },
+    /// A record kind that does not belong where it was found.
+    #[error("unexpected record 0x{op:02x} {place}")]
+    UnexpectedRecord {
+        /// Its opcode.
+        op: u8,
+        /// "inside a chunk" or "in summary".
+        place: &'static str,
+    },
+    /// The footer's summary start is 0.
+    #[error("no summary section")]
+    NoSummary,
+    /// The footer points the summary outside the file.
+    #[error("footer points to summary at {0}, outside the file")]
+    SummaryOutside(u64),
+    /// A chunk index points outside the data section.
+    #[error("chunk index points outside the data section ({start}+{length})")]
+    ChunkIndexOutside {
+        /// The chunk's declared start.
+        start: u64,
+        /// Its declared length.
+        length: u64,
+    },
+    /// The metadata index points outside the data section, or not at a metadata record.
+    #[error("metadata index {0}")]
+    MetadataIndex(&'static str),
+    /// The `uop.shard` metadata lacks a key.
+    #[error("metadata lacks {0:?}")]
+    MetadataMissing(String),
+    /// A `uop.shard` metadata value that should be a number is not.
+    #[error("metadata {0:?} is not a number")]
+    MetadataNotNumber(String),
+    /// A `uop.shard` metadata value that should be JSON does not parse.
+    #[error("metadata {key}: {source}")]
+    MetadataJson {
+        /// The key.
+        key: &'static str,
+        /// The parser's error.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// The shard's format is not this reader's.
+    #[error("unknown shard format {0:?}")]
+    UnknownFormat(String),
+}
 
 pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 
@@ -125,23 +244,25 @@ pub(crate) struct Footer {
     pub summary_crc: u32,
 }
 
+const BAD_FOOTER: FormatError = FormatError::Malformed("footer record");
+
 /// Parses the last [`FOOTER_TAIL`] bytes of a file.
-pub(crate) fn parse_footer(tail: &[u8]) -> Result<Footer, String> {
+pub(crate) fn parse_footer(tail: &[u8]) -> Result<Footer, FormatError> {
     if tail.len() != FOOTER_TAIL {
-        return Err("file too short for a footer".into());
+        return Err(FormatError::ShortFile);
     }
     if &tail[FOOTER_TAIL - 8..] != MAGIC {
-        return Err("no end magic".into());
+        return Err(FormatError::NoEndMagic);
     }
     let mut c = Cur::new(tail);
     let opcode = c.take(1).map(|b| b[0]);
     let len = c.u64();
     if opcode != Some(op::FOOTER) || len != Some(20) {
-        return Err("malformed footer record".into());
+        return Err(BAD_FOOTER);
     }
-    let summary_start = c.u64().ok_or("malformed footer record")?;
-    let _summary_offset_start = c.u64().ok_or("malformed footer record")?;
-    let summary_crc = c.u32().ok_or("malformed footer record")?;
+    let summary_start = c.u64().ok_or(BAD_FOOTER)?;
+    let _summary_offset_start = c.u64().ok_or(BAD_FOOTER)?;
+    let summary_crc = c.u32().ok_or(BAD_FOOTER)?;
     Ok(Footer {
         summary_start,
         summary_crc,
@@ -155,8 +276,8 @@ pub(crate) struct ChunkHeader<'a> {
     pub data: &'a [u8],
 }
 
-pub(crate) fn parse_chunk(body: &[u8]) -> Result<ChunkHeader<'_>, String> {
-    let bad = || "malformed chunk record".to_string();
+pub(crate) fn parse_chunk(body: &[u8]) -> Result<ChunkHeader<'_>, FormatError> {
+    let bad = || FormatError::Malformed("chunk record");
     let mut c = Cur::new(body);
     let _message_start_time = c.u64().ok_or_else(bad)?;
     let _message_end_time = c.u64().ok_or_else(bad)?;
@@ -188,53 +309,63 @@ impl ChunkDecoder {
     }
 
     /// The uncompressed records of a chunk record body, CRC-checked.
-    pub fn decode<'s>(&'s mut self, chunk_body: &'s [u8]) -> Result<&'s [u8], String> {
+    pub fn decode<'s>(&'s mut self, chunk_body: &'s [u8]) -> Result<&'s [u8], FormatError> {
         let h = parse_chunk(chunk_body)?;
         if h.uncompressed_size > MAX_CHUNK_BYTES {
-            return Err(format!(
-                "chunk claims {} uncompressed bytes",
-                h.uncompressed_size
-            ));
+            return Err(FormatError::ChunkTooLarge(h.uncompressed_size));
         }
         let size = h.uncompressed_size as usize;
         let out: &[u8] = match h.compression {
             "" => h.data,
             "zstd" => {
                 if self.dctx.is_none() {
-                    let d = zstd::bulk::Decompressor::new()
-                        .map_err(|e| format!("zstd context: {e}"))?;
+                    let d =
+                        zstd::bulk::Decompressor::new().map_err(|source| FormatError::Zstd {
+                            context: true,
+                            source,
+                        })?;
                     self.dctx = Some(d);
                 }
                 let Some(dctx) = self.dctx.as_mut() else {
-                    return Err("zstd context unavailable".into());
+                    return Err(FormatError::Zstd {
+                        context: true,
+                        source: std::io::Error::other("unavailable"),
+                    });
                 };
                 self.buf.clear();
                 self.buf.reserve(size);
                 let n = dctx
                     .decompress_to_buffer(h.data, &mut self.buf)
-                    .map_err(|e| format!("zstd: {e}"))?;
+                    .map_err(|source| FormatError::Zstd {
+                        context: false,
+                        source,
+                    })?;
                 if n != size {
-                    return Err(format!(
-                        "chunk decompressed to {n} bytes, header says {size}"
-                    ));
+                    return Err(FormatError::ChunkSize {
+                        state: "decompressed",
+                        got: n,
+                        expected: size,
+                    });
                 }
                 &self.buf
             }
-            other => return Err(format!("unsupported chunk compression {other:?}")),
+            other => return Err(FormatError::Compression(other.to_string())),
         };
         if out.len() != size {
-            return Err(format!(
-                "chunk holds {} bytes, header says {size}",
-                out.len()
-            ));
+            return Err(FormatError::ChunkSize {
+                state: "holds",
+                got: out.len(),
+                expected: size,
+            });
         }
         if h.uncompressed_crc != 0 {
             let crc = crc32fast::hash(out);
             if crc != h.uncompressed_crc {
-                return Err(format!(
-                    "chunk CRC mismatch (stored {:08x}, computed {crc:08x})",
-                    h.uncompressed_crc
-                ));
+                return Err(FormatError::Crc {
+                    what: "chunk",
+                    stored: h.uncompressed_crc,
+                    computed: crc,
+                });
             }
         }
         Ok(out)
@@ -305,22 +436,23 @@ pub(crate) fn parse_schema(body: &[u8]) -> Option<Item<'_>> {
 pub(crate) fn for_each_in_chunk<'a>(
     records: &'a [u8],
     mut f: impl FnMut(Item<'a>),
-) -> Result<(), String> {
+) -> Result<(), FormatError> {
     let mut pos = 0;
     while pos < records.len() {
-        let r = record_at(records, pos)
-            .map_err(|_| format!("record at chunk offset {pos} overruns the chunk"))?;
+        let r = record_at(records, pos).map_err(|_| FormatError::ChunkRecordOverrun(pos))?;
+        let bad = |what| FormatError::MalformedInChunk { what, pos };
         match r.op {
-            op::MESSAGE => f(parse_message(r.body)
-                .ok_or_else(|| format!("malformed message at chunk offset {pos}"))?),
-            op::CHANNEL => {
-                f(Item::Channel(parse_channel(r.body).ok_or_else(|| {
-                    format!("malformed channel at chunk offset {pos}")
-                })?))
+            op::MESSAGE => f(parse_message(r.body).ok_or_else(|| bad("message"))?),
+            op::CHANNEL => f(Item::Channel(
+                parse_channel(r.body).ok_or_else(|| bad("channel"))?,
+            )),
+            op::SCHEMA => f(parse_schema(r.body).ok_or_else(|| bad("schema"))?),
+            other => {
+                return Err(FormatError::UnexpectedRecord {
+                    op: other,
+                    place: "inside a chunk",
+                })
             }
-            op::SCHEMA => f(parse_schema(r.body)
-                .ok_or_else(|| format!("malformed schema at chunk offset {pos}"))?),
-            other => return Err(format!("unexpected record 0x{other:02x} inside a chunk")),
         }
         pos = r.end;
     }

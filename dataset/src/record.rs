@@ -1,3 +1,4 @@
+use crate::raw::FormatError;
 use crate::SHARD_FORMAT;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -327,16 +328,19 @@ impl ShardMetadata {
         m
     }
 
-    pub(crate) fn from_map(m: &BTreeMap<String, String>) -> Result<Self, String> {
-        let get = |k: &str| m.get(k).ok_or_else(|| format!("metadata lacks {k:?}"));
-        let num = |k: &str| -> Result<u64, String> {
+    pub(crate) fn from_map(m: &BTreeMap<String, String>) -> Result<Self, FormatError> {
+        let get = |k: &str| {
+            m.get(k)
+                .ok_or_else(|| FormatError::MetadataMissing(k.to_string()))
+        };
+        let num = |k: &str| -> Result<u64, FormatError> {
             get(k)?
                 .parse()
-                .map_err(|_| format!("metadata {k:?} is not a number"))
+                .map_err(|_| FormatError::MetadataNotNumber(k.to_string()))
         };
         let format = get("format")?.clone();
         if format != SHARD_FORMAT {
-            return Err(format!("unknown shard format {format:?}"));
+            return Err(FormatError::UnknownFormat(format));
         }
         Ok(ShardMetadata {
             format,
@@ -350,13 +354,26 @@ impl ShardMetadata {
             planes: num("planes")?,
             stable_planes: num("stable_planes")?,
             surface_points: num("surface_points")?,
-            object_ids: serde_json::from_str(get("object_ids")?)
-                .map_err(|e| format!("metadata object_ids: {e}"))?,
-            sources: serde_json::from_str(get("sources")?)
-                .map_err(|e| format!("metadata sources: {e}"))?,
+            object_ids: serde_json::from_str(get("object_ids")?).map_err(|source| {
+                FormatError::MetadataJson {
+                    key: "object_ids",
+                    source,
+                }
+            })?,
+            sources: serde_json::from_str(get("sources")?).map_err(|source| {
+                FormatError::MetadataJson {
+                    key: "sources",
+                    source,
+                }
+            })?,
             audit: m
                 .get("audit")
-                .map(|a| serde_json::from_str(a).map_err(|e| format!("metadata audit: {e}")))
+                .map(|a| {
+                    serde_json::from_str(a).map_err(|source| FormatError::MetadataJson {
+                        key: "audit",
+                        source,
+                    })
+                })
                 .transpose()?,
         })
     }

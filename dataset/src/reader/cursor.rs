@@ -137,7 +137,7 @@ impl<'r> Cursor<'r> {
         let records = match decoder.decode(bytes) {
             Ok(r) => r,
             Err(reason) => {
-                damage.push(Damage::corrupt(offset, reason));
+                damage.push(Damage::corrupt(offset, reason.to_string()));
                 return;
             }
         };
@@ -174,7 +174,7 @@ impl<'r> Cursor<'r> {
             Item::Schema { id, name, encoding } => defined_schemas.push((id, name, encoding)),
         });
         if let Err(reason) = walked {
-            damage.push(Damage::corrupt(offset, reason));
+            damage.push(Damage::corrupt(offset, reason.to_string()));
         }
     }
 

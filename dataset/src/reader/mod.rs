@@ -90,18 +90,18 @@ impl ShardReader {
         let (mode, metadata, metadata_problem) = match read_index(&file, file_len) {
             Ok(index) => match read_metadata_indexed(&file, &index) {
                 Ok(m) => (Mode::Indexed(index), m, None),
-                Err(e) => (Mode::Indexed(index), None, Some(e)),
+                Err(e) => (Mode::Indexed(index), None, Some(e.to_string())),
             },
             Err(why) => {
                 let bytes = std::fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
                 let (m, p) = match read_metadata_linear(&bytes) {
                     Ok(m) => (m, None),
-                    Err(e) => (None, Some(e)),
+                    Err(e) => (None, Some(e.to_string())),
                 };
                 (
                     Mode::Linear {
                         bytes,
-                        why: Some(why),
+                        why: Some(why.to_string()),
                     },
                     m,
                     p,
