@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use uop_labeler::audit::{audit, Disagreement, LabelAudit};
 use uop_labeler::{label_file, Annotation};
-use uop_worker::shard::{label_shard, shard_meta, Input, MeshSource};
+use uop_worker::shard::{label_shard, shard_provenance, Input, MeshSource};
 
 #[derive(Args)]
 pub struct LabelArgs {
@@ -320,7 +320,7 @@ fn write_mcap(
             }
         })
         .collect();
-    let meta = shard_meta(
+    let meta = shard_provenance(
         0,
         &serde_json::to_string(params)?,
         &params.hash_hex(),

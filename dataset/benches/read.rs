@@ -190,7 +190,7 @@ fn bench(c: &mut Criterion) {
     let mut w = ShardWriter::create(
         dir.path(),
         "shard-00000.mcap",
-        ShardMeta {
+        ShardProvenance {
             shard_index: 0,
             generator_version: "uop-farm 0.1.0".into(),
             params_json: params.clone(),

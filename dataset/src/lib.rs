@@ -21,7 +21,6 @@ mod error;
 mod foxglove;
 mod manifest;
 pub mod ply;
-mod raw;
 mod reader;
 mod record;
 mod split;
@@ -40,7 +39,7 @@ pub use split::{split, split_fraction, Split, SplitConfig, SPLIT_FILE};
 /// the coordinator and the manifest share one description of a shard.
 pub use uop_proto::farm::v1::{LabelAudit, ShardSummary};
 pub use verify::{verify, verify_dir, verify_shard, Problem};
-pub use writer::{sha256_file, shard_file_name, ShardMeta, ShardWriter};
+pub use writer::{sha256_file, shard_file_name, ShardProvenance, ShardWriter};
 
 pub use uop_proto;
 pub use uop_proto::dataset::v1::{

@@ -1,4 +1,4 @@
-use crate::raw::FormatError;
+use crate::reader::raw::FormatError;
 use crate::SHARD_FORMAT;
 use serde::Serialize;
 use std::collections::BTreeMap;

@@ -20,9 +20,10 @@ pub fn shard_file_name(index: u64) -> String {
     format!("shard-{index:05}.mcap")
 }
 
-/// What every object of a shard shares, recorded in the shard's `uop.shard` metadata.
+/// Where a shard comes from (program, parameters, seed, place in the run): what all its objects
+/// share, written into its `uop.shard` metadata beside the counts of [`ShardMetadata`].
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
-pub struct ShardMeta {
+pub struct ShardProvenance {
     /// The shard's index in the run (`shard-K`).
     pub shard_index: u64,
     /// e.g. "uop-farm 0.1.0".
@@ -88,7 +89,7 @@ fn write_options() -> mcap::WriteOptions {
 impl ShardWriter {
     /// Starts `dir/file_name` (e.g. [`shard_file_name`]); nothing appears under that name until
     /// [`finish`](Self::finish).
-    pub fn create(dir: &Path, file_name: &str, meta: ShardMeta) -> Result<Self> {
+    pub fn create(dir: &Path, file_name: &str, meta: ShardProvenance) -> Result<Self> {
         let final_path = dir.join(file_name);
         let tmp_path = dir.join(format!("{file_name}.tmp-{}", unique_suffix()));
         let file = OpenOptions::new()

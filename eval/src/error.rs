@@ -66,7 +66,7 @@ pub enum EvalError {
     NoObjects(PathBuf),
     /// A setting of the run is out of range.
     #[error("invalid setting: {0}")]
-    Settings(String),
+    Settings(#[from] crate::trial::InvalidSetting),
     /// A table, CSV or plot could not be written.
     #[error("writing {path}: {reason}")]
     Output {

@@ -27,4 +27,4 @@ pub use methods::{bbf::Bbf, chsa::Chsa, rpf::Rpf, MethodError, Placement, Placem
 pub use protocol::Protocol;
 pub use run::{evaluate, EvalConfig, EvalRun, TrialRecord, ViewKind, ViewSet};
 pub use stability::Accumulator;
-pub use trial::{run_placement, run_placements, PlacementSettings, TrialOutcome};
+pub use trial::{run_placement, run_placements, InvalidSetting, PlacementSettings, TrialOutcome};

@@ -4,7 +4,7 @@ use crate::category::Categories;
 use crate::data::{params_of, points, prepare, read_checked_mesh, read_shard};
 use crate::methods::PlacementMethod;
 use crate::protocol::{MethodProtocol, Protocol};
-use crate::trial::{run_placement, Physics, PlacementSettings, TrialOutcome};
+use crate::trial::{run_placement, InvalidSetting, Physics, PlacementSettings, TrialOutcome};
 use crate::EvalError;
 use glam::DVec3;
 use rayon::prelude::*;
@@ -102,7 +102,7 @@ impl EvalConfig {
     pub fn placement_settings(&self, params: &Params) -> Result<PlacementSettings, EvalError> {
         let mut s = PlacementSettings::from_params(params, self.duration_s, self.tilt_deg);
         s.rest_hold_s = self.rest_hold_s;
-        s.validate().map_err(EvalError::Settings)?;
+        s.validate()?;
         Ok(s)
     }
 }
@@ -238,19 +238,30 @@ struct ObjectResult {
     busy: Duration,
 }
 
+/// Why a method gave no normal to put a cloud down on; recorded as the trial's failure.
+#[derive(Debug, thiserror::Error)]
+enum NoAnswer {
+    #[error("answered a non-unit normal {0:?}")]
+    NonUnitNormal([f64; 3]),
+    #[error("no plane found")]
+    NoPlane,
+    #[error("{0}")]
+    Failed(String),
+}
+
 /// A method's answer for one cloud: the normal to put down, or why there is none.
-fn answer(m: &(dyn PlacementMethod + Send + Sync), cloud: &[[f32; 3]]) -> Result<DVec3, String> {
+fn answer(m: &(dyn PlacementMethod + Send + Sync), cloud: &[[f32; 3]]) -> Result<DVec3, NoAnswer> {
     match m.place(cloud) {
         Ok(Some(p)) => {
             let n = DVec3::from_array(p.normal);
             if n.is_finite() && n.length() > 0.5 {
                 Ok(n.normalize())
             } else {
-                Err(format!("answered a non-unit normal {:?}", p.normal))
+                Err(NoAnswer::NonUnitNormal(p.normal))
             }
         }
-        Ok(None) => Err("no plane found".to_string()),
-        Err(e) => Err(e.to_string()),
+        Ok(None) => Err(NoAnswer::NoPlane),
+        Err(e) => Err(NoAnswer::Failed(e.to_string())),
     }
 }
 
@@ -286,7 +297,7 @@ fn evaluate_object(
     let cells: Vec<(usize, usize)> = (0..clouds.len())
         .flat_map(|c| (0..methods.len()).map(move |m| (c, m)))
         .collect();
-    let results: Vec<(Result<TrialOutcome, String>, Duration)> = cells
+    let results: Vec<(Result<TrialOutcome, NoAnswer>, Duration)> = cells
         .par_iter()
         .map(|&(c, m)| {
             let t = Instant::now();
@@ -306,7 +317,7 @@ fn evaluate_object(
                 steps += o.steps as u64;
                 (Some(o), None)
             }
-            Err(why) => (None, Some(why)),
+            Err(why) => (None, Some(why.to_string())),
         };
         trials.push(TrialRecord {
             object_id: ann.object_id.clone(),
@@ -340,14 +351,12 @@ pub fn evaluate(
     progress: &dyn Progress,
 ) -> Result<EvalRun, EvalError> {
     if methods.is_empty() {
-        return Err(EvalError::Settings("no placement methods given".into()));
+        return Err(InvalidSetting::NoMethods.into());
     }
     let names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
     let unique: BTreeSet<&String> = names.iter().collect();
     if unique.len() != names.len() {
-        return Err(EvalError::Settings(format!(
-            "method names must be distinct: {names:?}"
-        )));
+        return Err(InvalidSetting::DuplicateMethods(names).into());
     }
     let shards = shard_objects(data)?;
     let (work, total) = plan(&shards, cfg, methods.len())?;

@@ -59,6 +59,26 @@ pub struct PlacementSettings {
     pub curve_dt: f64,
 }
 
+/// A setting of an evaluation run that it cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidSetting {
+    /// The placement duration, in seconds.
+    #[error("duration {0} s must be positive and at most an hour")]
+    Duration(f64),
+    /// The table's tilt, in degrees.
+    #[error("tilt {0}° must be within [0, 90)")]
+    Tilt(f64),
+    /// The stability curve's sampling interval is shorter than a time step.
+    #[error("the curve interval must be at least one time step")]
+    CurveInterval,
+    /// No placement method was given.
+    #[error("no placement methods given")]
+    NoMethods,
+    /// Two methods share a name, so their results could not be told apart.
+    #[error("method names must be distinct: {0:?}")]
+    DuplicateMethods(Vec<String>),
+}
+
 impl PlacementSettings {
     /// The labeler's physics (time step, friction, solver, contact hook, rest measure) of the
     /// parameters the dataset was labelled with.
@@ -74,18 +94,15 @@ impl PlacementSettings {
     }
 
     /// Refuses a duration, tilt or curve interval the simulation cannot run with.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 3600.0) {
-            return Err(format!(
-                "duration {} s must be positive and at most an hour",
-                self.duration_s
-            ));
+            return Err(InvalidSetting::Duration(self.duration_s));
         }
         if !(self.tilt_deg.is_finite() && (0.0..90.0).contains(&self.tilt_deg)) {
-            return Err(format!("tilt {}° must be within [0, 90)", self.tilt_deg));
+            return Err(InvalidSetting::Tilt(self.tilt_deg));
         }
         if !(self.physics.dt > 0.0 && self.curve_dt >= self.physics.dt) {
-            return Err("the curve interval must be at least one time step".into());
+            return Err(InvalidSetting::CurveInterval);
         }
         Ok(())
     }

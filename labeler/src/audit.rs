@@ -3,7 +3,7 @@
 //! each with the reason the simulation gives, and the analytic faces no drop reached.
 //!
 //! The rules live here, where the labels are made, and are applied once per object
-//! ([`audit_counts`], carried in its [`ObjectRecord`](crate::record::ObjectRecord)); the shard
+//! ([`audit_counts`], carried in its [`ObjectRecord`](crate::encode::ObjectRecord)); the shard
 //! writer, the coordinator and the manifest only add the counts ([`LabelAudit`]'s sums).
 //!
 //! Within the band (`tilt ± band`) the two verdicts may differ by a hair (an object that rocks

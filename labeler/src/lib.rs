@@ -3,10 +3,10 @@ pub mod annotate;
 pub mod audit;
 pub mod budget;
 pub mod cluster;
+pub mod encode;
 pub mod mesh;
 pub mod params;
 pub mod physics;
-pub mod record;
 pub mod support;
 pub mod views;
 

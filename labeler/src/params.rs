@@ -149,6 +149,9 @@ pub enum ParamsError {
         /// Its range, and what was given.
         reason: String,
     },
+    /// A `[views]` parameter is out of its range.
+    #[error("invalid parameter `views.{}`: {}", .0.field, .0.reason)]
+    Views(#[from] crate::views::InvalidViewParam),
     /// The TOML document could not be parsed (or had an unknown key).
     #[error("cannot parse parameters: {0}")]
     Parse(#[from] toml::de::Error),
@@ -278,12 +281,7 @@ impl Params {
             "support_fraction",
             "must be in (0, 1)",
         )?;
-        self.views
-            .validate()
-            .map_err(|reason| ParamsError::Invalid {
-                name: "views",
-                reason,
-            })?;
+        self.views.validate()?;
         Ok(())
     }
 

@@ -575,17 +575,17 @@ fn validate_rejects_nonsense_and_names_the_field() {
     ];
     for (params, field) in cases {
         let err = params.validate().expect_err(field);
-        assert!(err.contains(field), "{field}: {err}");
+        assert_eq!(err.field, field, "{err}");
     }
     let mut p = d();
     p.intrinsics.width = 0;
-    assert!(p.validate().unwrap_err().contains("intrinsics.width"));
+    assert_eq!(p.validate().unwrap_err().field, "intrinsics.width");
     let mut p = d();
     p.intrinsics.fx = 0.0;
-    assert!(p.validate().unwrap_err().contains("intrinsics.fx"));
+    assert_eq!(p.validate().unwrap_err().field, "intrinsics.fx");
     let mut p = d();
     p.intrinsics.cy = f64::NAN;
-    assert!(p.validate().unwrap_err().contains("intrinsics.cy"));
+    assert_eq!(p.validate().unwrap_err().field, "intrinsics.cy");
 }
 
 #[test]

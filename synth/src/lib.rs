@@ -24,7 +24,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use uop_geometry::mesh::Mesh;
 
-pub use check::{check_closed, PartStats};
+pub use check::{check_closed, NotClosed, PartDefect, PartStats};
 pub use export::{write_dataset, write_obj};
 pub use hull::{convex_hull, convex_polytope, convex_polytope_fit};
 pub use primitives::{box_mesh, cone, hemisphere, l_block, prism, superquadric, torus, uv_sphere};

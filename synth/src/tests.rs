@@ -483,7 +483,16 @@ fn checker_rejects_broken_surfaces() {
         t.swap(0, 1);
     }
     let err = check_closed(&inside_out).unwrap_err();
-    assert!(err.contains("volume"), "{err}");
+    assert!(
+        matches!(
+            err,
+            NotClosed::Part {
+                defect: PartDefect::Volume(_),
+                ..
+            }
+        ),
+        "{err}"
+    );
 
     let mut open = good.clone();
     open.triangles.pop();
@@ -517,7 +526,16 @@ fn checker_rejects_broken_surfaces() {
     pinch.parts.truncate(1);
     pinch.parts[0] = 0..pinch.triangles.len();
     let err = check_closed(&pinch).unwrap_err();
-    assert!(err.contains("pinch"), "{err}");
+    assert!(
+        matches!(
+            err,
+            NotClosed::Part {
+                defect: PartDefect::Pinch(_),
+                ..
+            }
+        ),
+        "{err}"
+    );
 
     // Separately, as two parts, both cones are fine.
     let mut two = cone(3, 0.05, 0.05);

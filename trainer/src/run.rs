@@ -32,13 +32,18 @@ pub enum DeviceKind {
     Cuda,
 }
 
+/// A device name that is neither `cpu` nor `cuda`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown device {0:?} (cpu or cuda)")]
+pub struct UnknownDevice(pub String);
+
 impl FromStr for DeviceKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownDevice;
+    fn from_str(s: &str) -> Result<Self, UnknownDevice> {
         match s {
             "cpu" => Ok(DeviceKind::Cpu),
             "cuda" => Ok(DeviceKind::Cuda),
-            _ => Err(format!("unknown device {s:?} (cpu or cuda)")),
+            _ => Err(UnknownDevice(s.to_string())),
         }
     }
 }

@@ -3,7 +3,7 @@
 use crate::error::WorkerError;
 use crate::lease::LeaseClock;
 use crate::output::Output;
-use crate::shard::{label_shard, shard_meta, Input, MeshSource};
+use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
 use crate::transport::{client, with_retry, Client, Link};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -510,7 +510,7 @@ async fn work_on(
     } = held;
     let shard = lease.shard;
     let name = uop_dataset::shard_file_name(shard as u64);
-    let meta = shard_meta(shard as u64, &job.params_json, &job.params_sha256, job.seed);
+    let meta = shard_provenance(shard as u64, &job.params_json, &job.params_sha256, job.seed);
     let budget = (job.object_timeout_ms > 0).then(|| Duration::from_millis(job.object_timeout_ms));
     // Meshes are fetched as the labeller takes them: at most a channel's and a batch's worth
     // are in memory, never the whole shard.

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use thiserror::Error;
-use uop_dataset::{ObjectRecord, ShardMeta, ShardSummary, ShardWriter};
+use uop_dataset::{ObjectRecord, ShardProvenance, ShardSummary, ShardWriter};
 use uop_labeler::{label_bytes, label_file, LabelError, MeshError, Params};
 use uop_proto::farm::v1::{FailureKind, ObjectFailure};
 use uop_proto::rpc::{cap, MAX_REASON_BYTES};
@@ -75,10 +75,15 @@ pub struct Labelled {
 
 /// The metadata of shard `index` labelled with these parameters (as JSON, their hash, seed),
 /// stamped with this labeler's version.
-pub fn shard_meta(index: u64, params_json: &str, params_sha256: &str, seed: u64) -> ShardMeta {
-    ShardMeta {
+pub fn shard_provenance(
+    index: u64,
+    params_json: &str,
+    params_sha256: &str,
+    seed: u64,
+) -> ShardProvenance {
+    ShardProvenance {
         shard_index: index,
-        generator_version: uop_labeler::record::GENERATOR_VERSION.to_string(),
+        generator_version: uop_labeler::encode::GENERATOR_VERSION.to_string(),
         params_json: params_json.to_string(),
         params_sha256: params_sha256.to_string(),
         seed,
@@ -120,7 +125,7 @@ fn label_one(
         fail(k, &e.to_string())
     })?;
     ann.mesh = inp.rel_path.clone();
-    Ok(uop_labeler::record::to_records(
+    Ok(uop_labeler::encode::to_records(
         &ann,
         &inp.object_id,
         &inp.source,
@@ -136,7 +141,7 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 }
 
 /// Labels `inputs` on the pool's threads and writes their records, in input order, into
-/// `writer` (made with [`ShardWriter::create`] and [`shard_meta`]), then finishes the shard.
+/// `writer` (made with [`ShardWriter::create`] and [`shard_provenance`]), then finishes the shard.
 /// Inputs are taken a batch at a time, so an input stream that fetches meshes as it goes holds
 /// only a batch of them in memory. Each object may take `budget` (else it fails as "timeout").
 /// `on_object` hears of every object once it is labelled (with its failure, if any), from the
@@ -258,7 +263,7 @@ mod tests {
                 input("c", MeshSource::Bytes(b"not a mesh".to_vec())),
             ];
             let seen = std::sync::atomic::AtomicUsize::new(0);
-            let meta = shard_meta(3, &json, &params.hash_hex(), params.seed);
+            let meta = shard_provenance(3, &json, &params.hash_hex(), params.seed);
             let writer = ShardWriter::create(dir.path(), name, meta).unwrap();
             let out = label_shard(
                 inputs,
@@ -316,7 +321,7 @@ mod tests {
             .num_threads(1)
             .build()
             .unwrap();
-        let writer = ShardWriter::create(dir, "x.mcap", shard_meta(0, "{}", "h", 0)).unwrap();
+        let writer = ShardWriter::create(dir, "x.mcap", shard_provenance(0, "{}", "h", 0)).unwrap();
         label_shard(
             [input("a", MeshSource::Bytes(CUBE.as_bytes().to_vec()))],
             &quick(),

@@ -6,7 +6,7 @@
 use super::damage::{self, Damage};
 use super::file::read_at;
 use super::{Mode, ShardReader};
-use crate::raw::{self, op, ChunkDecoder, Item, FOOTER_TAIL, MAGIC};
+use crate::reader::raw::{self, op, ChunkDecoder, Item, FOOTER_TAIL, MAGIC};
 use crate::{DatasetError, Topic};
 use std::collections::{HashMap, VecDeque};
 

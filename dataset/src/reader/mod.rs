@@ -11,7 +11,7 @@
 //! - `iter`: the object and annotation iterators and [`Recovered`];
 //! - `dir`: the shards of a directory, read in parallel.
 //!
-//! Record parsing itself lives in `crate::raw`.
+//! Record parsing itself lives in `raw`: a core fed bytes that does no I/O.
 
 mod assemble;
 mod cursor;
@@ -19,6 +19,7 @@ mod damage;
 mod dir;
 mod file;
 mod iter;
+pub(crate) mod raw;
 mod summary;
 
 pub(crate) use assemble::Assembler;
@@ -26,7 +27,6 @@ pub(crate) use cursor::Cursor;
 pub use dir::{par_shards, read_annotations_dir, shard_paths, ShardResult};
 pub use iter::{Annotations, Objects, Recovered};
 
-use crate::raw::MAGIC;
 use crate::record::{ObjectRecord, ShardMetadata};
 use crate::{
     DatasetError, ObjectAnnotation, PartialView, Result, SurfaceCloud, Topic, OBJECT_TIME_NS,
@@ -34,6 +34,7 @@ use crate::{
 use damage::Damage;
 use file::read_at;
 use prost::Message;
+use raw::MAGIC;
 use std::collections::HashMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};

@@ -3,7 +3,7 @@
 //! a summary that fails a check sends the reader to a linear walk instead.
 
 use super::file::read_vec;
-use crate::raw::{self, op, ChunkIndex, FormatError, FOOTER_TAIL, MAGIC};
+use crate::reader::raw::{self, op, ChunkIndex, FormatError, FOOTER_TAIL, MAGIC};
 use crate::record::ShardMetadata;
 use crate::{Topic, SHARD_METADATA_NAME};
 use std::collections::HashMap;

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use uop_dataset::{
     CameraIntrinsics, CameraPose, DropStats, MassSource, MeshStats, ObjectAnnotation, ObjectRecord,
-    PartialView, Plane, ShardMeta, ShardSummary, ShardWriter, SurfaceCloud, TiltTrial,
+    PartialView, Plane, ShardProvenance, ShardSummary, ShardWriter, SurfaceCloud, TiltTrial,
 };
 
 /// xorshift64*: deterministic and dependency-free.
@@ -295,8 +295,8 @@ pub fn records(count: usize, surface_points: usize, views: usize) -> Vec<ObjectR
         .collect()
 }
 
-pub fn meta(shard_index: u64) -> ShardMeta {
-    ShardMeta {
+pub fn meta(shard_index: u64) -> ShardProvenance {
+    ShardProvenance {
         shard_index,
         generator_version: "uop-farm 0.1.0".into(),
         params_json: r#"{"density":500.0,"seed":0}"#.into(),

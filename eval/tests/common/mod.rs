@@ -95,9 +95,9 @@ pub fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     std::fs::create_dir_all(&data).unwrap();
     let paths = uop_synth::write_dataset(&meshes, 3, 0).unwrap();
     let params = small_params();
-    let meta = uop_dataset::ShardMeta {
+    let meta = uop_dataset::ShardProvenance {
         shard_index: 0,
-        generator_version: uop_labeler::record::GENERATOR_VERSION.into(),
+        generator_version: uop_labeler::encode::GENERATOR_VERSION.into(),
         params_json: serde_json::to_string(&params).unwrap(),
         params_sha256: params.hash_hex(),
         seed: params.seed,
@@ -107,7 +107,7 @@ pub fn dataset(root: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
         let mut ann = uop_labeler::label_file(p, &params).unwrap();
         let rel = p.file_name().unwrap().to_string_lossy().into_owned();
         ann.mesh = rel.clone();
-        w.write(&uop_labeler::record::to_records(
+        w.write(&uop_labeler::encode::to_records(
             &ann,
             &format!("id-{rel}"),
             "meshes",

@@ -177,79 +177,106 @@ const MAX_PIXELS: u64 = 1 << 26;
 const MAX_POINTS: usize = 1 << 22;
 const MAX_VIEWS: usize = 1 << 20;
 
+/// A view parameter out of its range: `field` names it as the TOML key does (under `[views]`),
+/// `reason` gives the range and what was given.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("{field} {reason}")]
+pub struct InvalidViewParam {
+    /// The offending field, e.g. `intrinsics.fx`.
+    pub field: &'static str,
+    /// Its range, and the value given.
+    pub reason: String,
+}
+
+fn invalid(field: &'static str, reason: String) -> Result<(), InvalidViewParam> {
+    Err(InvalidViewParam { field, reason })
+}
+
 impl ViewParams {
-    /// Checks every field; the message names the offending one. [`ViewScene::render`] and
+    /// Checks every field; the error names the offending one. [`ViewScene::render`] and
     /// [`ViewScene::render_views`] assume parameters that pass.
-    pub fn validate(&self) -> Result<(), String> {
-        fn positive(name: &str, v: f64) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidViewParam> {
+        fn positive(field: &'static str, v: f64) -> Result<(), InvalidViewParam> {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name} must be a finite number > 0 (got {v})"))
+                invalid(field, format!("must be a finite number > 0 (got {v})"))
             }
         }
-        fn non_negative(name: &str, v: f64) -> Result<(), String> {
+        fn non_negative(field: &'static str, v: f64) -> Result<(), InvalidViewParam> {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name} must be a finite number >= 0 (got {v})"))
+                invalid(field, format!("must be a finite number >= 0 (got {v})"))
             }
         }
         if self.views > MAX_VIEWS {
-            return Err(format!(
-                "views must be at most {MAX_VIEWS} (got {})",
-                self.views
-            ));
+            return invalid(
+                "views",
+                format!("must be at most {MAX_VIEWS} (got {})", self.views),
+            );
         }
         let k = &self.intrinsics;
         if k.width == 0 || k.height == 0 {
-            return Err(format!(
-                "intrinsics.width and intrinsics.height must be > 0 (got {}×{})",
-                k.width, k.height
-            ));
+            return invalid(
+                if k.width == 0 {
+                    "intrinsics.width"
+                } else {
+                    "intrinsics.height"
+                },
+                format!("must be > 0 (got {}×{})", k.width, k.height),
+            );
         }
         if u64::from(k.width) * u64::from(k.height) > MAX_PIXELS {
-            return Err(format!(
-                "intrinsics.width × intrinsics.height must be at most {MAX_PIXELS} pixels (got {}×{})",
-                k.width, k.height
-            ));
+            return invalid(
+                "intrinsics.width",
+                format!(
+                    "× intrinsics.height must be at most {MAX_PIXELS} pixels (got {}×{})",
+                    k.width, k.height
+                ),
+            );
         }
         positive("intrinsics.fx", k.fx)?;
         positive("intrinsics.fy", k.fy)?;
-        if !k.cx.is_finite() || !k.cy.is_finite() {
-            return Err(format!(
-                "intrinsics.cx and intrinsics.cy must be finite (got {}, {})",
-                k.cx, k.cy
-            ));
+        for (field, v) in [("intrinsics.cx", k.cx), ("intrinsics.cy", k.cy)] {
+            if !v.is_finite() {
+                return invalid(field, format!("must be finite (got {v})"));
+            }
         }
         positive("min_distance", self.min_distance)?;
         positive("max_distance", self.max_distance)?;
         if self.min_distance > self.max_distance {
-            return Err(format!(
-                "min_distance ({}) must not exceed max_distance ({})",
-                self.min_distance, self.max_distance
-            ));
+            return invalid(
+                "min_distance",
+                format!(
+                    "({}) must not exceed max_distance ({})",
+                    self.min_distance, self.max_distance
+                ),
+            );
         }
-        for (name, v) in [
+        for (field, v) in [
             ("min_elevation_deg", self.min_elevation_deg),
             ("max_elevation_deg", self.max_elevation_deg),
         ] {
             if !(v.is_finite() && (-90.0..=90.0).contains(&v)) {
-                return Err(format!("{name} must lie in [-90, 90] (got {v})"));
+                return invalid(field, format!("must lie in [-90, 90] (got {v})"));
             }
         }
         if self.min_elevation_deg > self.max_elevation_deg {
-            return Err(format!(
-                "min_elevation_deg ({}) must not exceed max_elevation_deg ({})",
-                self.min_elevation_deg, self.max_elevation_deg
-            ));
+            return invalid(
+                "min_elevation_deg",
+                format!(
+                    "({}) must not exceed max_elevation_deg ({})",
+                    self.min_elevation_deg, self.max_elevation_deg
+                ),
+            );
         }
         positive("voxel_size", self.voxel_size)?;
         if self.points == 0 || self.points > MAX_POINTS {
-            return Err(format!(
-                "points must be in 1..={MAX_POINTS} (got {})",
-                self.points
-            ));
+            return invalid(
+                "points",
+                format!("must be in 1..={MAX_POINTS} (got {})", self.points),
+            );
         }
         if let Some(n) = &self.depth_noise {
             non_negative("depth_noise.sigma_m", n.sigma_m)?;

@@ -21,11 +21,22 @@ fn cloud(points: &[f32], stable: &[bool], instance: &[i32]) -> Option<Cloud> {
     })
 }
 
-/// An object's record as training data; `None` (with the reason) when its arrays disagree.
-pub fn object_data(r: &ObjectRecord) -> Result<ObjectData, String> {
+/// A record whose per-point arrays (points, stable flags, instance ids) disagree in length, so
+/// it cannot be training data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum MismatchedArrays {
+    /// The full-surface cloud's arrays.
+    #[error("surface arrays of different lengths")]
+    Surface,
+    /// A single-view cloud's arrays.
+    #[error("view arrays of different lengths")]
+    View,
+}
+
+/// An object's record as training data, or which of its clouds has arrays that disagree.
+pub fn object_data(r: &ObjectRecord) -> Result<ObjectData, MismatchedArrays> {
     let s = &r.surface;
-    let surface =
-        cloud(&s.points, &s.stable, &s.instance).ok_or("surface arrays of different lengths")?;
+    let surface = cloud(&s.points, &s.stable, &s.instance).ok_or(MismatchedArrays::Surface)?;
     let surface_normals = if s.normals.len() == s.points.len() {
         to_points(&s.normals)
     } else {
@@ -35,7 +46,7 @@ pub fn object_data(r: &ObjectRecord) -> Result<ObjectData, String> {
         .views
         .iter()
         .filter(|v| !v.points.is_empty())
-        .map(|v| cloud(&v.points, &v.stable, &v.instance).ok_or("view arrays of different lengths"))
+        .map(|v| cloud(&v.points, &v.stable, &v.instance).ok_or(MismatchedArrays::View))
         .collect::<Result<Vec<_>, _>>()?;
     let plane_normals = r
         .annotation

@@ -43,7 +43,7 @@ pub fn write_shard(
                     let ann = label_mesh(&name, "", &mesh, params, &mut StageTimes::default())
                         .expect("label");
                     let id = format!("{:016x}", 0x5eed_0000u64 + i as u64);
-                    uop_labeler::record::to_records(&ann, &id, "synth")
+                    uop_labeler::encode::to_records(&ann, &id, "synth")
                 })
             })
             .collect();
@@ -52,9 +52,9 @@ pub fn write_shard(
             .map(|h| h.join().expect("labelling thread"))
             .collect()
     });
-    let meta = uop_dataset::ShardMeta {
+    let meta = uop_dataset::ShardProvenance {
         shard_index: 0,
-        generator_version: uop_labeler::record::GENERATOR_VERSION.to_string(),
+        generator_version: uop_labeler::encode::GENERATOR_VERSION.to_string(),
         params_json: serde_json::to_string(&params).expect("params json"),
         params_sha256: params.hash_hex(),
         seed: params.seed,

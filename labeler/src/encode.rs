@@ -1,4 +1,4 @@
-//! Annotations as dataset records (the protobuf messages of `uop-proto`).
+//! Annotations encoded as dataset records (the protobuf messages of `uop-proto`).
 
 use crate::annotate::{Annotation, Plane};
 use crate::mass::MassSource;
