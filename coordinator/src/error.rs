@@ -31,11 +31,11 @@ pub enum CoordinatorError {
         reason: String,
     },
     /// The state file holds another job: it is refused rather than mixed.
-    #[error("job state {path} belongs to another job ({reason}); use a new state file or the same catalog and parameters")]
+    #[error("job state {path} belongs to another job ({reason}); use a new state file (--state), or resume with the job's own catalog, parameters, seed, shard size, output, --max-mesh-bytes and --object-timeout-secs")]
     JobMismatch {
         /// The state file.
         path: String,
-        /// What differs (catalog, parameters, seed, shard size).
+        /// What differs, with the stored value and the new one where they can be shown.
         reason: String,
     },
     /// A call named a worker id this coordinator never gave out.

@@ -95,6 +95,38 @@ fn bad_meshes_are_failed_objects_and_the_run_finishes() {
     assert!(verify(&out));
 }
 
+#[test]
+fn a_catalog_file_the_coordinator_cannot_read_fails_alone_and_the_run_ends_with_a_manifest() {
+    // `x.obj` is a link to a directory inside the root: the coordinator lists it but cannot
+    // serve it. Before, the workers took its DATA_LOSS as their own fault, were fenced, gave up,
+    // and the run ended with no manifest and x.obj's shard mate unlabelled.
+    let (_work, meshes, out) = setup(6);
+    std::fs::create_dir(meshes.join("sub")).unwrap();
+    std::os::unix::fs::symlink(meshes.join("sub"), meshes.join("x.obj")).unwrap();
+    let log = run_local(&meshes, &out, "2");
+    assert!(log.contains("failed object"), "{log}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(report.len(), 1, "{report:?}");
+    assert_eq!(report[0]["path"], "x.obj", "{report:?}");
+    assert_eq!(report[0]["kind"], "unreadable", "{report:?}");
+    assert!(
+        report[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("not a regular file"),
+        "{report:?}"
+    );
+    assert_eq!(
+        object_ids(&out).len(),
+        6,
+        "every good mesh, its shard mate too"
+    );
+    assert!(out.join("manifest.json").is_file());
+    assert!(verify(&out));
+}
+
 fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["--meshes", meshes, "--out", out];
     if !extra.contains(&"--shard-size") {
@@ -106,6 +138,48 @@ fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec
     v.extend_from_slice(&FAST);
     v.extend_from_slice(extra);
     v
+}
+
+#[test]
+fn a_job_resumed_into_another_output_is_refused_naming_both() {
+    let (work, meshes, out) = setup(2);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let state = work.path().join("job.redb");
+    let st = state.to_str().unwrap();
+    let (c1, _) = coordinator(work.path(), "c1", &coordinator_args(m, o, &["--state", st]));
+    c1.signal("-KILL");
+    drop(c1);
+    let other = work.path().join("other");
+    let r = uop()
+        .args([
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--metrics-listen",
+            "127.0.0.1:0",
+        ])
+        .args(coordinator_args(
+            m,
+            other.to_str().unwrap(),
+            &["--state", st],
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "{err}");
+    assert!(
+        err.contains("another job") && err.contains(o) && err.contains(other.to_str().unwrap()),
+        "{err}"
+    );
+    assert!(!other.join("manifest.json").exists());
+    // The same output spelled otherwise is the same job.
+    let again = format!("{o}/");
+    let (_c2, url) = coordinator(
+        work.path(),
+        "c2",
+        &coordinator_args(m, &again, &["--state", st]),
+    );
+    assert!(status(&url, &[]).is_some());
 }
 
 /// Speculation stays on here: a fault test with duplicates allowed.

@@ -615,10 +615,12 @@ async fn work_on(
     ))
 }
 
-/// A mesh's bytes from the coordinator. The status says whose fault a failure is: a file
-/// missing at the coordinator (NOT_FOUND) or over the size cap (RESOURCE_EXHAUSTED), or a path
-/// out of its root (PERMISSION_DENIED), is the object's; a file it cannot read (DATA_LOSS) is
-/// not, and the lease goes back; FAILED_PRECONDITION means the lease is gone.
+/// A mesh's bytes from the coordinator. The status says what became of the object, as the
+/// coordinator decided it about a file in its own catalog: missing (NOT_FOUND), unreadable
+/// (DATA_LOSS: not a regular file, or an I/O error), over the size cap (RESOURCE_EXHAUSTED) or
+/// out of its root (PERMISSION_DENIED) are the object's failures, so the rest of the shard is
+/// labelled; none of them is this worker's fault, since no other worker could do better.
+/// FAILED_PRECONDITION means the lease is gone.
 async fn fetch(
     link: &Link,
     c: &mut Client,
@@ -644,7 +646,7 @@ async fn fetch(
                 Code::NotFound => Ok(unavailable(FailureKind::Missing, m)),
                 Code::ResourceExhausted => Ok(unavailable(FailureKind::TooLarge, m)),
                 Code::PermissionDenied => Ok(unavailable(FailureKind::Refused, m)),
-                Code::DataLoss => Ok(Acquired::Fault(format!("the coordinator: {m}"))),
+                Code::DataLoss => Ok(unavailable(FailureKind::Unreadable, m)),
                 Code::FailedPrecondition => Ok(Acquired::Lost),
                 _ => Err(s),
             }

@@ -34,9 +34,11 @@ pub struct CoordinatorArgs {
     /// gRPC listen address.
     #[arg(long, default_value = "0.0.0.0:50051", env = "UOP_LISTEN")]
     pub listen: SocketAddr,
-    /// Prometheus metrics listen address (`/metrics`, `/healthz`).
-    #[arg(long, default_value = "0.0.0.0:9090", env = "UOP_METRICS_LISTEN")]
-    pub metrics_listen: SocketAddr,
+    /// Prometheus metrics listen address (`/metrics`, `/healthz`; plain HTTP, no token)
+    /// [default: port 9090 on the --listen address's IP, so metrics are no more exposed than
+    /// gRPC: loopback when it is on loopback].
+    #[arg(long, env = "UOP_METRICS_LISTEN")]
+    pub metrics_listen: Option<SocketAddr>,
     /// Plain-text listener serving only grpc.health.v1, for probes that cannot speak TLS
     /// (Kubernetes' native gRPC probes) [default: none].
     #[arg(long, env = "UOP_HEALTH_LISTEN")]
@@ -127,7 +129,7 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     let shards = coordinator.plan().shards;
     let cfg = ServeConfig {
         listen: a.listen,
-        metrics_listen: Some(a.metrics_listen),
+        metrics_listen: Some(metrics_addr(&a)),
         token: a.token.clone(),
         max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
         tls,
@@ -155,4 +157,46 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         .await
     })?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// Where metrics listen: `--metrics-listen`, or port 9090 on the gRPC listener's IP.
+pub fn metrics_addr(a: &CoordinatorArgs) -> SocketAddr {
+    a.metrics_listen
+        .unwrap_or_else(|| SocketAddr::new(a.listen.ip(), DEFAULT_METRICS_PORT))
+}
+
+/// The metrics port when `--metrics-listen` is not given (the manifests' and Prometheus's).
+pub const DEFAULT_METRICS_PORT: u16 = 9090;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: CoordinatorArgs,
+    }
+
+    fn args(extra: &[&str]) -> CoordinatorArgs {
+        let mut v = vec!["uop", "--out", "o"];
+        v.extend_from_slice(extra);
+        Cli::try_parse_from(v).expect("parses").a
+    }
+
+    #[test]
+    fn metrics_are_no_more_exposed_than_grpc_by_default() {
+        let local = args(&["--listen", "127.0.0.1:7000"]);
+        assert_eq!(metrics_addr(&local), "127.0.0.1:9090".parse().unwrap());
+        let v6 = args(&["--listen", "[::1]:7000"]);
+        assert_eq!(metrics_addr(&v6), "[::1]:9090".parse().unwrap());
+        let given = args(&[
+            "--listen",
+            "127.0.0.1:7000",
+            "--metrics-listen",
+            "0.0.0.0:9191",
+        ]);
+        assert_eq!(metrics_addr(&given), "0.0.0.0:9191".parse().unwrap());
+    }
 }

@@ -88,7 +88,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         out: a.out.display().to_string(),
         state: Some(a.out.join(STATE_FILE)),
         listen: "127.0.0.1:0".parse()?,
-        metrics_listen: "127.0.0.1:0".parse()?,
+        metrics_listen: Some("127.0.0.1:0".parse()?),
         shard_size: a.shard_size,
         lease_secs: 30,
         max_attempts: 3,
@@ -116,7 +116,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             coordinator,
             ServeConfig {
                 listen: cargs.listen,
-                metrics_listen: Some(cargs.metrics_listen),
+                metrics_listen: cargs.metrics_listen,
                 token: None,
                 max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
                 tls: None,

@@ -52,7 +52,9 @@ impl std::fmt::Debug for Coordinator {
 
 impl Coordinator {
     /// Opens the job state at `state`, creating the job if the store is new. A store that holds
-    /// another job (other catalog, parameters, seed or shard size) is refused rather than mixed.
+    /// another job (other catalog, parameters, seed, shard size, output, mesh size cap or object
+    /// time budget) is refused rather than mixed; the lease time, attempts and speculation may
+    /// change.
     pub fn open(
         state: &Path,
         spec: JobSpec,
@@ -70,21 +72,45 @@ impl Coordinator {
         let existing: Option<JobRecord> = store.get_meta("job")?;
         let (shards, workers) = match existing {
             Some(job) => {
-                let mismatch = |what: &str| CoordinatorError::JobMismatch {
+                let mismatch = |reason: String| CoordinatorError::JobMismatch {
                     path: store.path().to_string(),
-                    reason: format!("different {what}"),
+                    reason,
+                };
+                let was = |what: &str, old: &dyn std::fmt::Display, new: &dyn std::fmt::Display| {
+                    mismatch(format!("{what}: the stored job has {old}, this one {new}"))
                 };
                 if job.catalog_digest != digest {
-                    return Err(mismatch("catalog"));
+                    return Err(mismatch("different catalog".into()));
                 }
                 if job.spec.params_sha256 != spec.params_sha256 {
-                    return Err(mismatch("labelling parameters"));
+                    return Err(mismatch("different labelling parameters".into()));
                 }
                 if job.spec.seed != spec.seed {
-                    return Err(mismatch("seed"));
+                    return Err(was("seed", &job.spec.seed, &spec.seed));
                 }
                 if job.spec.shard_size != spec.shard_size {
-                    return Err(mismatch("shard size"));
+                    return Err(was("shard size", &job.spec.shard_size, &spec.shard_size));
+                }
+                // The manifest lists the shards of this output: resumed into another, it would
+                // list shards that are not there.
+                if !super::spec::same_output(&job.spec.output, &spec.output) {
+                    return Err(was("output", &job.spec.output, &spec.output));
+                }
+                // Both decide which objects fail, so the committed shards would follow other
+                // rules than the rest.
+                if job.spec.max_mesh_bytes != spec.max_mesh_bytes {
+                    return Err(was(
+                        "mesh size cap (bytes, 0: none)",
+                        &job.spec.max_mesh_bytes,
+                        &spec.max_mesh_bytes,
+                    ));
+                }
+                if job.spec.object_timeout_ms != spec.object_timeout_ms {
+                    return Err(was(
+                        "object time budget (ms, 0: none)",
+                        &job.spec.object_timeout_ms,
+                        &spec.object_timeout_ms,
+                    ));
                 }
                 let mut shards: Vec<ShardRecord> = vec![ShardRecord::new(); plan.shards];
                 for (k, rec) in store.all_shards::<ShardRecord>()? {

@@ -37,3 +37,35 @@ pub(super) struct JobRecord {
     pub(super) catalog_digest: String,
     pub(super) created_ms: u64,
 }
+
+/// Whether two `--out` values name the same output: object-store URLs as written (without a
+/// trailing `/`), directories by their absolute path, so `out`, `./out/` and `$PWD/out` agree.
+pub(super) fn same_output(a: &str, b: &str) -> bool {
+    fn norm(s: &str) -> std::path::PathBuf {
+        let t = s.trim_end_matches('/');
+        if t.contains("://") {
+            return t.into();
+        }
+        let p = std::path::Path::new(if t.is_empty() { s } else { t });
+        let abs = std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+        // Lexically, without touching the filesystem: `.` components go, `..` stays.
+        abs.components().collect()
+    }
+    norm(a) == norm(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::same_output;
+
+    #[test]
+    fn outputs_compare_by_what_they_name() {
+        assert!(same_output("out", "./out/"));
+        let here = std::env::current_dir().unwrap().join("out");
+        assert!(same_output("out", here.to_str().unwrap()));
+        assert!(same_output("s3://b/run-1/", "s3://b/run-1"));
+        assert!(!same_output("out", "out2"));
+        assert!(!same_output("s3://b/run-1", "s3://b/run-2"));
+        assert!(!same_output("/data/a", "/data/b"));
+    }
+}

@@ -152,6 +152,39 @@ fn restart_keeps_commits_and_live_leases() {
         Coordinator::open(&path, other, catalog(10), 60),
         Err(CoordinatorError::JobMismatch { .. })
     ));
+    // Nor is the same job into another output, or with other rules for failing objects.
+    for other in [
+        JobSpec {
+            output: "/elsewhere".into(),
+            ..spec()
+        },
+        JobSpec {
+            max_mesh_bytes: 1,
+            ..spec()
+        },
+        JobSpec {
+            object_timeout_ms: 1,
+            ..spec()
+        },
+    ] {
+        let e = Coordinator::open(&path, other.clone(), catalog(10), 60).unwrap_err();
+        assert!(matches!(e, CoordinatorError::JobMismatch { .. }), "{e}");
+        if other.output != spec().output {
+            let text = e.to_string();
+            assert!(
+                text.contains(&spec().output) && text.contains("/elsewhere"),
+                "{text}"
+            );
+        }
+    }
+    // Operational settings may change.
+    let relaxed = JobSpec {
+        lease_ms: 99_000,
+        max_attempts: 9,
+        speculate: !spec().speculate,
+        ..spec()
+    };
+    assert!(Coordinator::open(&path, relaxed, catalog(10), 60).is_ok());
 }
 
 #[test]
