@@ -4,7 +4,8 @@
 //! The coordinator does not know how to reach the output (a directory, an object store); the
 //! program that runs it supplies a [`CommitStore`] that does.
 
-use uop_proto::farm::v1::ShardSummary;
+use crate::catalog::CatalogEntry;
+use uop_proto::farm::v1::{ObjectFailure, ShardSummary};
 
 /// What the output holds under a shard's name, as cheaply as it can be told.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -40,6 +41,25 @@ pub trait CommitStore: Send + Sync {
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
     /// Writes the run's manifest from the committed shards' summaries; returns where it went.
     async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError>;
+    /// Writes the run's failures (`failures.json`, empty when none): the failed objects of the
+    /// committed shards, then every object of each quarantined shard; returns where it went.
+    async fn write_failures(
+        &self,
+        failures: Vec<ObjectFailure>,
+        quarantined: Vec<QuarantinedShard>,
+    ) -> Result<String, ManifestError>;
+}
+
+/// A shard out of the run (it failed too often): its objects, which no shard holds, and the
+/// errors of its attempts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct QuarantinedShard {
+    /// Its index.
+    pub shard: u32,
+    /// The objects it was to hold.
+    pub objects: Vec<CatalogEntry>,
+    /// What each failed attempt said.
+    pub errors: Vec<String>,
 }
 
 /// The manifest could not be written: the output's own error, as it said it.
@@ -175,6 +195,13 @@ impl CommitStore for Nowhere {
         Err(StatError::Missing(format!("{name}: not here")))
     }
     async fn write_manifest(&self, _: Vec<ShardSummary>) -> Result<String, ManifestError> {
+        Err(ManifestError("not here".into()))
+    }
+    async fn write_failures(
+        &self,
+        _: Vec<ObjectFailure>,
+        _: Vec<QuarantinedShard>,
+    ) -> Result<String, ManifestError> {
         Err(ManifestError("not here".into()))
     }
 }

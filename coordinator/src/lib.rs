@@ -9,7 +9,9 @@ pub mod plan;
 pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
-pub use commit::{CommitMismatch, CommitStore, ManifestError, StatError, StoredObject};
+pub use commit::{
+    CommitMismatch, CommitStore, ManifestError, QuarantinedShard, StatError, StoredObject,
+};
 pub use error::{CoordinatorError, StaleReason};
 pub use jobs::{Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};
 pub use plan::ShardPlan;

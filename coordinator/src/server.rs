@@ -162,10 +162,19 @@ pub async fn serve(
         metrics.clone(),
         cfg.commits,
     ));
-    // A job that finished before this start (or whose manifest write failed) gets its manifest.
-    if service.finished() {
-        service.write_manifest().await;
-    }
+    // A job that finished before this start (or whose record write failed) gets its record.
+    service.record_if_finished(true).await;
+    // Time alone can end a run (the last leases expire into quarantine with no worker left to
+    // call), so expiry is also driven here, not only by calls.
+    let (ticking, finishing) = (service.clone(), service.clone());
+    let ticker = tokio::spawn(async move {
+        let mut every = tokio::time::interval(TICK);
+        every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            every.tick().await;
+            ticking.tick().await;
+        }
+    });
     let farm = tonic::service::interceptor::InterceptedService::new(
         FarmServer::from_arc(service)
             .max_decoding_message_size(cfg.max_message_bytes)
@@ -241,12 +250,19 @@ pub async fn serve(
             shutdown,
         )
         .await;
+    ticker.abort();
+    // A record the ticker was writing when stopped is written whole now (every write replaces
+    // its file whole, so a cut one is redone, not left half).
+    finishing.record_if_finished(true).await;
     if let Some(t) = health_task {
         t.abort();
     }
     served?;
     Ok(())
 }
+
+/// How often time is let pass on the job with no call (expiries, the run's end).
+const TICK: std::time::Duration = std::time::Duration::from_secs(1);
 
 async fn bind(addr: SocketAddr) -> Result<(TcpListener, SocketAddr), ServeError> {
     let err = |source| ServeError::Bind {

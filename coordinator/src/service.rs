@@ -33,7 +33,19 @@ pub struct FarmService {
     commits: Arc<dyn CommitStore>,
     /// The catalog root, resolved: every mesh served must resolve to a path under it.
     root: Option<PathBuf>,
+    /// Whether this run's record (failures, manifest) is written, and when it was last tried.
+    record: tokio::sync::Mutex<RecordState>,
 }
+
+#[derive(Debug, Default)]
+struct RecordState {
+    written: bool,
+    last_try: Option<std::time::Instant>,
+}
+
+/// How long a failed write of the run's record waits before the ticker tries again (a
+/// completion or a restart tries at once).
+const RECORD_RETRY: std::time::Duration = std::time::Duration::from_secs(30);
 
 impl std::fmt::Debug for FarmService {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -59,28 +71,68 @@ impl FarmService {
             metrics,
             commits,
             root,
+            record: tokio::sync::Mutex::new(RecordState::default()),
         }
     }
 
-    /// Writes the manifest from the committed records (once the run is finished); a failure is
-    /// logged, and the next start of a finished job tries again.
-    pub async fn write_manifest(&self) {
-        let commits = self.commits.clone();
-        let shards = match self.with(|c| Ok(c.summaries(|k| commits.shard_name(k)))) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::error!("manifest not written: {}", e.message());
-                return;
-            }
-        };
-        let n = shards.len();
-        match self.commits.write_manifest(shards).await {
-            Ok(at) => tracing::info!(
-                shards = n,
-                "manifest of the committed shards written to {at}"
-            ),
-            Err(e) => tracing::error!("manifest not written: {e}"),
+    /// Once the run is finished, however it ended (the last commit, a quarantine by failures
+    /// or by expiry), writes its record from the committed state: `failures.json`, then
+    /// `manifest.json`, which marks the record whole. Written once; a failure is logged and
+    /// tried again by the next completion or restart at once, by the ticker after
+    /// [`RECORD_RETRY`].
+    pub async fn record_if_finished(&self, urgent: bool) {
+        if !self.finished() {
+            return;
         }
+        let mut state = self.record.lock().await;
+        if state.written || (!urgent && state.last_try.is_some_and(|t| t.elapsed() < RECORD_RETRY))
+        {
+            return;
+        }
+        state.last_try = Some(std::time::Instant::now());
+        match self.write_record().await {
+            Ok(()) => state.written = true,
+            Err(e) => tracing::error!("run record not written: {e}"),
+        }
+    }
+
+    async fn write_record(&self) -> Result<(), String> {
+        let commits = self.commits.clone();
+        let (shards, failures, quarantined) = self
+            .with(|c| {
+                Ok((
+                    c.summaries(|k| commits.shard_name(k)),
+                    c.failures(None).0,
+                    c.quarantined_shards(),
+                ))
+            })
+            .map_err(|e| e.message().to_string())?;
+        let (n, failed, out) = (shards.len(), failures.len(), quarantined.len());
+        let at = self
+            .commits
+            .write_failures(failures, quarantined)
+            .await
+            .map_err(|e| format!("failures: {e}"))?;
+        tracing::info!(failed, quarantined = out, "failures written to {at}");
+        let at = self
+            .commits
+            .write_manifest(shards)
+            .await
+            .map_err(|e| format!("manifest: {e}"))?;
+        tracing::info!(
+            shards = n,
+            "manifest of the committed shards written to {at}"
+        );
+        Ok(())
+    }
+
+    /// Lets time pass on the job (expired leases dropped and counted), then writes the run's
+    /// record if that finished it.
+    pub async fn tick(&self) {
+        if let Err(e) = self.with(|c| c.tick(now_ms())) {
+            tracing::warn!("tick: {}", e.message());
+        }
+        self.record_if_finished(false).await;
     }
 
     /// Whether every shard is done or quarantined.
@@ -330,7 +382,7 @@ impl Farm for FarmService {
             })?;
         tracing::info!(worker = %worker, shard, attempt, failed, "shard committed");
         if finished {
-            self.write_manifest().await;
+            self.record_if_finished(true).await;
         }
         Ok(Response::new(pb::CompleteResponse {}))
     }
@@ -348,6 +400,7 @@ impl Farm for FarmService {
             let fault = cap(&r.fault, MAX_REASON_BYTES);
             tracing::warn!(worker = %r.worker_id, shard = r.shard, %fault, "lease released by a worker fault");
         }
+        self.record_if_finished(true).await;
         Ok(Response::new(pb::ReleaseResponse {}))
     }
 
@@ -359,6 +412,8 @@ impl Farm for FarmService {
         let error = cap(&r.error, MAX_REASON_BYTES);
         self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
+        // A quarantine can finish the run.
+        self.record_if_finished(true).await;
         Ok(Response::new(pb::FailResponse {}))
     }
 

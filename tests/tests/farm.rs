@@ -182,6 +182,66 @@ fn a_job_resumed_into_another_output_is_refused_naming_both() {
     assert!(status(&url, &[]).is_some());
 }
 
+#[test]
+fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
+    let (work, meshes, out) = setup(8);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &["--max-attempts", "1", "--no-speculate", "--lease-secs", "5"],
+    );
+    let (_c, url) = coordinator(work.path(), "c", &args);
+    let a = worker(work.path(), "a", &url, &[]);
+    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+        s["shards"]["leased"] == 1
+    });
+    // Killed holding its lease: the shard's one attempt runs out while b labels the rest, and
+    // the run ends by that quarantine, with no completion after it.
+    a.signal("-KILL");
+    drop(a);
+    let mut b = worker(work.path(), "b", &url, &[]);
+    assert!(
+        b.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        b.log_text()
+    );
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(s["finished"], true, "{s}");
+    assert_eq!(
+        s["shards"]["quarantined"], 1,
+        "the killed worker's shard: {s}"
+    );
+    assert_eq!(s["shards"]["done"], 3, "{s}");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !out.join("manifest.json").exists() && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        manifest["total_shards"], 3,
+        "the committed shards: {manifest}"
+    );
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 6);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(
+        report.len(),
+        2,
+        "the quarantined shard's 2 objects: {report:?}"
+    );
+    for f in report {
+        assert_eq!(f["kind"], "quarantined", "{f}");
+        assert!(
+            f["reason"].as_str().unwrap().contains("lease expired"),
+            "{f}"
+        );
+    }
+}
+
 /// Speculation stays on here: a fault test with duplicates allowed.
 #[test]
 fn a_killed_worker_loses_nothing() {

@@ -2,7 +2,10 @@
 //! coordinator checks completions and writes the manifest through the same code that
 //! publishes shards.
 
-use uop_coordinator::{CommitStore, ManifestError, ShardSummary, StatError, StoredObject};
+use uop_coordinator::{
+    CommitStore, ManifestError, ObjectFailure, QuarantinedShard, ShardSummary, StatError,
+    StoredObject,
+};
 use uop_dataset::{Manifest, MANIFEST_FILE};
 use uop_worker::output::Output;
 
@@ -41,4 +44,47 @@ impl CommitStore for OutputCommits {
             .await
             .map_err(|e| ManifestError(Box::new(e)))
     }
+
+    async fn write_failures(
+        &self,
+        failures: Vec<ObjectFailure>,
+        quarantined: Vec<QuarantinedShard>,
+    ) -> Result<String, ManifestError> {
+        let json =
+            failures_json(&failures, &quarantined).map_err(|e| ManifestError(Box::new(e)))?;
+        self.0
+            .write(FAILURES_FILE, json.into_bytes())
+            .await
+            .map_err(|e| ManifestError(Box::new(e)))
+    }
+}
+
+/// The run's failures beside its manifest.
+pub const FAILURES_FILE: &str = "failures.json";
+
+/// `failures.json`: a list of `{object_id, path, kind, reason}`, the failed objects of the
+/// committed shards and then, with kind `quarantined`, each object of a quarantined shard (no
+/// shard holds it; the reason is the shard's last error).
+pub fn failures_json(
+    failures: &[ObjectFailure],
+    quarantined: &[QuarantinedShard],
+) -> serde_json::Result<String> {
+    let mut list: Vec<serde_json::Value> =
+        failures.iter().map(super::status::failure_json).collect();
+    for q in quarantined {
+        let last = q
+            .errors
+            .last()
+            .map(String::as_str)
+            .unwrap_or("no error recorded");
+        for o in &q.objects {
+            list.push(serde_json::json!({
+                "object_id": o.object_id,
+                "path": o.rel_path,
+                "kind": "quarantined",
+                "reason": format!("shard {} quarantined: {last}", q.shard),
+            }));
+        }
+    }
+    serde_json::to_string_pretty(&list)
 }

@@ -2,7 +2,7 @@
 
 use super::commits::OutputCommits;
 use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
-use super::status::{progress_bar, status_of, write_failures, Failures};
+use super::status::{progress_bar, status_of, Failures};
 use crate::params_args::ParamArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -225,9 +225,10 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let _ = stop_tx.send(());
     let _ = rt.block_on(server);
 
+    // The coordinator wrote failures.json and the manifest from its committed records when the
+    // run finished; verification then holds the shards on disk against the manifest.
     if !final_status.failures.is_empty() {
-        let path = a.out.join("failures.json");
-        write_failures(&path, &final_status.failures)?;
+        let path = a.out.join(super::commits::FAILURES_FILE);
         // The first few on the terminal; the file has them all.
         const SHOWN: usize = 20;
         for f in final_status.failures.iter().take(SHOWN) {
@@ -241,8 +242,6 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             );
         }
     }
-    // The coordinator wrote the manifest from its committed records when the last shard was
-    // committed; verification then holds the shards on disk against it.
     let manifest_path = a.out.join(uop_dataset::MANIFEST_FILE);
     let problems = uop_dataset::verify_dir(&a.out)?;
     eprintln!(

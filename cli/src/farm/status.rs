@@ -79,7 +79,7 @@ pub fn write_failures(path: &std::path::Path, failures: &[pb::ObjectFailure]) ->
         .with_context(|| format!("writing {}", path.display()))
 }
 
-fn failure_json(f: &pb::ObjectFailure) -> serde_json::Value {
+pub(crate) fn failure_json(f: &pb::ObjectFailure) -> serde_json::Value {
     serde_json::json!({"object_id": f.object_id, "path": f.rel_path, "kind": f.kind().name(),
                        "reason": f.reason})
 }

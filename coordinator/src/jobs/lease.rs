@@ -108,6 +108,17 @@ impl Coordinator {
         touched
     }
 
+    /// Lets time pass with no call: expired leases are dropped (and counted, as in every call)
+    /// and stored. Returns whether the run is finished, so a run whose last shards end by
+    /// expiry ends even when no worker calls again.
+    pub fn tick(&mut self, now_ms: u64) -> Result<bool, CoordinatorError> {
+        let touched = self.expire(now_ms);
+        if !touched.is_empty() {
+            self.persist(&touched, None)?;
+        }
+        Ok(self.finished())
+    }
+
     /// Hands `worker` a pending shard, else a duplicate of a straggler (when speculating), else
     /// tells it to wait or that the run is finished; a fenced worker is told to wait.
     pub fn lease(&mut self, worker: &str, now_ms: u64) -> Result<LeaseOutcome, CoordinatorError> {

@@ -63,6 +63,20 @@ impl Coordinator {
         (listed, counts)
     }
 
+    /// Every quarantined shard with its objects and errors, in shard order.
+    pub fn quarantined_shards(&self) -> Vec<crate::commit::QuarantinedShard> {
+        self.shards
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| matches!(s.state, ShardState::Quarantined))
+            .map(|(k, s)| crate::commit::QuarantinedShard {
+                shard: k as u32,
+                objects: self.plan.objects(&self.catalog, k as u32).to_vec(),
+                errors: s.errors.clone(),
+            })
+            .collect()
+    }
+
     /// The run's counts, rate, workers and quarantine at `now_ms`.
     pub fn status(&self, now_ms: u64) -> Status {
         let count = |pick: fn(&ShardState) -> bool| {
