@@ -27,6 +27,8 @@ impl Coordinator {
             summary,
         } = req;
         let summary = summary.ok_or(CoordinatorError::NoSummary { shard })?;
+        let mut failures = failures;
+        self.check_contents(shard, &summary, &mut failures)?;
         self.touch(&worker, now_ms)?;
         let mut touched = self.expire(now_ms);
         let started_ms = self.active_mut(shard, attempt, &worker)?.started_ms;
@@ -47,6 +49,69 @@ impl Coordinator {
         }));
         touched.push(shard);
         self.persist(&touched, Some(&worker))
+    }
+
+    /// Holds a completion to the shard's plan, so the manifest and the failure report list only
+    /// what the shard was to hold: every planned object exactly once, written (the summary's
+    /// ids) or failed, under the job's parameters. A failure's path is the catalog's, whatever
+    /// the worker sent.
+    fn check_contents(
+        &self,
+        shard: u32,
+        summary: &ShardSummary,
+        failures: &mut [ObjectFailure],
+    ) -> Result<(), CoordinatorError> {
+        let refuse = |reason: String| Err(CoordinatorError::NotCommitted { shard, reason });
+        let Some(planned) = (shard as usize)
+            .lt(&self.shards.len())
+            .then(|| self.plan.objects(&self.catalog, shard))
+        else {
+            return Err(CoordinatorError::UnknownShard(shard));
+        };
+        if summary.params_sha256 != self.spec.params_sha256 {
+            return refuse(format!(
+                "labelled with parameters {:?}, the job's are {}",
+                summary.params_sha256, self.spec.params_sha256
+            ));
+        }
+        if summary.objects != summary.object_ids.len() as u64 {
+            return refuse(format!(
+                "the summary counts {} objects but lists {}",
+                summary.objects,
+                summary.object_ids.len()
+            ));
+        }
+        let mut left: std::collections::HashMap<&str, &str> = planned
+            .iter()
+            .map(|e| (e.object_id.as_str(), e.rel_path.as_str()))
+            .collect();
+        for id in &summary.object_ids {
+            if left.remove(id.as_str()).is_none() {
+                return refuse(format!(
+                    "object {id:?} is written but not one of the shard's, or written twice"
+                ));
+            }
+        }
+        for f in failures.iter_mut() {
+            match left.remove(f.object_id.as_str()) {
+                Some(path) => f.rel_path = path.to_string(),
+                None => {
+                    return refuse(format!(
+                        "object {:?} is reported failed but is not one of the shard's, or is \
+                         also written or failed twice",
+                        f.object_id
+                    ))
+                }
+            }
+        }
+        if !left.is_empty() {
+            return refuse(format!(
+                "{} of the shard's {} objects are neither written nor failed",
+                left.len(),
+                planned.len()
+            ));
+        }
+        Ok(())
     }
 
     /// A shard-level failure (the worker could not write or commit it).

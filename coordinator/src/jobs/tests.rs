@@ -40,20 +40,38 @@ fn done() -> CompleteRequest {
             file: "shard-x".into(),
             sha256: "s".into(),
             bytes: 1,
-            objects: 4,
+            params_sha256: "p".into(),
             ..Default::default()
         }),
         ..Default::default()
     }
 }
 
-/// `d` as `worker` reports it for `attempt` of `shard`.
-fn report(worker: &str, shard: u32, attempt: u32, mut d: CompleteRequest) -> CompleteRequest {
+/// `d` as `worker` reports it for `attempt` of `shard`: a summary that lists no objects gets
+/// the shard's planned objects less the failed ones, as a writer would.
+fn report(
+    c: &Coordinator,
+    worker: &str,
+    shard: u32,
+    attempt: u32,
+    mut d: CompleteRequest,
+) -> CompleteRequest {
     d.worker_id = worker.to_string();
     d.shard = shard;
     d.attempt = attempt;
+    let failed: Vec<String> = d.failures.iter().map(|f| f.object_id.clone()).collect();
     if let Some(s) = &mut d.summary {
         s.shard_index = shard as u64;
+        if s.object_ids.is_empty() {
+            s.object_ids = c
+                .plan()
+                .objects(c.catalog(), shard)
+                .iter()
+                .map(|e| e.object_id.clone())
+                .filter(|id| !failed.contains(id))
+                .collect();
+            s.objects = s.object_ids.len() as u64;
+        }
     }
     d
 }
@@ -84,16 +102,16 @@ fn shards_are_handed_out_once_and_expire() {
     assert_eq!(l2.shard, 2);
     // b wakes up: its stale attempt is refused, a's is accepted; then b's again refused.
     assert!(matches!(
-        c.complete(report(&b, l1.shard, l1.attempt, done()), 1700),
+        c.complete(report(&c, &b, l1.shard, l1.attempt, done()), 1700),
         Err(CoordinatorError::StaleLease {
             reason: StaleReason::Superseded,
             ..
         })
     ));
-    c.complete(report(&a, l3.shard, l3.attempt, done()), 1700)
+    c.complete(report(&c, &a, l3.shard, l3.attempt, done()), 1700)
         .unwrap();
     let e = c
-        .complete(report(&b, l1.shard, l1.attempt, done()), 1800)
+        .complete(report(&c, &b, l1.shard, l1.attempt, done()), 1800)
         .unwrap_err();
     assert!(
         matches!(
@@ -106,9 +124,9 @@ fn shards_are_handed_out_once_and_expire() {
         "{e}"
     );
     assert!(e.to_string().contains("already done"), "{e}");
-    c.complete(report(&a, l0.shard, l0.attempt, done()), 1800)
+    c.complete(report(&c, &a, l0.shard, l0.attempt, done()), 1800)
         .unwrap();
-    c.complete(report(&a, l2.shard, l2.attempt, done()), 1800)
+    c.complete(report(&c, &a, l2.shard, l2.attempt, done()), 1800)
         .unwrap();
     assert_eq!(c.lease(&a, 1900).unwrap(), LeaseOutcome::Finished);
     assert_eq!(c.status(2000).done, 3);
@@ -122,7 +140,7 @@ fn restart_keeps_commits_and_live_leases() {
         let mut c = Coordinator::open(&path, spec(), catalog(10), 0).unwrap();
         let a = c.register("a", 1, 0).unwrap();
         let l0 = lease(&mut c, &a, 0);
-        c.complete(report(&a, l0.shard, l0.attempt, done()), 10)
+        c.complete(report(&c, &a, l0.shard, l0.attempt, done()), 10)
             .unwrap();
         let l1 = lease(&mut c, &a, 20);
         (a, l0, l1)
@@ -139,7 +157,7 @@ fn restart_keeps_commits_and_live_leases() {
     // The last shard (2 objects) committed 1 s after the restart: 2 objects/s, and the
     // 4 objects of the still leased shard take 2 s more.
     assert_eq!(c.plan().objects(c.catalog(), l2.shard).len(), 2);
-    c.complete(report(&a, l2.shard, l2.attempt, done()), 1030)
+    c.complete(report(&c, &a, l2.shard, l2.attempt, done()), 1030)
         .unwrap();
     let s = c.status(1030);
     assert_eq!(s.objects_done, 6);
@@ -220,17 +238,17 @@ fn release_does_not_count_as_an_attempt_and_speculation_duplicates_stragglers() 
     let l0 = lease(&mut c, &a, 0);
     let l1 = lease(&mut c, &b, 0);
     assert_eq!(c.lease(&a, 50).unwrap(), LeaseOutcome::Wait);
-    c.complete(report(&a, l0.shard, l0.attempt, done()), 100)
+    c.complete(report(&c, &a, l0.shard, l0.attempt, done()), 100)
         .unwrap();
     // b's shard, 150 ms old, is not yet 1.5 × the median; at 160 ms it is.
     assert_eq!(c.lease(&a, 150).unwrap(), LeaseOutcome::Wait);
     let dup = lease(&mut c, &a, 161);
     assert!(dup.duplicate && dup.shard == l1.shard && dup.attempt != l1.attempt);
     assert_eq!(c.lease(&a, 170).unwrap(), LeaseOutcome::Wait);
-    c.complete(report(&a, dup.shard, dup.attempt, done()), 180)
+    c.complete(report(&c, &a, dup.shard, dup.attempt, done()), 180)
         .unwrap();
     assert!(matches!(
-        c.complete(report(&b, l1.shard, l1.attempt, done()), 190),
+        c.complete(report(&c, &b, l1.shard, l1.attempt, done()), 190),
         Err(CoordinatorError::StaleLease {
             reason: StaleReason::Done,
             ..
@@ -259,7 +277,7 @@ fn a_coordinator_down_for_several_leases_counts_no_attempt() {
     assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
     c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
     c.renew(&a, l.shard, l.attempt, 4000).unwrap();
-    c.complete(report(&a, l.shard, l.attempt, done()), 4100)
+    c.complete(report(&c, &a, l.shard, l.attempt, done()), 4100)
         .unwrap();
     let s = c.status(4100);
     assert_eq!((s.done, s.quarantined), (1, 0));
@@ -339,7 +357,7 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
         summary: Some(summary),
         ..done()
     };
-    c.complete(report(&a, l.shard, l.attempt, with_failure), 10)
+    c.complete(report(&c, &a, l.shard, l.attempt, with_failure), 10)
         .unwrap();
     let expect = c.summaries(|_| unreachable!("the summary names its file"));
     assert_eq!(expect.len(), 1);
@@ -354,6 +372,68 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
 }
 
 #[test]
+fn a_completion_must_account_for_exactly_the_shards_objects() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let ids: Vec<String> = l.objects.iter().map(|e| e.object_id.clone()).collect();
+    let summary = |ids: Vec<String>| ShardSummary {
+        objects: ids.len() as u64,
+        object_ids: ids,
+        ..done().summary.unwrap()
+    };
+    let failure = |id: &str, path: &str| ObjectFailure {
+        object_id: id.into(),
+        rel_path: path.into(),
+        reason: "no faces".into(),
+        kind: FailureKind::Mesh.into(),
+    };
+    let with = |ids: Vec<String>, failures: Vec<ObjectFailure>| CompleteRequest {
+        summary: Some(summary(ids)),
+        failures,
+        ..done()
+    };
+    let refused = [
+        // One object neither written nor failed.
+        with(ids[..3].to_vec(), vec![]),
+        // An object of another shard.
+        with(
+            ids[..3].to_vec(),
+            vec![failure(&c.catalog().entries[5].object_id, "m005.obj")],
+        ),
+        // Written twice.
+        with([ids.clone(), vec![ids[0].clone()]].concat(), vec![]),
+        // Written and failed.
+        with(ids.clone(), vec![failure(&ids[3], "x")]),
+        // Other parameters.
+        CompleteRequest {
+            summary: Some(ShardSummary {
+                params_sha256: "q".into(),
+                ..summary(ids.clone())
+            }),
+            ..done()
+        },
+    ];
+    for r in refused {
+        let e = c
+            .complete(report(&c, &a, l.shard, l.attempt, r), 10)
+            .unwrap_err();
+        assert!(matches!(e, CoordinatorError::NotCommitted { .. }), "{e}");
+    }
+    assert_eq!(c.status(10).done, 0);
+    // The failed object's path is the catalog's, not what the worker claimed.
+    let ok = with(
+        ids[..3].to_vec(),
+        vec![failure(&ids[3], "../../etc/passwd")],
+    );
+    c.complete(report(&c, &a, l.shard, l.attempt, ok), 10)
+        .unwrap();
+    let (listed, _) = c.failures(None);
+    assert_eq!(listed[0].rel_path, l.objects[3].rel_path);
+}
+
+#[test]
 fn a_completion_without_a_summary_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();
@@ -364,7 +444,7 @@ fn a_completion_without_a_summary_is_refused() {
         ..done()
     };
     assert!(matches!(
-        c.complete(report(&a, l.shard, l.attempt, old), 10),
+        c.complete(report(&c, &a, l.shard, l.attempt, old), 10),
         Err(CoordinatorError::NoSummary { shard: 0 })
     ));
     assert_eq!(c.status(10).done, 0);
@@ -449,7 +529,7 @@ fn worker_faults_fence_the_worker_and_spare_the_shard() {
     // failures.
     assert_eq!(c.lease(&bad, t).unwrap(), LeaseOutcome::Wait);
     let l = lease(&mut c, &good, t);
-    c.complete(report(&good, l.shard, l.attempt, done()), t + 1)
+    c.complete(report(&c, &good, l.shard, l.attempt, done()), t + 1)
         .unwrap();
     assert_eq!(c.lease(&bad, t + 2).unwrap(), LeaseOutcome::Finished);
     assert_eq!(c.status(t + 2).quarantined, 0);
@@ -494,7 +574,7 @@ fn output_faults_on_any_number_of_workers_never_quarantine_the_shard() {
         let rec = &c.shards[l.shard as usize];
         assert_eq!(rec.failed, 0);
         assert!(rec.fault_workers.is_empty() && rec.errors.is_empty());
-        c.complete(report(&good, l.shard, l.attempt, done()), t)
+        c.complete(report(&c, &good, l.shard, l.attempt, done()), t)
             .unwrap();
     }
     let s = c.status(20);
@@ -554,7 +634,8 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
             })
             .collect();
         let done = CompleteRequest { failures, ..done() };
-        c.complete(report(&a, l.shard, l.attempt, done), t).unwrap();
+        c.complete(report(&c, &a, l.shard, l.attempt, done), t)
+            .unwrap();
     }
     let (first, counts) = c.failures(Some(3));
     assert_eq!(first.len(), 3);
