@@ -39,15 +39,29 @@ pub trait CommitStore: Send + Sync {
     fn location(&self, name: &str) -> String;
     /// What is stored under `name`, or whether it is missing or unreadable.
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
-    /// Writes the run's manifest from the committed shards' summaries; returns where it went.
-    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError>;
-    /// Writes the run's failures (`failures.json`, empty when none): the failed objects of the
-    /// committed shards, then every object of each quarantined shard; returns where it went.
-    async fn write_failures(
-        &self,
-        failures: Vec<ObjectFailure>,
-        quarantined: Vec<QuarantinedShard>,
-    ) -> Result<String, ManifestError>;
+    /// Writes the record of a finished run into the output: its failures (`failures.json`),
+    /// its dataset card, and last its manifest, which marks the record whole; returns where the
+    /// manifest went.
+    async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError>;
+}
+
+/// What a finished run leaves beside its shards, from the coordinator's committed state.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunRecord {
+    /// Every committed shard as its writer summarised it: the manifest's entries.
+    pub shards: Vec<ShardSummary>,
+    /// The failed objects of the committed shards.
+    pub failures: Vec<ObjectFailure>,
+    /// How many objects failed, by kind's name.
+    pub failures_by_kind: std::collections::BTreeMap<String, u64>,
+    /// The shards out of the run, with their objects.
+    pub quarantined: Vec<QuarantinedShard>,
+    /// Labelled objects per source.
+    pub sources: std::collections::BTreeMap<String, u64>,
+    /// The job's labelling parameters, as JSON.
+    pub params_json: String,
+    /// The job's seed.
+    pub seed: u64,
 }
 
 /// A shard out of the run (it failed too often): its objects, which no shard holds, and the
@@ -194,14 +208,7 @@ impl CommitStore for Nowhere {
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
         Err(StatError::Missing(format!("{name}: not here")))
     }
-    async fn write_manifest(&self, _: Vec<ShardSummary>) -> Result<String, ManifestError> {
-        Err(ManifestError("not here".into()))
-    }
-    async fn write_failures(
-        &self,
-        _: Vec<ObjectFailure>,
-        _: Vec<QuarantinedShard>,
-    ) -> Result<String, ManifestError> {
+    async fn write_record(&self, _: RunRecord) -> Result<String, ManifestError> {
         Err(ManifestError("not here".into()))
     }
 }

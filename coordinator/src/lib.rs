@@ -10,7 +10,8 @@ pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
 pub use commit::{
-    CommitMismatch, CommitStore, ManifestError, QuarantinedShard, StatError, StoredObject,
+    CommitMismatch, CommitStore, ManifestError, QuarantinedShard, RunRecord, StatError,
+    StoredObject,
 };
 pub use error::{CoordinatorError, StaleReason};
 pub use jobs::{Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};

@@ -98,30 +98,24 @@ impl FarmService {
 
     async fn write_record(&self) -> Result<(), String> {
         let commits = self.commits.clone();
-        let (shards, failures, quarantined) = self
-            .with(|c| {
-                Ok((
-                    c.summaries(|k| commits.shard_name(k)),
-                    c.failures(None).0,
-                    c.quarantined_shards(),
-                ))
-            })
+        let record = self
+            .with(|c| Ok(c.run_record(|k| commits.shard_name(k))))
             .map_err(|e| e.message().to_string())?;
-        let (n, failed, out) = (shards.len(), failures.len(), quarantined.len());
+        let (n, failed, out) = (
+            record.shards.len(),
+            record.failures.len(),
+            record.quarantined.len(),
+        );
         let at = self
             .commits
-            .write_failures(failures, quarantined)
+            .write_record(record)
             .await
-            .map_err(|e| format!("failures: {e}"))?;
-        tracing::info!(failed, quarantined = out, "failures written to {at}");
-        let at = self
-            .commits
-            .write_manifest(shards)
-            .await
-            .map_err(|e| format!("manifest: {e}"))?;
+            .map_err(|e| e.to_string())?;
         tracing::info!(
             shards = n,
-            "manifest of the committed shards written to {at}"
+            failed,
+            quarantined = out,
+            "failures, dataset card and manifest of the committed shards written to {at}"
         );
         Ok(())
     }

@@ -17,6 +17,7 @@
 //! annotations decompresses only the small ones and a cut file loses at most the object being
 //! written.
 
+mod card;
 mod error;
 mod foxglove;
 mod manifest;
@@ -27,6 +28,7 @@ mod split;
 mod verify;
 mod writer;
 
+pub use card::{render_card, CardInfo, CARD_FILE};
 pub use error::{DatasetError, Result};
 pub use manifest::{Manifest, MANIFEST_FORMAT};
 pub use reader::{

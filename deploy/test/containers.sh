@@ -326,8 +326,9 @@ remove_all() {
 # probes deploy/k8s declares and the hardening its securityContext asks for, on the running
 # containers, and the image's user, entrypoint, environment and ports.
 case_compose_dir() {
-  # Enough meshes that the run outlasts the checks made on its running containers.
-  prepare $((MESHES_N * 3))
+  # Enough meshes that the run outlasts the checks made on its running containers (72 once
+  # finished within 8 s of the first lease, and a worker had exited before its `docker exec`).
+  prepare $((MESHES_N * 16))
   COMPOSE_USED=1
   export UOP_MESHES="$WORK/meshes" UOP_PARAMS="$WORK/params.toml" UOP_WORKER_THREADS=1
   export UOP_GRPC_PORT UOP_METRICS_PORT UOP_HEALTH_PORT UOP_SHARD_SIZE=4 UOP_LEASE_SECS=10
@@ -426,7 +427,9 @@ import sys, boto3
 s3 = boto3.client("s3", endpoint_url=sys.argv[1], region_name="us-east-1",
                   aws_access_key_id="test", aws_secret_access_key="test")
 keys = [o["Key"] for o in s3.list_objects_v2(Bucket="uop", Prefix="run-1/").get("Contents", [])]
-assert any(k.endswith("manifest.json") for k in keys), keys
+# The run's whole record: its failures, its dataset card and its manifest.
+for name in ("manifest.json", "failures.json", "README.md"):
+    assert any(k.endswith("/" + name) for k in keys), (name, keys)
 for k in keys:
     s3.download_file("uop", k, f"{sys.argv[2]}/{k.split('/')[-1]}")
 print(f"downloaded {len(keys)} objects from the bucket", file=sys.stderr)

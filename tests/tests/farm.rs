@@ -125,6 +125,14 @@ fn a_catalog_file_the_coordinator_cannot_read_fails_alone_and_the_run_ends_with_
     );
     assert!(out.join("manifest.json").is_file());
     assert!(verify(&out));
+    // The dataset card beside them says the same.
+    let card = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(
+        card.starts_with("---\n") && card.contains("size_categories:\n- n<1K"),
+        "{card}"
+    );
+    assert!(card.contains("| meshes | 6 |"), "{card}");
+    assert!(card.contains("| unreadable | 1 |"), "{card}");
 }
 
 fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {

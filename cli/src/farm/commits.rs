@@ -3,14 +3,18 @@
 //! publishes shards.
 
 use uop_coordinator::{
-    CommitStore, ManifestError, ObjectFailure, QuarantinedShard, ShardSummary, StatError,
-    StoredObject,
+    CommitStore, ManifestError, ObjectFailure, QuarantinedShard, RunRecord, StatError, StoredObject,
 };
-use uop_dataset::{Manifest, MANIFEST_FILE};
+use uop_dataset::{render_card, CardInfo, Manifest, CARD_FILE, MANIFEST_FILE};
 use uop_worker::output::Output;
 
 /// A directory or object-store output, as the coordinator uses it.
-pub struct OutputCommits(pub Output);
+pub struct OutputCommits {
+    /// Where the shards and the run's record go.
+    pub output: Output,
+    /// The catalog's licence, for the dataset card.
+    pub license: Option<String>,
+}
 
 #[tonic::async_trait]
 impl CommitStore for OutputCommits {
@@ -19,11 +23,11 @@ impl CommitStore for OutputCommits {
     }
 
     fn location(&self, name: &str) -> String {
-        self.0.location(name)
+        self.output.location(name)
     }
 
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
-        let s = self.0.stat(name).await.map_err(|e| {
+        let s = self.output.stat(name).await.map_err(|e| {
             if e.is_not_found() {
                 StatError::Missing(e.to_string())
             } else {
@@ -37,25 +41,42 @@ impl CommitStore for OutputCommits {
         })
     }
 
-    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError> {
-        let manifest = Manifest::from_shards(shards);
-        self.0
-            .write(MANIFEST_FILE, manifest.to_json().into_bytes())
-            .await
-            .map_err(|e| ManifestError(Box::new(e)))
-    }
-
-    async fn write_failures(
-        &self,
-        failures: Vec<ObjectFailure>,
-        quarantined: Vec<QuarantinedShard>,
-    ) -> Result<String, ManifestError> {
-        let json =
-            failures_json(&failures, &quarantined).map_err(|e| ManifestError(Box::new(e)))?;
-        self.0
+    async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
+        let err = |e: Box<dyn std::error::Error + Send + Sync>| ManifestError(e);
+        let RunRecord {
+            shards,
+            failures,
+            failures_by_kind,
+            quarantined,
+            sources,
+            params_json,
+            seed,
+        } = record;
+        let json = failures_json(&failures, &quarantined).map_err(|e| err(Box::new(e)))?;
+        self.output
             .write(FAILURES_FILE, json.into_bytes())
             .await
-            .map_err(|e| ManifestError(Box::new(e)))
+            .map_err(|e| err(Box::new(e)))?;
+        let manifest = Manifest::from_shards(shards);
+        let card = render_card(
+            &manifest,
+            &CardInfo {
+                sources,
+                params_json,
+                seed,
+                failures_by_kind,
+                license: self.license.clone(),
+            },
+        );
+        self.output
+            .write(CARD_FILE, card.into_bytes())
+            .await
+            .map_err(|e| err(Box::new(e)))?;
+        // Last: a manifest present means the record is whole.
+        self.output
+            .write(MANIFEST_FILE, manifest.to_json().into_bytes())
+            .await
+            .map_err(|e| err(Box::new(e)))
     }
 }
 

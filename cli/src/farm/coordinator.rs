@@ -31,6 +31,10 @@ pub struct CoordinatorArgs {
     /// directory output, ./uop-job.redb otherwise].
     #[arg(long)]
     pub state: Option<PathBuf>,
+    /// The catalog's licence as an SPDX id (e.g. CC-BY-4.0), written into the dataset card
+    /// (`README.md` beside the manifest) [default: none given; the card says so].
+    #[arg(long, env = "UOP_LICENSE")]
+    pub license: Option<String>,
     /// gRPC listen address.
     #[arg(long, default_value = "0.0.0.0:50051", env = "UOP_LISTEN")]
     pub listen: SocketAddr,
@@ -136,7 +140,10 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         health_listen: a.health_listen,
         client_auth: a.tls.tls_client_ca.is_some(),
         insecure: a.insecure,
-        commits: Arc::new(OutputCommits(Output::parse(&a.out)?)),
+        commits: Arc::new(OutputCommits {
+            output: Output::parse(&a.out)?,
+            license: a.license.clone(),
+        }),
     };
     rt()?.block_on(async move {
         serve(

@@ -40,6 +40,9 @@ pub struct LocalArgs {
     /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
     #[arg(long, default_value_t = 600)]
     pub object_timeout_secs: u64,
+    /// The meshes' licence as an SPDX id, for the dataset card (`README.md` in the output).
+    #[arg(long)]
+    pub license: Option<String>,
     #[command(flatten)]
     pub params: ParamArgs,
 }
@@ -95,6 +98,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         max_mesh_bytes: a.max_mesh_bytes,
         object_timeout_secs: a.object_timeout_secs,
         no_speculate: false,
+        license: a.license.clone(),
         token: None,
         insecure: false,
         health_listen: None,
@@ -123,7 +127,10 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 health_listen: None,
                 client_auth: false,
                 insecure: false,
-                commits: Arc::new(OutputCommits(Output::Dir(out_dir))),
+                commits: Arc::new(OutputCommits {
+                    output: Output::Dir(out_dir),
+                    license: cargs.license.clone(),
+                }),
             },
             move |b| {
                 let _ = bound_tx.send(b);

@@ -63,6 +63,38 @@ impl Coordinator {
         (listed, counts)
     }
 
+    /// What the finished run leaves beside its shards (see [`crate::CommitStore::write_record`]);
+    /// `file_name` names a shard whose summary lacks its file (a commit stored before summaries).
+    pub fn run_record(&self, file_name: impl Fn(u32) -> String) -> crate::commit::RunRecord {
+        let shards = self.summaries(file_name);
+        let source: std::collections::HashMap<&str, &str> = self
+            .catalog
+            .entries
+            .iter()
+            .map(|e| (e.object_id.as_str(), e.source.as_str()))
+            .collect();
+        let mut sources = BTreeMap::new();
+        for id in shards.iter().flat_map(|s| &s.object_ids) {
+            let s = source.get(id.as_str()).copied().unwrap_or("unknown");
+            *sources.entry(s.to_string()).or_insert(0) += 1;
+        }
+        let (failures, mut failures_by_kind) = self.failures(None);
+        let quarantined = self.quarantined_shards();
+        let lost: u64 = quarantined.iter().map(|q| q.objects.len() as u64).sum();
+        if lost > 0 {
+            failures_by_kind.insert("quarantined".into(), lost);
+        }
+        crate::commit::RunRecord {
+            shards,
+            failures,
+            failures_by_kind,
+            quarantined,
+            sources,
+            params_json: self.spec.params_json.clone(),
+            seed: self.spec.seed,
+        }
+    }
+
     /// Every quarantined shard with its objects and errors, in shard order.
     pub fn quarantined_shards(&self) -> Vec<crate::commit::QuarantinedShard> {
         self.shards
