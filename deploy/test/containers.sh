@@ -584,16 +584,25 @@ case_rolling_restart() {
     t0=$(now)
     docker stop -t 60 "$c" >/dev/null
     # The shard held at SIGTERM, which is not always the one seen busy: a shard takes well under
-    # a second here, and the worker may have committed it and leased the next meanwhile.
-    shard=$(logs "$c" | grep -Eo 'released on shutdown shard=[0-9]+' | tail -n 1 | grep -Eo '[0-9]+$' || true)
-    [ -n "$shard" ] || fail "$c: no 'released on shutdown' after SIGTERM"
-    t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard( |\$)")
-    [ -n "$t1" ] || fail "$c: no release of shard $shard after SIGTERM"
+    # a second here, and the worker may have committed it and leased the next meanwhile. The
+    # worker finishes the object in progress first, so when that was the shard's last object
+    # it commits the shard instead of releasing it: either way the lease ends at once, with no
+    # attempt counted.
+    local after how
+    after=$(logs "$c" | awk '/shutdown requested/ { buf = "" } { buf = buf $0 "\n" } END { printf "%s", buf }')
+    how=$(grep -Eo '(released on shutdown|committed) shard=[0-9]+' <<<"$after" | head -n 1 || true)
+    [ -n "$how" ] || fail "$c: neither 'released on shutdown' nor 'committed' after SIGTERM"
+    shard=$(grep -Eo '[0-9]+$' <<<"$how")
+    if [[ $how == released* ]]; then
+      t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard( |\$)")
+    else
+      t1=$(log_time_after "$t0" "shard committed worker=$id shard=$shard( |\$)")
+    fi
+    [ -n "$t1" ] || fail "$c: the coordinator saw no end of the lease on shard $shard after SIGTERM"
     secs=$(elapsed "$t0" "$t1")
-    echo "figure: sigterm-lease-release-w$i = $secs s (docker stop, shard $shard)"
+    echo "figure: sigterm-lease-release-w$i = $secs s (docker stop, shard $shard ${how% shard=*})"
     python3 -c "import sys; sys.exit(0 if $secs < 10 else 1)" || fail "$c released in $secs s"
     expect_eq "$(docker inspect -f '{{.State.ExitCode}}' "$c")" 0 "$c exit code after SIGTERM"
-    logs "$c" | grep -q 'released on shutdown' || fail "$c: no 'released on shutdown'"
     worst=$(python3 -c "print(max($worst, $secs))")
     docker start "$c" >/dev/null
   done
