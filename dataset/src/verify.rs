@@ -132,7 +132,12 @@ fn verify_shard_named(path: &Path, name: &str) -> (Vec<Problem>, Facts) {
     let truncated = cursor.is_cut();
     // Other readers (Python, Foxglove) find the decoder through these records alone.
     for t in Topic::ALL {
-        let Some(c) = cursor.defined_channels.iter().find(|c| c.topic == t.name()) else {
+        let Some(c) = cursor
+            .walk()
+            .defined_channels
+            .iter()
+            .find(|c| c.topic == t.name())
+        else {
             if !truncated {
                 add(None, format!("no channel record for {}", t.name()));
             }
@@ -144,7 +149,12 @@ fn verify_shard_named(path: &Path, name: &str) -> (Vec<Problem>, Facts) {
                 format!("{} has message encoding {:?}", t.name(), c.message_encoding),
             );
         }
-        match cursor.defined_schemas.iter().find(|s| s.0 == c.schema_id) {
+        match cursor
+            .walk()
+            .defined_schemas
+            .iter()
+            .find(|s| s.0 == c.schema_id)
+        {
             Some((_, name, encoding)) => {
                 if name != t.schema_name() || encoding != "protobuf" {
                     add(

@@ -187,7 +187,7 @@ mod tests {
     }
 
     fn args(extra: &[&str]) -> CoordinatorArgs {
-        let mut v = vec!["uop", "--out", "o"];
+        let mut v = vec!["uop", "--out", "o", "--meshes", "m"];
         v.extend_from_slice(extra);
         Cli::try_parse_from(v).expect("parses").a
     }

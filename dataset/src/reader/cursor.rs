@@ -2,6 +2,11 @@
 //! step, through the chunk indexes of a sound summary or by a linear walk of the data section,
 //! and hands every wanted message to a visitor. All damage met on the way is collected, never
 //! raised, so the walk goes on past a bad chunk.
+//!
+//! As in the `mcap` crate's `sans_io` reader, the walk itself ([`Walk`]) does no I/O: it says
+//! which byte range it needs next ([`Walk::next_read`]) and is fed those bytes
+//! ([`Walk::feed_chunk`]); a linear walk is fed the whole file once. [`Cursor`] is the thin file
+//! adapter that does the reads.
 
 use super::damage::{self, Damage};
 use super::file::read_at;
@@ -9,23 +14,95 @@ use super::{Mode, ShardReader};
 use crate::reader::raw::{self, op, ChunkDecoder, Item, FOOTER_TAIL, MAGIC};
 use crate::{DatasetError, Topic};
 use std::collections::{HashMap, VecDeque};
+use std::fs::File;
+use std::path::Path;
 
 /// The visitor of [`Cursor::step`]: `(topic, log_time, data, chunk_offset, damage)`.
 pub(crate) type Visit<'v> = dyn FnMut(Topic, u64, &[u8], u64, &mut Vec<Damage>) + 'v;
 
-/// Where the body of the chunk being visited lies.
-enum ChunkSource {
-    /// The body is `buf[start..end]` of the cursor's buffer.
-    Buf(usize, usize),
-    /// The body is `bytes[start..end]` of the in-memory file.
-    File(usize, usize),
+/// The file adapter: a [`Walk`] and the reads it asks for.
+pub(crate) struct Cursor<'r> {
+    walk: Walk<'r>,
+    file: &'r File,
+    buf: Vec<u8>,
 }
 
-/// Walks the chunks of a shard that may hold the wanted topics, one chunk per step.
-pub(crate) struct Cursor<'r> {
-    pub(super) reader: &'r ShardReader,
+impl<'r> Cursor<'r> {
+    /// A cursor over the chunks of `reader` that may hold `wanted` topics and, if `window` is
+    /// given, messages logged in that inclusive time range.
+    pub(super) fn new(
+        reader: &'r ShardReader,
+        wanted: &[Topic],
+        window: Option<(u64, u64)>,
+    ) -> Self {
+        Cursor {
+            walk: Walk::new(&reader.mode, &reader.path, reader.file_len, wanted, window),
+            file: &reader.file,
+            buf: Vec::new(),
+        }
+    }
+
+    /// Reads the next chunk, calling `visit(topic, log_time, data, chunk_offset, damage)` for
+    /// every message of a wanted topic. Returns false once there is nothing left.
+    pub fn step(&mut self, visit: &mut Visit<'_>) -> bool {
+        match self.walk.next_read() {
+            Next::Done => false,
+            Next::Walked => true,
+            Next::Read { offset, len } => {
+                self.buf.resize(len, 0);
+                match read_at(self.file, offset, &mut self.buf) {
+                    Ok(()) => self.walk.feed_chunk(offset, &self.buf, visit),
+                    Err(e) => self
+                        .walk
+                        .damage
+                        .push(Damage::corrupt(offset, format!("reading chunk: {e}"))),
+                }
+                true
+            }
+            Next::Linear => self.walk.step_linear(visit),
+        }
+    }
+
+    /// The walk, for what it found (damage, channel and schema records).
+    pub(crate) fn walk(&self) -> &Walk<'r> {
+        &self.walk
+    }
+
+    /// The walk, to add damage found above it.
+    pub(crate) fn walk_mut(&mut self) -> &mut Walk<'r> {
+        &mut self.walk
+    }
+
+    /// Whether the walk found the file cut short.
+    pub(crate) fn is_cut(&self) -> bool {
+        self.walk.is_cut()
+    }
+
+    /// See [`Walk::finish_error`].
+    pub fn finish_error(&mut self, complete: usize, incomplete: usize) -> Option<DatasetError> {
+        self.walk.finish_error(complete, incomplete)
+    }
+}
+
+/// What a [`Walk`] needs before its next step.
+pub(crate) enum Next {
+    /// Nothing: the walk is over.
+    Done,
+    /// The bytes `offset..offset + len` of the file, for [`Walk::feed_chunk`].
+    Read { offset: u64, len: usize },
+    /// A step over the in-memory file: [`Walk::step_linear`].
+    Linear,
+    /// Nothing more this step (what went wrong is in the damage); step again.
+    Walked,
+}
+
+/// Walks the chunks of a shard that may hold the wanted topics, one chunk per step, fed the
+/// bytes it asks for: the I/O-free core of [`Cursor`].
+pub(crate) struct Walk<'r> {
+    mode: &'r Mode,
+    path: &'r Path,
+    file_len: u64,
     decoder: ChunkDecoder,
-    buf: Vec<u8>,
     wanted: Vec<Topic>,
     // Indexed mode: chunk indexes still to read.
     selected: VecDeque<usize>,
@@ -41,16 +118,19 @@ pub(crate) struct Cursor<'r> {
     done: bool,
 }
 
-impl<'r> Cursor<'r> {
-    /// A cursor over the chunks of `reader` that may hold `wanted` topics and, if `window` is
-    /// given, messages logged in that inclusive time range.
-    pub(super) fn new(
-        reader: &'r ShardReader,
+impl<'r> Walk<'r> {
+    /// A walk over the chunks of the shard at `path` (`file_len` bytes, read as `mode` says)
+    /// that may hold `wanted` topics and, if `window` is given, messages logged in that
+    /// inclusive time range.
+    fn new(
+        mode: &'r Mode,
+        path: &'r Path,
+        file_len: u64,
         wanted: &[Topic],
         window: Option<(u64, u64)>,
     ) -> Self {
         let mut selected = VecDeque::new();
-        if let Mode::Indexed(index) = &reader.mode {
+        if let Mode::Indexed(index) = mode {
             let wanted_ids: Vec<u16> = index
                 .channels
                 .iter()
@@ -68,10 +148,11 @@ impl<'r> Cursor<'r> {
                 }
             }
         }
-        Cursor {
-            reader,
+        Walk {
+            mode,
+            path,
+            file_len,
             decoder: ChunkDecoder::new(),
-            buf: Vec::new(),
             wanted: wanted.to_vec(),
             selected,
             pos: MAGIC.len(),
@@ -89,37 +170,64 @@ impl<'r> Cursor<'r> {
         self.damage.iter().any(Damage::is_cut)
     }
 
+    /// The file's length, as the walk was told it.
+    pub(crate) fn file_len(&self) -> u64 {
+        self.file_len
+    }
+
     fn topic_of(&self, channel_id: u16) -> Option<Topic> {
-        match &self.reader.mode {
+        match self.mode {
             Mode::Indexed(index) => index.channels.get(&channel_id).copied(),
             Mode::Linear { .. } => self.channels.get(&channel_id).copied(),
         }
         .or_else(|| Topic::from_channel_id(channel_id))
     }
 
-    /// Reads the next chunk, calling `visit(topic, log_time, data, chunk_offset, damage)` for
-    /// every message of a wanted topic. Returns false once there is nothing left.
-    pub fn step(&mut self, visit: &mut Visit<'_>) -> bool {
+    /// What the walk needs before its next step; [`Next::Done`] once there is nothing left.
+    pub fn next_read(&mut self) -> Next {
         if self.done {
-            return false;
+            return Next::Done;
         }
-        let more = match &self.reader.mode {
-            Mode::Indexed(_) => self.step_indexed(visit),
-            Mode::Linear { .. } => self.step_linear(visit),
+        let Mode::Indexed(index) = self.mode else {
+            return Next::Linear;
         };
-        if !more {
+        let Some(i) = self.selected.pop_front() else {
             self.done = true;
+            return Next::Done;
+        };
+        let c = &index.chunks[i];
+        match usize::try_from(c.chunk_length) {
+            Ok(len) => Next::Read {
+                offset: c.chunk_start_offset,
+                len,
+            },
+            Err(_) => {
+                self.damage
+                    .push(Damage::corrupt(c.chunk_start_offset, "chunk too large"));
+                Next::Walked
+            }
         }
-        more
     }
 
-    fn visit_chunk_records(&mut self, source: ChunkSource, offset: u64, visit: &mut Visit<'_>) {
+    /// Visits the chunk record `bytes`, read from `offset` as [`Next::Read`] asked.
+    pub fn feed_chunk(&mut self, offset: u64, bytes: &[u8], visit: &mut Visit<'_>) {
+        match raw::record_at(bytes, 0) {
+            Ok(r) if r.op == op::CHUNK && r.end == bytes.len() => {
+                self.visit_chunk_records(&bytes[r.start + 9..r.end], offset, visit)
+            }
+            _ => self.damage.push(Damage::corrupt(
+                offset,
+                "chunk index does not point at a whole chunk record",
+            )),
+        }
+    }
+
+    fn visit_chunk_records(&mut self, body: &[u8], offset: u64, visit: &mut Visit<'_>) {
         // Split borrows: the decoded records live in `decoder` while the callback updates the
         // other fields, so messages are visited as they are parsed, with no copy or list.
-        let Cursor {
-            reader,
+        let Walk {
+            mode,
             decoder,
-            buf,
             wanted,
             channels,
             damage,
@@ -127,21 +235,14 @@ impl<'r> Cursor<'r> {
             defined_schemas,
             ..
         } = self;
-        let bytes: &[u8] = match source {
-            ChunkSource::Buf(start, end) => &buf[start..end],
-            ChunkSource::File(start, end) => match &reader.mode {
-                Mode::Linear { bytes, .. } => &bytes[start..end],
-                Mode::Indexed(_) => return,
-            },
-        };
-        let records = match decoder.decode(bytes) {
+        let records = match decoder.decode(body) {
             Ok(r) => r,
             Err(reason) => {
                 damage.push(Damage::corrupt(offset, reason.to_string()));
                 return;
             }
         };
-        let indexed = match &reader.mode {
+        let indexed = match mode {
             Mode::Indexed(index) => Some(&index.channels),
             Mode::Linear { .. } => None,
         };
@@ -178,41 +279,18 @@ impl<'r> Cursor<'r> {
         }
     }
 
-    fn step_indexed(&mut self, visit: &mut Visit<'_>) -> bool {
-        let Mode::Indexed(index) = &self.reader.mode else {
-            return false;
-        };
-        let Some(i) = self.selected.pop_front() else {
-            return false;
-        };
-        let c = &index.chunks[i];
-        let (start, len) = (c.chunk_start_offset, c.chunk_length);
-        let Ok(len_usize) = usize::try_from(len) else {
-            self.damage.push(Damage::corrupt(start, "chunk too large"));
-            return true;
-        };
-        self.buf.resize(len_usize, 0);
-        if let Err(e) = read_at(&self.reader.file, start, &mut self.buf) {
-            self.damage
-                .push(Damage::corrupt(start, format!("reading chunk: {e}")));
-            return true;
+    /// One step of a linear walk over the in-memory file: the next chunk or loose message.
+    /// Returns false once there is nothing left.
+    pub fn step_linear(&mut self, visit: &mut Visit<'_>) -> bool {
+        let more = self.linear(visit);
+        if !more {
+            self.done = true;
         }
-        let (body_start, body_end) = match raw::record_at(&self.buf, 0) {
-            Ok(r) if r.op == op::CHUNK && r.end == self.buf.len() => (r.start + 9, r.end),
-            _ => {
-                self.damage.push(Damage::corrupt(
-                    start,
-                    "chunk index does not point at a whole chunk record",
-                ));
-                return true;
-            }
-        };
-        self.visit_chunk_records(ChunkSource::Buf(body_start, body_end), start, visit);
-        true
+        more
     }
 
-    fn step_linear(&mut self, visit: &mut Visit<'_>) -> bool {
-        let Mode::Linear { bytes, why } = &self.reader.mode else {
+    fn linear(&mut self, visit: &mut Visit<'_>) -> bool {
+        let Mode::Linear { bytes, why } = self.mode else {
             return false;
         };
         loop {
@@ -248,11 +326,7 @@ impl<'r> Cursor<'r> {
             self.pos = r.end;
             match r.op {
                 op::CHUNK => {
-                    self.visit_chunk_records(
-                        ChunkSource::File(r.start + 9, r.end),
-                        r.start as u64,
-                        visit,
-                    );
+                    self.visit_chunk_records(&bytes[r.start + 9..r.end], r.start as u64, visit);
                     return true;
                 }
                 op::MESSAGE => {
@@ -338,8 +412,8 @@ impl<'r> Cursor<'r> {
     pub fn finish_error(&mut self, complete: usize, incomplete: usize) -> Option<DatasetError> {
         damage::into_error(
             std::mem::take(&mut self.damage),
-            self.reader.path.clone(),
-            self.reader.file_len,
+            self.path.to_path_buf(),
+            self.file_len,
             complete,
             incomplete,
         )

@@ -88,9 +88,9 @@ impl<'r> Objects<'r> {
         if !truncated {
             // In a full-length shard a partial object is damage; in a cut one the object being
             // written is expected to be partial and is only counted.
-            let end = self.cursor.reader.file_len;
+            let end = self.cursor.walk().file_len();
             for (id, p) in &leftovers {
-                self.cursor.damage.push(Damage::corrupt(
+                self.cursor.walk_mut().damage.push(Damage::corrupt(
                     end,
                     format!("object {id} incomplete: missing {}", p.describe()),
                 ));
