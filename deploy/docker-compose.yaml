@@ -26,6 +26,9 @@ services:
       - --listen=0.0.0.0:50051
       - --metrics-listen=0.0.0.0:9090
       - --health-listen=0.0.0.0:8081
+      # The token in plain text is refused off loopback unless said to be meant: this network
+      # is one host's, between its containers. Across machines, use TLS (deploy/README.md).
+      - --insecure
     environment:
       UOP_TOKEN: ${UOP_TOKEN:?set UOP_TOKEN to a long random string}
       RUST_LOG: info

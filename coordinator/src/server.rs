@@ -46,6 +46,17 @@ pub enum ServeError {
         /// The address asked for.
         addr: SocketAddr,
     },
+    /// The token would cross the network in plain text, where anyone on the path can read it
+    /// and then act as any worker.
+    #[error(
+        "refusing to take the token in plain text on {addr}: anyone on the network path could \
+         read it; give --tls-cert and --tls-key, a loopback address, or --insecure where the \
+         network itself is private (one host's docker network)"
+    )]
+    PlaintextToken {
+        /// The address asked for.
+        addr: SocketAddr,
+    },
 }
 
 /// How the coordinator serves: addresses, token, message size, TLS.
@@ -88,21 +99,25 @@ impl std::fmt::Debug for ServeConfig {
 }
 
 impl ServeConfig {
-    /// Refuses an unauthenticated listener on a non-loopback address unless `insecure` says
-    /// it is meant.
+    /// Refuses, on a non-loopback address, a listener without a token or client certificates,
+    /// and a token in plain text (no TLS), unless `insecure` says it is meant.
     pub fn check_exposure(&self) -> Result<(), ServeError> {
         let token = self.token.as_deref().is_some_and(|t| !t.is_empty());
-        if self.listen.ip().is_loopback() || token || self.client_auth {
+        if self.listen.ip().is_loopback() {
             return Ok(());
         }
+        let refusal = if !(token || self.client_auth) {
+            ServeError::Insecure { addr: self.listen }
+        } else if token && self.tls.is_none() {
+            ServeError::PlaintextToken { addr: self.listen }
+        } else {
+            return Ok(());
+        };
         if self.insecure {
-            tracing::warn!(
-                "listening on {} without a token or client certificates (--insecure)",
-                self.listen
-            );
+            tracing::warn!("serving anyway (--insecure): {refusal}");
             return Ok(());
         }
-        Err(ServeError::Insecure { addr: self.listen })
+        Err(refusal)
     }
 }
 
@@ -317,7 +332,18 @@ mod tests {
         assert!(cfg("0.0.0.0:0", Some(""), false, false)
             .check_exposure()
             .is_err());
-        assert!(cfg("0.0.0.0:0", Some("t"), false, false)
+        // A token in plain text off loopback could be read on the way.
+        let plain = cfg("0.0.0.0:0", Some("t"), false, false).check_exposure();
+        assert!(matches!(plain, Err(ServeError::PlaintextToken { .. })));
+        assert!(cfg("0.0.0.0:0", Some("t"), false, true)
+            .check_exposure()
+            .is_ok());
+        let tls = ServeConfig {
+            tls: Some(ServerTlsConfig::new()),
+            ..cfg("0.0.0.0:0", Some("t"), false, false)
+        };
+        assert!(tls.check_exposure().is_ok());
+        assert!(cfg("127.0.0.1:0", Some("t"), false, false)
             .check_exposure()
             .is_ok());
         assert!(cfg("10.0.0.1:0", None, true, false)

@@ -161,7 +161,7 @@ run_coordinator() {
     "$IMAGE" coordinator --meshes=/data/meshes --out=/data/out \
     --state=/var/lib/uop/uop-job.redb --params=/etc/uop/config/params.toml \
     --listen=0.0.0.0:50051 --metrics-listen=0.0.0.0:9090 --health-listen=0.0.0.0:8081 \
-    "$@" >/dev/null
+    --insecure "$@" >/dev/null
   wait_until "the coordinator to serve" 60 \
     docker exec "$COORD" uop farm health http://127.0.0.1:8081 --service uop.farm.v1.Farm
 }

@@ -754,8 +754,16 @@ fn compose_kubernetes_and_the_image_agree_on_image_user_flags_ports_and_paths() 
     ] {
         assert_eq!(flag(&cargs, f), flag(&k8s_coord.args, f), "--{f}");
     }
-    // What may differ: the output (a bucket on the cluster), TLS, and run sizes.
-    let own = ["out", "shard-size", "lease-secs", "tls-cert", "tls-key"];
+    // What may differ: the output (a bucket on the cluster), TLS (on one host's docker network
+    // compose takes the token in plain text, which --insecure must say is meant), and run sizes.
+    let own = [
+        "out",
+        "shard-size",
+        "lease-secs",
+        "tls-cert",
+        "tls-key",
+        "insecure",
+    ];
     let names = |a: &BTreeMap<String, String>| -> BTreeSet<String> {
         a.keys()
             .filter(|k| !own.contains(&k.as_str()))

@@ -693,6 +693,17 @@ fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
     }
     // The same calls with the token get past the check (Status answers).
     assert!(status(&url, &["--token", "s3cret"]).is_some());
+    // Health answers without the token, as deploy/README.md states: probes carry none, and it
+    // tells SERVING and nothing else.
+    let health = uop()
+        .args(["farm", "health", &url, "--service", "uop.farm.v1.Farm"])
+        .output()
+        .unwrap();
+    assert!(
+        health.status.success(),
+        "{}",
+        String::from_utf8_lossy(&health.stderr)
+    );
 }
 
 #[test]
@@ -717,8 +728,19 @@ fn a_non_loopback_listener_without_a_token_is_refused() {
         err.contains("--token") && err.contains("--insecure"),
         "{err}"
     );
-    // With a token, or when asked for explicitly, it serves.
-    for extra in [&["--token", "s3cret"][..], &["--insecure"][..]] {
+    // A token alone is not enough: over plain text it could be read on the way.
+    let plain = start(&["--token", "s3cret"]).wait_with_output().unwrap();
+    assert!(!plain.status.success());
+    let err = String::from_utf8_lossy(&plain.stderr);
+    assert!(
+        err.contains("token in plain text") && err.contains("--tls-cert"),
+        "{err}"
+    );
+    // When asked for explicitly, it serves (TLS is tests/tls.rs's).
+    for extra in [
+        &["--token", "s3cret", "--insecure"][..],
+        &["--insecure"][..],
+    ] {
         let mut child = start(extra);
         let mut line = String::new();
         std::io::BufRead::read_line(

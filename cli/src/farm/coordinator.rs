@@ -68,8 +68,9 @@ pub struct CoordinatorArgs {
     /// Shared token every worker must present (also from UOP_TOKEN).
     #[arg(long, env = "UOP_TOKEN", hide_env_values = true)]
     pub token: Option<String>,
-    /// Listen on a non-loopback address without a token or client certificates (anyone who
-    /// reaches the port can then take part in the run).
+    /// On a non-loopback address, serve without a token or client certificates (anyone who
+    /// reaches the port can then take part in the run), or take the token without TLS (anyone
+    /// on the network path can read it): for a network that is itself private.
     #[arg(long)]
     pub insecure: bool,
     #[command(flatten)]
