@@ -760,7 +760,9 @@ fn a_non_loopback_listener_without_a_token_is_refused() {
 
 #[test]
 fn a_coordinator_down_for_three_leases_counts_no_attempt() {
-    let (work, meshes, out) = setup(12);
+    // One shard long enough that its worker is still labelling when its lease lapses (12
+    // meshes once took under a second, and the worker never saw the lapse).
+    let (work, meshes, out) = setup(96);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let port = free_port();
     let url = format!("http://127.0.0.1:{port}");
@@ -771,7 +773,7 @@ fn a_coordinator_down_for_three_leases_counts_no_attempt() {
         &[
             "--no-speculate",
             "--shard-size",
-            "12",
+            "96",
             "--lease-secs",
             "1",
             "--max-attempts",
