@@ -533,7 +533,9 @@ impl Farm for FarmService {
             objects_failed: s.objects_failed,
             objects_per_sec: s.objects_per_sec,
             eta_secs: s.eta_secs.unwrap_or(-1.0),
-            finished: s.finished,
+            // Finished once the run's record is written too: whoever sees `finished` finds
+            // the manifest (a record being written holds the lock, so it is not yet).
+            finished: s.finished && self.record.try_lock().is_ok_and(|r| r.written),
             workers: s
                 .workers
                 .iter()

@@ -214,17 +214,16 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
         "{}",
         b.log_text()
     );
-    let s = status(&url, &[]).unwrap();
-    assert_eq!(s["finished"], true, "{s}");
+    // `finished` is said once the run's record is written.
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
     assert_eq!(
         s["shards"]["quarantined"], 1,
         "the killed worker's shard: {s}"
     );
     assert_eq!(s["shards"]["done"], 3, "{s}");
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    while !out.join("manifest.json").exists() && std::time::Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(100));
-    }
+    // `finished` is said once the record is written.
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(
@@ -801,7 +800,7 @@ fn a_coordinator_down_for_three_leases_counts_no_attempt() {
         "{log}"
     );
     assert!(verify(&out));
-    assert_eq!(object_ids(&out).len(), 12);
+    assert_eq!(object_ids(&out).len(), 96);
 }
 
 /// The worker entry of `uop farm status --json` registered as `name`.

@@ -249,7 +249,11 @@ pub async fn run(
             clock: &clock,
         };
         let result = work_on(session, &mut c, held).await;
-        hb.abort();
+        // A published shard keeps its lease renewed until Complete answers: a completion that
+        // waits out a coordinator restart must not find the lease expired and counted.
+        if !matches!(result, Ok(ShardEnd::Commit(..))) {
+            hb.abort();
+        }
         stop_watch.abort();
         let stopping = *shutdown.borrow();
         let release = |fault: String| {
@@ -284,6 +288,7 @@ pub async fn run(
                     }
                 })
                 .await;
+                hb.abort();
                 match r {
                     Ok(None) => {
                         faults = 0;

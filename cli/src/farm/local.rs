@@ -47,6 +47,10 @@ pub struct LocalArgs {
     pub params: ParamArgs,
 }
 
+/// How long `farm local` waits, once every worker has exited, for the coordinator to say the run
+/// is finished: the ticker that writes the record of a run ended by expiry runs every second.
+const RECORD_GRACE: Duration = Duration::from_secs(5);
+
 /// How long `farm local` keeps asking a coordinator whose status calls all fail before it gives
 /// up: its own coordinator, on loopback, so anything longer is not a hiccup.
 const STATUS_GIVE_UP: Duration = Duration::from_secs(60);
@@ -181,6 +185,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let started = Instant::now();
     let final_status = rt.block_on(async {
         let mut failing_since: Option<Instant> = None;
+        let mut all_exited: Option<Instant> = None;
         loop {
             tokio::time::sleep(Duration::from_millis(500)).await;
             // Asked for the full list only once finished: a progress poll stays small.
@@ -213,7 +218,9 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 .filter_map(|c| c.try_wait().ok())
                 .filter(|st| st.is_none())
                 .count();
-            if alive == 0 {
+            // Workers leave once told the run is over, which can be a moment before its record
+            // is written and the status says finished (a run ended by expiry, on the ticker).
+            if alive == 0 && all_exited.get_or_insert_with(Instant::now).elapsed() > RECORD_GRACE {
                 anyhow::bail!(
                     "every worker exited before the run finished (see their errors above)"
                 );
