@@ -249,6 +249,25 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
     }
 }
 
+/// A log without its terminal colours, to match `key=value` fields.
+fn plain(log: &str) -> String {
+    let mut out = String::with_capacity(log.len());
+    let mut chars = log.chars();
+    while let Some(c) = chars.next() {
+        if c == '\x1b' {
+            // CSI: ESC [ parameters, ending at a letter.
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// Speculation stays on here: a fault test with duplicates allowed.
 #[test]
 fn a_killed_worker_loses_nothing() {
@@ -261,12 +280,31 @@ fn a_killed_worker_loses_nothing() {
     });
     std::thread::sleep(Duration::from_millis(300));
     a.signal("-KILL");
+    let a_log = plain(&a.log_text());
     drop(a);
-    let _b = worker(work.path(), "b", &url, &[]);
+    // The killed worker held a shard it had not committed: the last it started.
+    let held = a_log
+        .lines()
+        .rev()
+        .find_map(|l| l.split("working on shard shard=").nth(1))
+        .and_then(|r| r.split_whitespace().next())
+        .map(|k| k.trim_matches(|c: char| !c.is_ascii_digit()).to_string())
+        .unwrap_or_else(|| panic!("the killed worker started no shard:\n{a_log}"));
+    assert!(
+        !a_log.contains(&format!("committed shard={held}")),
+        "shard {held} was committed before the kill:\n{a_log}"
+    );
+    let b = worker(work.path(), "b", &url, &[]);
     let s = wait_for(&url, Duration::from_secs(120), "the run to finish", |s| {
         s["finished"] == true
     });
     assert_eq!(s["shards"]["done"], 4);
+    // ... and another worker committed it.
+    let b_log = plain(&b.log_text());
+    assert!(
+        b_log.contains(&format!("committed shard={held}")),
+        "{b_log}"
+    );
     // The coordinator wrote the manifest from its committed records; verify holds the shards
     // on disk against it.
     assert!(out.join("manifest.json").exists());
@@ -306,6 +344,12 @@ fn a_restarted_coordinator_keeps_commits_and_redoes_none() {
     let log = w.log_text();
     let commits = log.matches("committed").count();
     assert_eq!(commits, 5, "each of the 5 shards committed once:\n{log}");
+    // Work was left when the coordinator died: the restarted one committed some of it.
+    let c2_log = _c2.log_text();
+    assert!(
+        c2_log.contains("shard committed"),
+        "no commit after the restart:\n{c2_log}"
+    );
     // Verified against the manifest the restarted coordinator wrote from its records.
     assert_eq!(object_ids(&out).len(), 10);
     assert!(verify(&out));
