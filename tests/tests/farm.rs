@@ -192,7 +192,7 @@ fn a_job_resumed_into_another_output_is_refused_naming_both() {
 
 #[test]
 fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
-    let (work, meshes, out) = setup(8);
+    let (work, meshes, out) = setup(16);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let args = coordinator_args(
         m,
@@ -201,11 +201,24 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
     );
     let (_c, url) = coordinator(work.path(), "c", &args);
     let a = worker(work.path(), "a", &url, &[]);
-    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
-        s["shards"]["leased"] == 1
-    });
-    // Killed holding its lease: the shard's one attempt runs out while b labels the rest, and
-    // the run ends by that quarantine, with no completion after it.
+    // Killed holding a lease: the shard's one attempt runs out while b labels the rest, and
+    // the run ends by that quarantine, with no completion after it. A shard takes a fraction
+    // of a second, so `a` is frozen first and killed only if the frozen state shows its lease.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+            s["shards"]["leased"] == 1
+        });
+        a.signal("-STOP");
+        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
+            break;
+        }
+        a.signal("-CONT");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never caught a holding a lease"
+        );
+    }
     a.signal("-KILL");
     drop(a);
     let mut b = worker(work.path(), "b", &url, &[]);
@@ -222,16 +235,16 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
         s["shards"]["quarantined"], 1,
         "the killed worker's shard: {s}"
     );
-    assert_eq!(s["shards"]["done"], 3, "{s}");
+    assert_eq!(s["shards"]["done"], 7, "{s}");
     // `finished` is said once the record is written.
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
     assert_eq!(
-        manifest["total_shards"], 3,
+        manifest["total_shards"], 7,
         "the committed shards: {manifest}"
     );
     assert!(verify(&out));
-    assert_eq!(object_ids(&out).len(), 6);
+    assert_eq!(object_ids(&out).len(), 14);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
     let report = report.as_array().unwrap();
@@ -275,10 +288,23 @@ fn a_killed_worker_loses_nothing() {
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(work.path(), "c", &coordinator_args(m, o, &[]));
     let a = worker(work.path(), "a", &url, &[]);
-    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
-        s["shards"]["leased"] == 1
-    });
-    std::thread::sleep(Duration::from_millis(300));
+    // Frozen first, and killed only if the frozen state shows it holding a lease (a shard takes
+    // a fraction of a second, so a plain kill may land between two).
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+            s["shards"]["leased"] == 1
+        });
+        a.signal("-STOP");
+        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
+            break;
+        }
+        a.signal("-CONT");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never caught a holding a lease"
+        );
+    }
     a.signal("-KILL");
     let a_log = plain(&a.log_text());
     drop(a);
