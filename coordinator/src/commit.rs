@@ -4,7 +4,8 @@
 //! The coordinator does not know how to reach the output (a directory, an object store); the
 //! program that runs it supplies a [`CommitStore`] that does.
 
-use uop_proto::farm::v1::ShardSummary;
+use crate::catalog::CatalogEntry;
+use uop_proto::farm::v1::{ObjectFailure, ShardSummary};
 
 /// What the output holds under a shard's name, as cheaply as it can be told.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -38,8 +39,41 @@ pub trait CommitStore: Send + Sync {
     fn location(&self, name: &str) -> String;
     /// What is stored under `name`, or whether it is missing or unreadable.
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
-    /// Writes the run's manifest from the committed shards' summaries; returns where it went.
-    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError>;
+    /// Writes the record of a finished run into the output: its failures (`failures.json`),
+    /// its dataset card, and last its manifest, which marks the record whole; returns where the
+    /// manifest went.
+    async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError>;
+}
+
+/// What a finished run leaves beside its shards, from the coordinator's committed state.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunRecord {
+    /// Every committed shard as its writer summarised it: the manifest's entries.
+    pub shards: Vec<ShardSummary>,
+    /// The failed objects of the committed shards.
+    pub failures: Vec<ObjectFailure>,
+    /// How many objects failed, by kind's name.
+    pub failures_by_kind: std::collections::BTreeMap<String, u64>,
+    /// The shards out of the run, with their objects.
+    pub quarantined: Vec<QuarantinedShard>,
+    /// Labelled objects per source.
+    pub sources: std::collections::BTreeMap<String, u64>,
+    /// The job's labelling parameters, as JSON.
+    pub params_json: String,
+    /// The job's seed.
+    pub seed: u64,
+}
+
+/// A shard out of the run (it failed too often): its objects, which no shard holds, and the
+/// errors of its attempts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct QuarantinedShard {
+    /// Its index.
+    pub shard: u32,
+    /// The objects it was to hold.
+    pub objects: Vec<CatalogEntry>,
+    /// What each failed attempt said.
+    pub errors: Vec<String>,
 }
 
 /// The manifest could not be written: the output's own error, as it said it.
@@ -174,7 +208,7 @@ impl CommitStore for Nowhere {
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
         Err(StatError::Missing(format!("{name}: not here")))
     }
-    async fn write_manifest(&self, _: Vec<ShardSummary>) -> Result<String, ManifestError> {
+    async fn write_record(&self, _: RunRecord) -> Result<String, ManifestError> {
         Err(ManifestError("not here".into()))
     }
 }

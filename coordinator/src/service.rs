@@ -33,7 +33,19 @@ pub struct FarmService {
     commits: Arc<dyn CommitStore>,
     /// The catalog root, resolved: every mesh served must resolve to a path under it.
     root: Option<PathBuf>,
+    /// Whether this run's record (failures, manifest) is written, and when it was last tried.
+    record: tokio::sync::Mutex<RecordState>,
 }
+
+#[derive(Debug, Default)]
+struct RecordState {
+    written: bool,
+    last_try: Option<std::time::Instant>,
+}
+
+/// How long a failed write of the run's record waits before the ticker tries again (a
+/// completion or a restart tries at once).
+const RECORD_RETRY: std::time::Duration = std::time::Duration::from_secs(30);
 
 impl std::fmt::Debug for FarmService {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -59,28 +71,62 @@ impl FarmService {
             metrics,
             commits,
             root,
+            record: tokio::sync::Mutex::new(RecordState::default()),
         }
     }
 
-    /// Writes the manifest from the committed records (once the run is finished); a failure is
-    /// logged, and the next start of a finished job tries again.
-    pub async fn write_manifest(&self) {
-        let commits = self.commits.clone();
-        let shards = match self.with(|c| Ok(c.summaries(|k| commits.shard_name(k)))) {
-            Ok(s) => s,
-            Err(e) => {
-                tracing::error!("manifest not written: {}", e.message());
-                return;
-            }
-        };
-        let n = shards.len();
-        match self.commits.write_manifest(shards).await {
-            Ok(at) => tracing::info!(
-                shards = n,
-                "manifest of the committed shards written to {at}"
-            ),
-            Err(e) => tracing::error!("manifest not written: {e}"),
+    /// Once the run is finished, however it ended (the last commit, a quarantine by failures
+    /// or by expiry), writes its record from the committed state: `failures.json`, then
+    /// `manifest.json`, which marks the record whole. Written once; a failure is logged and
+    /// tried again by the next completion or restart at once, by the ticker after
+    /// [`RECORD_RETRY`].
+    pub async fn record_if_finished(&self, urgent: bool) {
+        if !self.finished() {
+            return;
         }
+        let mut state = self.record.lock().await;
+        if state.written || (!urgent && state.last_try.is_some_and(|t| t.elapsed() < RECORD_RETRY))
+        {
+            return;
+        }
+        state.last_try = Some(std::time::Instant::now());
+        match self.write_record().await {
+            Ok(()) => state.written = true,
+            Err(e) => tracing::error!("run record not written: {e}"),
+        }
+    }
+
+    async fn write_record(&self) -> Result<(), String> {
+        let commits = self.commits.clone();
+        let record = self
+            .with(|c| Ok(c.run_record(|k| commits.shard_name(k))))
+            .map_err(|e| e.message().to_string())?;
+        let (n, failed, out) = (
+            record.shards.len(),
+            record.failures.len(),
+            record.quarantined.len(),
+        );
+        let at = self
+            .commits
+            .write_record(record)
+            .await
+            .map_err(|e| e.to_string())?;
+        tracing::info!(
+            shards = n,
+            failed,
+            quarantined = out,
+            "failures, dataset card and manifest of the committed shards written to {at}"
+        );
+        Ok(())
+    }
+
+    /// Lets time pass on the job (expired leases dropped and counted), then writes the run's
+    /// record if that finished it.
+    pub async fn tick(&self) {
+        if let Err(e) = self.with(|c| c.tick(now_ms())) {
+            tracing::warn!("tick: {}", e.message());
+        }
+        self.record_if_finished(false).await;
     }
 
     /// Whether every shard is done or quarantined.
@@ -330,7 +376,7 @@ impl Farm for FarmService {
             })?;
         tracing::info!(worker = %worker, shard, attempt, failed, "shard committed");
         if finished {
-            self.write_manifest().await;
+            self.record_if_finished(true).await;
         }
         Ok(Response::new(pb::CompleteResponse {}))
     }
@@ -348,6 +394,7 @@ impl Farm for FarmService {
             let fault = cap(&r.fault, MAX_REASON_BYTES);
             tracing::warn!(worker = %r.worker_id, shard = r.shard, %fault, "lease released by a worker fault");
         }
+        self.record_if_finished(true).await;
         Ok(Response::new(pb::ReleaseResponse {}))
     }
 
@@ -359,6 +406,8 @@ impl Farm for FarmService {
         let error = cap(&r.error, MAX_REASON_BYTES);
         self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
+        // A quarantine can finish the run.
+        self.record_if_finished(true).await;
         Ok(Response::new(pb::FailResponse {}))
     }
 
@@ -484,7 +533,9 @@ impl Farm for FarmService {
             objects_failed: s.objects_failed,
             objects_per_sec: s.objects_per_sec,
             eta_secs: s.eta_secs.unwrap_or(-1.0),
-            finished: s.finished,
+            // Finished once the run's record is written too: whoever sees `finished` finds
+            // the manifest (a record being written holds the lock, so it is not yet).
+            finished: s.finished && self.record.try_lock().is_ok_and(|r| r.written),
             workers: s
                 .workers
                 .iter()

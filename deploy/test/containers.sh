@@ -161,7 +161,7 @@ run_coordinator() {
     "$IMAGE" coordinator --meshes=/data/meshes --out=/data/out \
     --state=/var/lib/uop/uop-job.redb --params=/etc/uop/config/params.toml \
     --listen=0.0.0.0:50051 --metrics-listen=0.0.0.0:9090 --health-listen=0.0.0.0:8081 \
-    "$@" >/dev/null
+    --insecure "$@" >/dev/null
   wait_until "the coordinator to serve" 60 \
     docker exec "$COORD" uop farm health http://127.0.0.1:8081 --service uop.farm.v1.Farm
 }
@@ -326,8 +326,9 @@ remove_all() {
 # probes deploy/k8s declares and the hardening its securityContext asks for, on the running
 # containers, and the image's user, entrypoint, environment and ports.
 case_compose_dir() {
-  # Enough meshes that the run outlasts the checks made on its running containers.
-  prepare $((MESHES_N * 3))
+  # Enough meshes that the run outlasts the checks made on its running containers (72 once
+  # finished within 8 s of the first lease, and a worker had exited before its `docker exec`).
+  prepare $((MESHES_N * 16))
   COMPOSE_USED=1
   export UOP_MESHES="$WORK/meshes" UOP_PARAMS="$WORK/params.toml" UOP_WORKER_THREADS=1
   export UOP_GRPC_PORT UOP_METRICS_PORT UOP_HEALTH_PORT UOP_SHARD_SIZE=4 UOP_LEASE_SECS=10
@@ -426,7 +427,9 @@ import sys, boto3
 s3 = boto3.client("s3", endpoint_url=sys.argv[1], region_name="us-east-1",
                   aws_access_key_id="test", aws_secret_access_key="test")
 keys = [o["Key"] for o in s3.list_objects_v2(Bucket="uop", Prefix="run-1/").get("Contents", [])]
-assert any(k.endswith("manifest.json") for k in keys), keys
+# The run's whole record: its failures, its dataset card and its manifest.
+for name in ("manifest.json", "failures.json", "README.md"):
+    assert any(k.endswith("/" + name) for k in keys), (name, keys)
 for k in keys:
     s3.download_file("uop", k, f"{sys.argv[2]}/{k.split('/')[-1]}")
 print(f"downloaded {len(keys)} objects from the bucket", file=sys.stderr)
@@ -581,16 +584,25 @@ case_rolling_restart() {
     t0=$(now)
     docker stop -t 60 "$c" >/dev/null
     # The shard held at SIGTERM, which is not always the one seen busy: a shard takes well under
-    # a second here, and the worker may have committed it and leased the next meanwhile.
-    shard=$(logs "$c" | grep -Eo 'released on shutdown shard=[0-9]+' | tail -n 1 | grep -Eo '[0-9]+$' || true)
-    [ -n "$shard" ] || fail "$c: no 'released on shutdown' after SIGTERM"
-    t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard( |\$)")
-    [ -n "$t1" ] || fail "$c: no release of shard $shard after SIGTERM"
+    # a second here, and the worker may have committed it and leased the next meanwhile. The
+    # worker finishes the object in progress first, so when that was the shard's last object
+    # it commits the shard instead of releasing it: either way the lease ends at once, with no
+    # attempt counted.
+    local after how
+    after=$(logs "$c" | awk '/shutdown requested/ { buf = "" } { buf = buf $0 "\n" } END { printf "%s", buf }')
+    how=$(grep -Eo '(released on shutdown|committed) shard=[0-9]+' <<<"$after" | head -n 1 || true)
+    [ -n "$how" ] || fail "$c: neither 'released on shutdown' nor 'committed' after SIGTERM"
+    shard=$(grep -Eo '[0-9]+$' <<<"$how")
+    if [[ $how == released* ]]; then
+      t1=$(log_time_after "$t0" "lease released worker=$id shard=$shard( |\$)")
+    else
+      t1=$(log_time_after "$t0" "shard committed worker=$id shard=$shard( |\$)")
+    fi
+    [ -n "$t1" ] || fail "$c: the coordinator saw no end of the lease on shard $shard after SIGTERM"
     secs=$(elapsed "$t0" "$t1")
-    echo "figure: sigterm-lease-release-w$i = $secs s (docker stop, shard $shard)"
+    echo "figure: sigterm-lease-release-w$i = $secs s (docker stop, shard $shard ${how% shard=*})"
     python3 -c "import sys; sys.exit(0 if $secs < 10 else 1)" || fail "$c released in $secs s"
     expect_eq "$(docker inspect -f '{{.State.ExitCode}}' "$c")" 0 "$c exit code after SIGTERM"
-    logs "$c" | grep -q 'released on shutdown' || fail "$c: no 'released on shutdown'"
     worst=$(python3 -c "print(max($worst, $secs))")
     docker start "$c" >/dev/null
   done

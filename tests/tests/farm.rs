@@ -95,6 +95,46 @@ fn bad_meshes_are_failed_objects_and_the_run_finishes() {
     assert!(verify(&out));
 }
 
+#[test]
+fn a_catalog_file_the_coordinator_cannot_read_fails_alone_and_the_run_ends_with_a_manifest() {
+    // `x.obj` is a link to a directory inside the root: the coordinator lists it but cannot
+    // serve it. Before, the workers took its DATA_LOSS as their own fault, were fenced, gave up,
+    // and the run ended with no manifest and x.obj's shard mate unlabelled.
+    let (_work, meshes, out) = setup(6);
+    std::fs::create_dir(meshes.join("sub")).unwrap();
+    std::os::unix::fs::symlink(meshes.join("sub"), meshes.join("x.obj")).unwrap();
+    let log = run_local(&meshes, &out, "2");
+    assert!(log.contains("failed object"), "{log}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(report.len(), 1, "{report:?}");
+    assert_eq!(report[0]["path"], "x.obj", "{report:?}");
+    assert_eq!(report[0]["kind"], "unreadable", "{report:?}");
+    assert!(
+        report[0]["reason"]
+            .as_str()
+            .unwrap()
+            .contains("not a regular file"),
+        "{report:?}"
+    );
+    assert_eq!(
+        object_ids(&out).len(),
+        6,
+        "every good mesh, its shard mate too"
+    );
+    assert!(out.join("manifest.json").is_file());
+    assert!(verify(&out));
+    // The dataset card beside them says the same.
+    let card = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(
+        card.starts_with("---\n") && card.contains("size_categories:\n- n<1K"),
+        "{card}"
+    );
+    assert!(card.contains("| meshes | 6 |"), "{card}");
+    assert!(card.contains("| unreadable | 1 |"), "{card}");
+}
+
 fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["--meshes", meshes, "--out", out];
     if !extra.contains(&"--shard-size") {
@@ -108,6 +148,139 @@ fn coordinator_args<'a>(meshes: &'a str, out: &'a str, extra: &[&'a str]) -> Vec
     v
 }
 
+#[test]
+fn a_job_resumed_into_another_output_is_refused_naming_both() {
+    let (work, meshes, out) = setup(2);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let state = work.path().join("job.redb");
+    let st = state.to_str().unwrap();
+    let (c1, _) = coordinator(work.path(), "c1", &coordinator_args(m, o, &["--state", st]));
+    c1.signal("-KILL");
+    drop(c1);
+    let other = work.path().join("other");
+    let r = uop()
+        .args([
+            "coordinator",
+            "--listen",
+            "127.0.0.1:0",
+            "--metrics-listen",
+            "127.0.0.1:0",
+        ])
+        .args(coordinator_args(
+            m,
+            other.to_str().unwrap(),
+            &["--state", st],
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "{err}");
+    assert!(
+        err.contains("another job") && err.contains(o) && err.contains(other.to_str().unwrap()),
+        "{err}"
+    );
+    assert!(!other.join("manifest.json").exists());
+    // The same output spelled otherwise is the same job.
+    let again = format!("{o}/");
+    let (_c2, url) = coordinator(
+        work.path(),
+        "c2",
+        &coordinator_args(m, &again, &["--state", st]),
+    );
+    assert!(status(&url, &[]).is_some());
+}
+
+#[test]
+fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
+    let (work, meshes, out) = setup(16);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &["--max-attempts", "1", "--no-speculate", "--lease-secs", "5"],
+    );
+    let (_c, url) = coordinator(work.path(), "c", &args);
+    let a = worker(work.path(), "a", &url, &[]);
+    // Killed holding a lease: the shard's one attempt runs out while b labels the rest, and
+    // the run ends by that quarantine, with no completion after it. A shard takes a fraction
+    // of a second, so `a` is frozen first and killed only if the frozen state shows its lease.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+            s["shards"]["leased"] == 1
+        });
+        a.signal("-STOP");
+        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
+            break;
+        }
+        a.signal("-CONT");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never caught a holding a lease"
+        );
+    }
+    a.signal("-KILL");
+    drop(a);
+    let mut b = worker(work.path(), "b", &url, &[]);
+    assert!(
+        b.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        b.log_text()
+    );
+    // `finished` is said once the run's record is written.
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(
+        s["shards"]["quarantined"], 1,
+        "the killed worker's shard: {s}"
+    );
+    assert_eq!(s["shards"]["done"], 7, "{s}");
+    // `finished` is said once the record is written.
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        manifest["total_shards"], 7,
+        "the committed shards: {manifest}"
+    );
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 14);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(
+        report.len(),
+        2,
+        "the quarantined shard's 2 objects: {report:?}"
+    );
+    for f in report {
+        assert_eq!(f["kind"], "quarantined", "{f}");
+        assert!(
+            f["reason"].as_str().unwrap().contains("lease expired"),
+            "{f}"
+        );
+    }
+}
+
+/// A log without its terminal colours, to match `key=value` fields.
+fn plain(log: &str) -> String {
+    let mut out = String::with_capacity(log.len());
+    let mut chars = log.chars();
+    while let Some(c) = chars.next() {
+        if c == '\x1b' {
+            // CSI: ESC [ parameters, ending at a letter.
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// Speculation stays on here: a fault test with duplicates allowed.
 #[test]
 fn a_killed_worker_loses_nothing() {
@@ -115,17 +288,49 @@ fn a_killed_worker_loses_nothing() {
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(work.path(), "c", &coordinator_args(m, o, &[]));
     let a = worker(work.path(), "a", &url, &[]);
-    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
-        s["shards"]["leased"] == 1
-    });
-    std::thread::sleep(Duration::from_millis(300));
+    // Frozen first, and killed only if the frozen state shows it holding a lease (a shard takes
+    // a fraction of a second, so a plain kill may land between two).
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+            s["shards"]["leased"] == 1
+        });
+        a.signal("-STOP");
+        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
+            break;
+        }
+        a.signal("-CONT");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never caught a holding a lease"
+        );
+    }
     a.signal("-KILL");
+    let a_log = plain(&a.log_text());
     drop(a);
-    let _b = worker(work.path(), "b", &url, &[]);
+    // The killed worker held a shard it had not committed: the last it started.
+    let held = a_log
+        .lines()
+        .rev()
+        .find_map(|l| l.split("working on shard shard=").nth(1))
+        .and_then(|r| r.split_whitespace().next())
+        .map(|k| k.trim_matches(|c: char| !c.is_ascii_digit()).to_string())
+        .unwrap_or_else(|| panic!("the killed worker started no shard:\n{a_log}"));
+    assert!(
+        !a_log.contains(&format!("committed shard={held}")),
+        "shard {held} was committed before the kill:\n{a_log}"
+    );
+    let b = worker(work.path(), "b", &url, &[]);
     let s = wait_for(&url, Duration::from_secs(120), "the run to finish", |s| {
         s["finished"] == true
     });
     assert_eq!(s["shards"]["done"], 4);
+    // ... and another worker committed it.
+    let b_log = plain(&b.log_text());
+    assert!(
+        b_log.contains(&format!("committed shard={held}")),
+        "{b_log}"
+    );
     // The coordinator wrote the manifest from its committed records; verify holds the shards
     // on disk against it.
     assert!(out.join("manifest.json").exists());
@@ -165,6 +370,12 @@ fn a_restarted_coordinator_keeps_commits_and_redoes_none() {
     let log = w.log_text();
     let commits = log.matches("committed").count();
     assert_eq!(commits, 5, "each of the 5 shards committed once:\n{log}");
+    // Work was left when the coordinator died: the restarted one committed some of it.
+    let c2_log = _c2.log_text();
+    assert!(
+        c2_log.contains("shard committed"),
+        "no commit after the restart:\n{c2_log}"
+    );
     // Verified against the manifest the restarted coordinator wrote from its records.
     assert_eq!(object_ids(&out).len(), 10);
     assert!(verify(&out));
@@ -551,6 +762,17 @@ fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
     }
     // The same calls with the token get past the check (Status answers).
     assert!(status(&url, &["--token", "s3cret"]).is_some());
+    // Health answers without the token, as deploy/README.md states: probes carry none, and it
+    // tells SERVING and nothing else.
+    let health = uop()
+        .args(["farm", "health", &url, "--service", "uop.farm.v1.Farm"])
+        .output()
+        .unwrap();
+    assert!(
+        health.status.success(),
+        "{}",
+        String::from_utf8_lossy(&health.stderr)
+    );
 }
 
 #[test]
@@ -575,8 +797,19 @@ fn a_non_loopback_listener_without_a_token_is_refused() {
         err.contains("--token") && err.contains("--insecure"),
         "{err}"
     );
-    // With a token, or when asked for explicitly, it serves.
-    for extra in [&["--token", "s3cret"][..], &["--insecure"][..]] {
+    // A token alone is not enough: over plain text it could be read on the way.
+    let plain = start(&["--token", "s3cret"]).wait_with_output().unwrap();
+    assert!(!plain.status.success());
+    let err = String::from_utf8_lossy(&plain.stderr);
+    assert!(
+        err.contains("token in plain text") && err.contains("--tls-cert"),
+        "{err}"
+    );
+    // When asked for explicitly, it serves (TLS is tests/tls.rs's).
+    for extra in [
+        &["--token", "s3cret", "--insecure"][..],
+        &["--insecure"][..],
+    ] {
         let mut child = start(extra);
         let mut line = String::new();
         std::io::BufRead::read_line(
@@ -596,7 +829,9 @@ fn a_non_loopback_listener_without_a_token_is_refused() {
 
 #[test]
 fn a_coordinator_down_for_three_leases_counts_no_attempt() {
-    let (work, meshes, out) = setup(12);
+    // One shard long enough that its worker is still labelling when its lease lapses (12
+    // meshes once took under a second, and the worker never saw the lapse).
+    let (work, meshes, out) = setup(96);
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let port = free_port();
     let url = format!("http://127.0.0.1:{port}");
@@ -607,7 +842,7 @@ fn a_coordinator_down_for_three_leases_counts_no_attempt() {
         &[
             "--no-speculate",
             "--shard-size",
-            "12",
+            "96",
             "--lease-secs",
             "1",
             "--max-attempts",
@@ -635,7 +870,7 @@ fn a_coordinator_down_for_three_leases_counts_no_attempt() {
         "{log}"
     );
     assert!(verify(&out));
-    assert_eq!(object_ids(&out).len(), 12);
+    assert_eq!(object_ids(&out).len(), 96);
 }
 
 /// The worker entry of `uop farm status --json` registered as `name`.

@@ -2,12 +2,19 @@
 //! coordinator checks completions and writes the manifest through the same code that
 //! publishes shards.
 
-use uop_coordinator::{CommitStore, ManifestError, ShardSummary, StatError, StoredObject};
-use uop_dataset::{Manifest, MANIFEST_FILE};
+use uop_coordinator::{
+    CommitStore, ManifestError, ObjectFailure, QuarantinedShard, RunRecord, StatError, StoredObject,
+};
+use uop_dataset::{render_card, CardInfo, Manifest, CARD_FILE, MANIFEST_FILE};
 use uop_worker::output::Output;
 
 /// A directory or object-store output, as the coordinator uses it.
-pub struct OutputCommits(pub Output);
+pub struct OutputCommits {
+    /// Where the shards and the run's record go.
+    pub output: Output,
+    /// The catalog's licence, for the dataset card.
+    pub license: Option<String>,
+}
 
 #[tonic::async_trait]
 impl CommitStore for OutputCommits {
@@ -16,11 +23,11 @@ impl CommitStore for OutputCommits {
     }
 
     fn location(&self, name: &str) -> String {
-        self.0.location(name)
+        self.output.location(name)
     }
 
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError> {
-        let s = self.0.stat(name).await.map_err(|e| {
+        let s = self.output.stat(name).await.map_err(|e| {
             if e.is_not_found() {
                 StatError::Missing(e.to_string())
             } else {
@@ -34,11 +41,71 @@ impl CommitStore for OutputCommits {
         })
     }
 
-    async fn write_manifest(&self, shards: Vec<ShardSummary>) -> Result<String, ManifestError> {
+    async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
+        let err = |e: Box<dyn std::error::Error + Send + Sync>| ManifestError(e);
+        let RunRecord {
+            shards,
+            failures,
+            failures_by_kind,
+            quarantined,
+            sources,
+            params_json,
+            seed,
+        } = record;
+        let json = failures_json(&failures, &quarantined).map_err(|e| err(Box::new(e)))?;
+        self.output
+            .write(FAILURES_FILE, json.into_bytes())
+            .await
+            .map_err(|e| err(Box::new(e)))?;
         let manifest = Manifest::from_shards(shards);
-        self.0
+        let card = render_card(
+            &manifest,
+            &CardInfo {
+                sources,
+                params_json,
+                seed,
+                failures_by_kind,
+                license: self.license.clone(),
+            },
+        );
+        self.output
+            .write(CARD_FILE, card.into_bytes())
+            .await
+            .map_err(|e| err(Box::new(e)))?;
+        // Last: a manifest present means the record is whole.
+        self.output
             .write(MANIFEST_FILE, manifest.to_json().into_bytes())
             .await
-            .map_err(|e| ManifestError(Box::new(e)))
+            .map_err(|e| err(Box::new(e)))
     }
+}
+
+/// The run's failures beside its manifest.
+pub const FAILURES_FILE: &str = "failures.json";
+
+/// `failures.json`: a list of `{object_id, path, kind, reason}`, the failed objects of the
+/// committed shards and then, with kind `quarantined`, each object of a quarantined shard (no
+/// shard holds it; the reason is the shard's last error).
+pub fn failures_json(
+    failures: &[ObjectFailure],
+    quarantined: &[QuarantinedShard],
+) -> serde_json::Result<String> {
+    let mut list: Vec<serde_json::Value> =
+        failures.iter().map(super::status::failure_json).collect();
+    for q in quarantined {
+        let last = q
+            .errors
+            .last()
+            .map(String::as_str)
+            .unwrap_or("no error recorded");
+        for o in &q.objects {
+            list.push(serde_json::json!({
+                "object_id": o.object_id,
+                "path": o.rel_path,
+                "kind": "quarantined",
+                "reason": format!("shard {} quarantined: {last}", q.shard),
+            }));
+        }
+    }
+    serde_json::to_string_pretty(&list)
 }

@@ -2,7 +2,7 @@
 
 use super::commits::OutputCommits;
 use super::coordinator::{build_coordinator, CoordinatorArgs, STATE_FILE};
-use super::status::{progress_bar, status_of, write_failures, Failures};
+use super::status::{progress_bar, status_of, Failures};
 use crate::params_args::ParamArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -40,9 +40,16 @@ pub struct LocalArgs {
     /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
     #[arg(long, default_value_t = 600)]
     pub object_timeout_secs: u64,
+    /// The meshes' licence as an SPDX id, for the dataset card (`README.md` in the output).
+    #[arg(long)]
+    pub license: Option<String>,
     #[command(flatten)]
     pub params: ParamArgs,
 }
+
+/// How long `farm local` waits, once every worker has exited, for the coordinator to say the run
+/// is finished: the ticker that writes the record of a run ended by expiry runs every second.
+const RECORD_GRACE: Duration = Duration::from_secs(5);
 
 /// How long `farm local` keeps asking a coordinator whose status calls all fail before it gives
 /// up: its own coordinator, on loopback, so anything longer is not a hiccup.
@@ -88,13 +95,14 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         out: a.out.display().to_string(),
         state: Some(a.out.join(STATE_FILE)),
         listen: "127.0.0.1:0".parse()?,
-        metrics_listen: "127.0.0.1:0".parse()?,
+        metrics_listen: Some("127.0.0.1:0".parse()?),
         shard_size: a.shard_size,
         lease_secs: 30,
         max_attempts: 3,
         max_mesh_bytes: a.max_mesh_bytes,
         object_timeout_secs: a.object_timeout_secs,
         no_speculate: false,
+        license: a.license.clone(),
         token: None,
         insecure: false,
         health_listen: None,
@@ -116,14 +124,17 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             coordinator,
             ServeConfig {
                 listen: cargs.listen,
-                metrics_listen: Some(cargs.metrics_listen),
+                metrics_listen: cargs.metrics_listen,
                 token: None,
                 max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
                 tls: None,
                 health_listen: None,
                 client_auth: false,
                 insecure: false,
-                commits: Arc::new(OutputCommits(Output::Dir(out_dir))),
+                commits: Arc::new(OutputCommits {
+                    output: Output::Dir(out_dir),
+                    license: cargs.license.clone(),
+                }),
             },
             move |b| {
                 let _ = bound_tx.send(b);
@@ -174,6 +185,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let started = Instant::now();
     let final_status = rt.block_on(async {
         let mut failing_since: Option<Instant> = None;
+        let mut all_exited: Option<Instant> = None;
         loop {
             tokio::time::sleep(Duration::from_millis(500)).await;
             // Asked for the full list only once finished: a progress poll stays small.
@@ -206,7 +218,9 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                 .filter_map(|c| c.try_wait().ok())
                 .filter(|st| st.is_none())
                 .count();
-            if alive == 0 {
+            // Workers leave once told the run is over, which can be a moment before its record
+            // is written and the status says finished (a run ended by expiry, on the ticker).
+            if alive == 0 && all_exited.get_or_insert_with(Instant::now).elapsed() > RECORD_GRACE {
                 anyhow::bail!(
                     "every worker exited before the run finished (see their errors above)"
                 );
@@ -225,9 +239,10 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let _ = stop_tx.send(());
     let _ = rt.block_on(server);
 
+    // The coordinator wrote failures.json and the manifest from its committed records when the
+    // run finished; verification then holds the shards on disk against the manifest.
     if !final_status.failures.is_empty() {
-        let path = a.out.join("failures.json");
-        write_failures(&path, &final_status.failures)?;
+        let path = a.out.join(super::commits::FAILURES_FILE);
         // The first few on the terminal; the file has them all.
         const SHOWN: usize = 20;
         for f in final_status.failures.iter().take(SHOWN) {
@@ -241,8 +256,6 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             );
         }
     }
-    // The coordinator wrote the manifest from its committed records when the last shard was
-    // committed; verification then holds the shards on disk against it.
     let manifest_path = a.out.join(uop_dataset::MANIFEST_FILE);
     let problems = uop_dataset::verify_dir(&a.out)?;
     eprintln!(
