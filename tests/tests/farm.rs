@@ -202,24 +202,8 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
     let (_c, url) = coordinator(work.path(), "c", &args);
     let a = worker(work.path(), "a", &url, &[]);
     // Killed holding a lease: the shard's one attempt runs out while b labels the rest, and
-    // the run ends by that quarantine, with no completion after it. A shard takes a fraction
-    // of a second, so `a` is frozen first and killed only if the frozen state shows its lease.
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
-            s["shards"]["leased"] == 1
-        });
-        a.signal("-STOP");
-        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
-            break;
-        }
-        a.signal("-CONT");
-        assert!(
-            std::time::Instant::now() < deadline,
-            "never caught a holding a lease"
-        );
-    }
-    a.signal("-KILL");
+    // the run ends by that quarantine, with no completion after it.
+    kill_holding_a_lease(&url, &a);
     drop(a);
     let mut b = worker(work.path(), "b", &url, &[]);
     assert!(
@@ -262,6 +246,28 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
     }
 }
 
+/// Kills `w`, the run's only worker, while it holds a lease. A shard takes a fraction of a
+/// second, so a plain kill may land between two: `w` is frozen first, and killed only once the
+/// frozen state shows its lease.
+fn kill_holding_a_lease(url: &str, w: &Proc) {
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        wait_for(url, Duration::from_secs(60), "a lease", |s| {
+            s["shards"]["leased"] == 1
+        });
+        w.signal("-STOP");
+        if status(url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
+            break;
+        }
+        w.signal("-CONT");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never caught the worker holding a lease"
+        );
+    }
+    w.signal("-KILL");
+}
+
 /// A log without its terminal colours, to match `key=value` fields.
 fn plain(log: &str) -> String {
     let mut out = String::with_capacity(log.len());
@@ -288,24 +294,7 @@ fn a_killed_worker_loses_nothing() {
     let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
     let (_c, url) = coordinator(work.path(), "c", &coordinator_args(m, o, &[]));
     let a = worker(work.path(), "a", &url, &[]);
-    // Frozen first, and killed only if the frozen state shows it holding a lease (a shard takes
-    // a fraction of a second, so a plain kill may land between two).
-    let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    loop {
-        wait_for(&url, Duration::from_secs(60), "a lease", |s| {
-            s["shards"]["leased"] == 1
-        });
-        a.signal("-STOP");
-        if status(&url, &[]).is_some_and(|s| s["shards"]["leased"] == 1) {
-            break;
-        }
-        a.signal("-CONT");
-        assert!(
-            std::time::Instant::now() < deadline,
-            "never caught a holding a lease"
-        );
-    }
-    a.signal("-KILL");
+    kill_holding_a_lease(&url, &a);
     let a_log = plain(&a.log_text());
     drop(a);
     // The killed worker held a shard it had not committed: the last it started.
