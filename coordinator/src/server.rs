@@ -199,17 +199,14 @@ pub async fn serve(
 
     if let Some((l, _)) = metrics_listener {
         let m = metrics.clone();
-        let c = inner.clone();
         let app = axum::Router::new()
             .route(
                 "/metrics",
+                // Renders the gauges the ticker set (at most a second old): a scrape never
+                // takes the coordinator's lock, however often it comes.
                 axum::routing::get(move || {
                     let m = m.clone();
-                    let c = c.clone();
                     async move {
-                        if let Ok(c) = c.lock() {
-                            m.update(&c.status(now_ms()));
-                        }
                         (
                             [(
                                 axum::http::header::CONTENT_TYPE,

@@ -123,8 +123,14 @@ impl FarmService {
     /// Lets time pass on the job (expired leases dropped and counted), then writes the run's
     /// record if that finished it.
     pub async fn tick(&self) {
-        if let Err(e) = self.with(|c| c.tick(now_ms())) {
-            tracing::warn!("tick: {}", e.message());
+        match self.with(|c| {
+            let now = now_ms();
+            c.tick(now)?;
+            Ok(c.status(now))
+        }) {
+            // Set outside the lock; a scrape only renders these gauges.
+            Ok(s) => self.metrics.update(&s),
+            Err(e) => tracing::warn!("tick: {}", e.message()),
         }
         self.record_if_finished(false).await;
     }
@@ -214,9 +220,9 @@ impl FarmService {
             .inner
             .lock()
             .map_err(|_| Status::internal("coordinator state poisoned"))?;
-        let r = f(&mut c).map_err(to_status);
-        self.metrics.update(&c.status(now_ms()));
-        r
+        // No status is built here: a full status on every call would cost O(workers + shards)
+        // under the lock per RPC. The ticker refreshes the metrics once a second instead.
+        f(&mut c).map_err(to_status)
     }
 }
 

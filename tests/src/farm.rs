@@ -68,6 +68,12 @@ pub fn synth(dir: &Path, count: u64) {
 
 /// Starts `uop coordinator ARGS` on free loopback ports; returns it and its gRPC URL.
 pub fn coordinator(work: &Path, tag: &str, args: &[&str]) -> (Proc, String) {
+    let (proc, grpc, _) = coordinator_served(work, tag, args);
+    (proc, grpc)
+}
+
+/// [`coordinator`], also returning where its metrics are served (`HOST:PORT`).
+pub fn coordinator_served(work: &Path, tag: &str, args: &[&str]) -> (Proc, String, String) {
     let log = work.join(format!("coordinator-{tag}.log"));
     let mut child = uop()
         .arg("coordinator")
@@ -86,7 +92,26 @@ pub fn coordinator(work: &Path, tag: &str, args: &[&str]) -> (Proc, String) {
         .find_map(|w| w.strip_prefix("grpc="))
         .unwrap_or_else(|| panic!("coordinator did not start: {line:?} {}", proc.log_text()))
         .to_string();
-    (proc, format!("http://{grpc}"))
+    let metrics = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("metrics="))
+        .unwrap_or_default()
+        .to_string();
+    (proc, format!("http://{grpc}"), metrics)
+}
+
+/// The body of `GET /metrics` from `addr` (`HOST:PORT`), over plain HTTP/1.0.
+pub fn scrape(addr: &str) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(addr).expect("metrics listener");
+    s.set_read_timeout(Some(std::time::Duration::from_secs(10)))
+        .unwrap();
+    write!(s, "GET /metrics HTTP/1.0\r\nHost: {addr}\r\n\r\n").unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    text.split_once("\r\n\r\n")
+        .map(|(_, body)| body.to_string())
+        .unwrap_or(text)
 }
 
 /// Starts the coordinator on a fixed port (to restart it at the same address).

@@ -246,6 +246,36 @@ fn a_run_that_ends_by_quarantine_still_writes_its_manifest_and_failures() {
     }
 }
 
+#[test]
+fn metrics_follow_the_run_within_a_tick() {
+    let (work, meshes, out) = setup(6);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url, metrics) = coordinator_served(work.path(), "c", &coordinator_args(m, o, &[]));
+    let before = scrape(&metrics);
+    assert!(before.contains("uop_objects_total 6"), "{before}");
+    assert!(
+        before.contains("uop_shards{state=\"pending\"} 3"),
+        "{before}"
+    );
+    let mut w = worker(work.path(), "w", &url, &[]);
+    assert!(w.wait(Duration::from_secs(120)).unwrap().success());
+    wait_for(&url, Duration::from_secs(20), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    // The gauges are the ticker's (once a second), never built on a scrape.
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    let after = loop {
+        let text = scrape(&metrics);
+        if text.contains("uop_objects_done 6") || std::time::Instant::now() > deadline {
+            break text;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert!(after.contains("uop_objects_done 6"), "{after}");
+    assert!(after.contains("uop_shards{state=\"done\"} 3"), "{after}");
+    assert!(after.contains("uop_workers 1"), "{after}");
+}
+
 /// Kills `w`, the run's only worker, while it holds a lease. A shard takes a fraction of a
 /// second, so a plain kill may land between two: `w` is frozen first, and killed only once the
 /// frozen state shows its lease.
