@@ -74,8 +74,19 @@ pub fn coordinator(work: &Path, tag: &str, args: &[&str]) -> (Proc, String) {
 
 /// [`coordinator`], also returning where its metrics are served (`HOST:PORT`).
 pub fn coordinator_served(work: &Path, tag: &str, args: &[&str]) -> (Proc, String, String) {
+    coordinator_with_env(work, tag, args, &[])
+}
+
+/// [`coordinator_served`], with `env` added to the coordinator's environment only.
+pub fn coordinator_with_env(
+    work: &Path,
+    tag: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> (Proc, String, String) {
     let log = work.join(format!("coordinator-{tag}.log"));
     let mut child = uop()
+        .envs(env.iter().copied())
         .arg("coordinator")
         .args(["--listen", "127.0.0.1:0", "--metrics-listen", "127.0.0.1:0"])
         .args(args)

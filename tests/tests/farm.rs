@@ -560,12 +560,9 @@ fn the_farm_writes_to_a_local_s3_server() {
         ("AWS_REGION", "us-east-1"),
     ];
     // The coordinator reaches the bucket too: it checks each shard by a HEAD and writes the
-    // manifest there.
-    for (k, v) in env {
-        std::env::set_var(k, v);
-    }
+    // manifest there. Its environment is its own: this test binary's is shared by every test.
     let args = coordinator_args(m, "s3://uop/run-1", &["--state", state.to_str().unwrap()]);
-    let (_c, url) = coordinator(work.path(), "c", &args);
+    let (_c, url, _) = coordinator_with_env(work.path(), "c", &args, &env);
     let log = work.path().join("worker-s3.log");
     let mut w = Proc {
         child: uop()
@@ -586,7 +583,11 @@ fn the_farm_writes_to_a_local_s3_server() {
     let s = status(&url, &[]).unwrap();
     assert_eq!(s["shards"]["done"], 2);
     // Read the shards back from S3 and verify them as a dataset.
-    let store = uop_worker::output::Output::parse("s3://uop/run-1").unwrap();
+    let store = uop_worker::output::Output::parse_with(
+        "s3://uop/run-1",
+        env.iter().map(|(k, v)| (k.to_string(), v.to_string())),
+    )
+    .unwrap();
     let local = work.path().join("downloaded");
     std::fs::create_dir_all(&local).unwrap();
     let rt = tokio::runtime::Runtime::new().unwrap();

@@ -136,6 +136,18 @@ impl Output {
     /// environment variables (`AWS_ENDPOINT_URL` for S3-compatible servers,
     /// `AWS_ALLOW_HTTP=true` for a plain-HTTP one).
     pub fn parse(spec: &str) -> Result<Output, OutputError> {
+        let vars = std::env::vars_os()
+            .filter_map(|(k, v)| Some((k.into_string().ok()?, v.into_string().ok()?)));
+        Self::parse_with(spec, vars)
+    }
+
+    /// [`parse`](Self::parse) with the `AWS_*` settings given as `(name, value)` pairs instead
+    /// of read from this process's environment (which a test in a parallel binary must not
+    /// change); names that are not `AWS_*` settings are ignored.
+    pub fn parse_with(
+        spec: &str,
+        vars: impl IntoIterator<Item = (String, String)>,
+    ) -> Result<Output, OutputError> {
         let cfg = |reason: &str| OutputError::Config {
             url: spec.to_string(),
             reason: reason.to_string(),
@@ -145,7 +157,16 @@ impl Output {
             if bucket.is_empty() {
                 return Err(cfg("no bucket name"));
             }
-            let store = AmazonS3Builder::from_env()
+            // As `AmazonS3Builder::from_env` does, over the given variables.
+            let mut builder = AmazonS3Builder::new();
+            for (key, value) in vars {
+                if key.starts_with("AWS_") {
+                    if let Ok(k) = key.to_ascii_lowercase().parse() {
+                        builder = builder.with_config(k, value);
+                    }
+                }
+            }
+            let store = builder
                 .with_bucket_name(bucket)
                 .build()
                 .map_err(|e| cfg(&e.to_string()))?;

@@ -71,13 +71,20 @@ async fn publish_and_read_back_through_s3() {
         r.starts_with("HTTP/1.0 200") || r.starts_with("HTTP/1.1 200"),
         "{r}"
     );
-    // The S3 client reads its endpoint and credentials from the environment, as in production.
-    std::env::set_var("AWS_ENDPOINT_URL", format!("http://127.0.0.1:{}", m.1));
-    std::env::set_var("AWS_ALLOW_HTTP", "true");
-    std::env::set_var("AWS_ACCESS_KEY_ID", "test");
-    std::env::set_var("AWS_SECRET_ACCESS_KEY", "test");
-    std::env::set_var("AWS_REGION", "us-east-1");
-    let out = Output::parse("s3://shards/run-1").unwrap();
+    // The endpoint and credentials as the environment gives them in production, passed in
+    // rather than set on this process.
+    let env = [
+        ("AWS_ENDPOINT_URL", format!("http://127.0.0.1:{}", m.1)),
+        ("AWS_ALLOW_HTTP", "true".into()),
+        ("AWS_ACCESS_KEY_ID", "test".into()),
+        ("AWS_SECRET_ACCESS_KEY", "test".into()),
+        ("AWS_REGION", "us-east-1".into()),
+    ];
+    let out = Output::parse_with(
+        "s3://shards/run-1",
+        env.iter().map(|(k, v)| (k.to_string(), v.clone())),
+    )
+    .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let local = dir.path().join("x");
     std::fs::write(&local, b"mcap bytes").unwrap();
