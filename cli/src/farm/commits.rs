@@ -42,7 +42,6 @@ impl CommitStore for OutputCommits {
     }
 
     async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
-        let err = |e: Box<dyn std::error::Error + Send + Sync>| ManifestError(e);
         let RunRecord {
             shards,
             failures,
@@ -52,11 +51,9 @@ impl CommitStore for OutputCommits {
             params_json,
             seed,
         } = record;
-        let json = failures_json(&failures, &quarantined).map_err(|e| err(Box::new(e)))?;
-        self.output
-            .write(FAILURES_FILE, json.into_bytes())
-            .await
-            .map_err(|e| err(Box::new(e)))?;
+        let json =
+            failures_json(&failures, &quarantined).map_err(|e| ManifestError(Box::new(e)))?;
+        self.put(FAILURES_FILE, json).await?;
         let manifest = Manifest::from_shards(shards);
         let card = render_card(
             &manifest,
@@ -68,15 +65,19 @@ impl CommitStore for OutputCommits {
                 license: self.license.clone(),
             },
         );
-        self.output
-            .write(CARD_FILE, card.into_bytes())
-            .await
-            .map_err(|e| err(Box::new(e)))?;
+        self.put(CARD_FILE, card).await?;
         // Last: a manifest present means the record is whole.
+        self.put(MANIFEST_FILE, manifest.to_json()).await
+    }
+}
+
+impl OutputCommits {
+    /// Writes one file of the run's record; returns where it went.
+    async fn put(&self, name: &str, text: String) -> Result<String, ManifestError> {
         self.output
-            .write(MANIFEST_FILE, manifest.to_json().into_bytes())
+            .write(name, text.into_bytes())
             .await
-            .map_err(|e| err(Box::new(e)))
+            .map_err(|e| ManifestError(Box::new(e)))
     }
 }
 

@@ -62,12 +62,10 @@ impl Coordinator {
         failures: &mut [ObjectFailure],
     ) -> Result<(), CoordinatorError> {
         let refuse = |reason: String| Err(CoordinatorError::NotCommitted { shard, reason });
-        let Some(planned) = (shard as usize)
-            .lt(&self.shards.len())
-            .then(|| self.plan.objects(&self.catalog, shard))
-        else {
+        if shard as usize >= self.shards.len() {
             return Err(CoordinatorError::UnknownShard(shard));
-        };
+        }
+        let planned = self.plan.objects(&self.catalog, shard);
         if summary.params_sha256 != self.spec.params_sha256 {
             return refuse(format!(
                 "labelled with parameters {:?}, the job's are {}",

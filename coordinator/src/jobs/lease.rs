@@ -109,14 +109,14 @@ impl Coordinator {
     }
 
     /// Lets time pass with no call: expired leases are dropped (and counted, as in every call)
-    /// and stored. Returns whether the run is finished, so a run whose last shards end by
-    /// expiry ends even when no worker calls again.
-    pub fn tick(&mut self, now_ms: u64) -> Result<bool, CoordinatorError> {
+    /// and stored, so a run whose last shards end by expiry ends even when no worker calls
+    /// again.
+    pub fn tick(&mut self, now_ms: u64) -> Result<(), CoordinatorError> {
         let touched = self.expire(now_ms);
-        if !touched.is_empty() {
-            self.persist(&touched, None)?;
+        if touched.is_empty() {
+            return Ok(());
         }
-        Ok(self.finished())
+        self.persist(&touched, None)
     }
 
     /// Hands `worker` a pending shard, else a duplicate of a straggler (when speculating), else
