@@ -11,6 +11,7 @@ use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use uop_labeler::audit::{audit, Disagreement, LabelAudit};
 use uop_labeler::{label_file, Annotation};
+use uop_proto::farm::v1::ObjectFailure;
 use uop_worker::shard::{label_shard, shard_provenance, Input, MeshSource};
 
 #[derive(Args)]
@@ -317,6 +318,7 @@ fn write_mcap(
                 rel_path,
                 source,
                 mesh: MeshSource::File(m.clone()),
+                alone: false,
             }
         })
         .collect();
@@ -329,12 +331,22 @@ fn write_mcap(
     let writer = uop_dataset::ShardWriter::create(dir, file, meta)?;
     let bar = ProgressBar::new(meshes.len() as u64);
     let never = AtomicBool::new(false);
-    let labelled = label_shard(objects, params, writer, &pool, &never, None, |failure| {
+    let on_object = |_: &str, failure: Option<&ObjectFailure>| {
         if let Some(f) = failure {
             bar.suspend(|| eprintln!("failed: {}", f.reason));
         }
         bar.inc(1);
-    })?
+    };
+    let labelled = label_shard(
+        objects,
+        params,
+        writer,
+        &pool,
+        &never,
+        None,
+        |_| {},
+        on_object,
+    )?
     .context("labelling was cancelled")?;
     bar.finish_and_clear();
     let info = &labelled.summary;

@@ -83,6 +83,24 @@ pub enum CoordinatorError {
     /// The job's settings cannot work (a zero shard size, attempts or lease time).
     #[error("invalid job: {0}")]
     InvalidJob(String),
+    /// A call about a lease without the secret issued with it: not from the worker it was
+    /// issued to.
+    #[error("shard {shard} attempt {attempt}: the lease secret does not match (only the worker the lease was issued to may act on it)")]
+    WrongSecret {
+        /// The shard.
+        shard: u32,
+        /// The attempt named.
+        attempt: u32,
+    },
+    /// A call naming a worker that registered with another client certificate.
+    #[error("worker {worker} registered with another client certificate: a worker speaks only for itself")]
+    NotTheWorker {
+        /// The worker named.
+        worker: String,
+    },
+    /// A call that names something its own lease does not hold (an object of another shard).
+    #[error("invalid request: {0}")]
+    InvalidRequest(String),
     /// A mesh asked for by a worker that holds no live lease on the object's shard.
     #[error("object {object} is not in a live lease of worker {worker}")]
     NotLeased {

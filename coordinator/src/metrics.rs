@@ -109,7 +109,7 @@ impl Metrics {
         self.objects_total.set(s.objects_total as i64);
         self.objects_done.set(s.objects_done as i64);
         self.objects_failed.set(s.objects_failed as i64);
-        self.workers.set(s.workers.len() as i64);
+        self.workers.set(s.workers_total as i64);
         self.rate.set(s.objects_per_sec);
         self.eta.set(s.eta_secs.unwrap_or(-1.0));
     }

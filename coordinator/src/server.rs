@@ -3,7 +3,7 @@
 use crate::commit::CommitStore;
 use crate::jobs::Coordinator;
 use crate::metrics::Metrics;
-use crate::service::{check_token, now_ms, FarmService};
+use crate::service::{check_token, now_ms, FarmService, RequestLimits};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
@@ -142,7 +142,11 @@ pub async fn serve(
 ) -> Result<(), ServeError> {
     cfg.check_exposure()?;
     let metrics = Arc::new(Metrics::new());
-    metrics.update(&coordinator.status(now_ms()));
+    metrics.update(&coordinator.status_page(now_ms(), crate::jobs::Page::NONE));
+    // No request is larger than a Complete of a whole shard; each RPC holds its own to less
+    // (`RequestLimits`, which the service applies). Answers (a status with every failure) may be larger.
+    let limits = RequestLimits::for_shard_size(coordinator.spec().shard_size);
+    let decode_limit = cfg.max_message_bytes.min(limits.largest());
     let inner = Arc::new(Mutex::new(coordinator));
 
     let mut builder = tonic::transport::Server::builder();
@@ -192,7 +196,7 @@ pub async fn serve(
     });
     let farm = tonic::service::interceptor::InterceptedService::new(
         FarmServer::from_arc(service)
-            .max_decoding_message_size(cfg.max_message_bytes)
+            .max_decoding_message_size(decode_limit)
             .max_encoding_message_size(cfg.max_message_bytes),
         check_token(token),
     );

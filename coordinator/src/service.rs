@@ -2,7 +2,7 @@
 
 use crate::commit::{self, CommitStore, StatError};
 use crate::error::CoordinatorError;
-use crate::jobs::{Coordinator, LeaseOutcome, DEFAULT_FAILURES_LISTED};
+use crate::jobs::{Coordinator, LeaseOutcome, Page, DEFAULT_FAILURES_LISTED, DEFAULT_LISTED};
 use crate::metrics::Metrics;
 use std::path::PathBuf;
 use std::pin::Pin;
@@ -12,7 +12,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
-use uop_proto::rpc::{cap, Refusal, MAX_REASON_BYTES};
+use uop_proto::rpc::{cap, Refusal, MAX_NAME_BYTES, MAX_REASON_BYTES};
 
 /// Milliseconds since the Unix epoch: the clock every lease deadline is on.
 pub fn now_ms() -> u64 {
@@ -25,6 +25,9 @@ pub fn now_ms() -> u64 {
 /// Bytes per streamed mesh chunk: well under gRPC's default 4 MiB message limit.
 const CHUNK: usize = 1 << 20;
 
+/// Crash reports read from one registration: a worker's journal holds one.
+const MAX_CRASH_REPORTS: usize = 4;
+
 /// The `uop.farm.v1.Farm` service over one [`Coordinator`] (its state behind a lock).
 pub struct FarmService {
     pub(crate) inner: Arc<Mutex<Coordinator>>,
@@ -35,6 +38,54 @@ pub struct FarmService {
     root: Option<PathBuf>,
     /// Whether this run's record (failures, manifest) is written, and when it was last tried.
     record: tokio::sync::Mutex<RecordState>,
+    /// The largest request each RPC takes.
+    limits: RequestLimits,
+}
+
+/// The largest request (its encoded size) each RPC takes, from what it can carry in a job of a
+/// given shard size: a caller cannot make the coordinator decode and keep more. The server's
+/// message limit is the largest of them; each RPC holds its own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RequestLimits {
+    /// A Complete: a shard's object ids and a failure per object, each reason capped.
+    pub complete: usize,
+    /// A Register: a name and a few crash reports of a shard's objects.
+    pub register: usize,
+    /// Every other call: ids, numbers, a fault's reason.
+    pub other: usize,
+}
+
+impl RequestLimits {
+    /// Slack for the fixed fields and the protobuf framing of any request.
+    const BASE: usize = 64 << 10;
+
+    /// The limits of a job whose shards hold `shard_size` objects.
+    pub fn for_shard_size(shard_size: usize) -> Self {
+        // An object's id and path, and a failure's reason cut to MAX_REASON_BYTES, twice over
+        // for the framing and a path that was not cut.
+        let per_object = 4 * MAX_REASON_BYTES;
+        RequestLimits {
+            complete: Self::BASE + shard_size.saturating_mul(per_object),
+            register: Self::BASE + MAX_CRASH_REPORTS * shard_size.saturating_mul(256),
+            other: Self::BASE,
+        }
+    }
+
+    /// The largest of them: the server's decoding limit.
+    pub fn largest(&self) -> usize {
+        self.complete.max(self.register).max(self.other)
+    }
+
+    /// Refuses `msg`, a request of `rpc`, when it is over `limit`.
+    fn check(limit: usize, rpc: &str, msg: &impl prost::Message) -> Result<(), Status> {
+        let n = msg.encoded_len();
+        if n > limit {
+            return Err(Status::resource_exhausted(format!(
+                "a {rpc} request of {n} bytes is over its limit of {limit} bytes"
+            )));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Default)]
@@ -62,16 +113,17 @@ impl FarmService {
         metrics: Arc<Metrics>,
         commits: Arc<dyn CommitStore>,
     ) -> Self {
-        let root = inner
-            .lock()
-            .ok()
-            .and_then(|c| c.catalog().root.canonicalize().ok());
+        let (root, shard_size) = match inner.lock() {
+            Ok(c) => (c.catalog().root.canonicalize().ok(), c.spec().shard_size),
+            Err(_) => (None, 1),
+        };
         Self {
             inner,
             metrics,
             commits,
             root,
             record: tokio::sync::Mutex::new(RecordState::default()),
+            limits: RequestLimits::for_shard_size(shard_size),
         }
     }
 
@@ -126,7 +178,7 @@ impl FarmService {
         match self.with(|c| {
             let now = now_ms();
             c.tick(now)?;
-            Ok(c.status(now))
+            Ok(c.status_page(now, Page::NONE))
         }) {
             // Set outside the lock; a scrape only renders these gauges.
             Ok(s) => self.metrics.update(&s),
@@ -147,8 +199,12 @@ impl FarmService {
         let Some(summary) = &req.summary else {
             return Err(to_status(CoordinatorError::NoSummary { shard }));
         };
-        // A stale attempt is refused before its object is read (a hash of a large shard).
-        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        // A stale attempt, or a caller without the lease's secret, is refused before the
+        // object is read (a hash of a large shard).
+        self.with(|c| {
+            c.check_secret(worker, shard, attempt, &req.lease_secret)?;
+            c.check_current(worker, shard, attempt, now_ms())
+        })?;
         let name = self.commits.shard_name(shard);
         let location = self.commits.location(&name);
         let not_committed =
@@ -233,12 +289,24 @@ fn to_status(e: CoordinatorError) -> Status {
         }
         CoordinatorError::NotInOutput { .. } => Refusal::NotInOutput.status(e.to_string()),
         CoordinatorError::UnknownWorker(_) => Status::not_found(e.to_string()),
-        CoordinatorError::UnknownShard(_) | CoordinatorError::NoSummary { .. } => {
-            Status::invalid_argument(e.to_string())
-        }
+        CoordinatorError::UnknownShard(_)
+        | CoordinatorError::NoSummary { .. }
+        | CoordinatorError::InvalidRequest(_) => Status::invalid_argument(e.to_string()),
         CoordinatorError::NotLeased { .. } => Status::failed_precondition(e.to_string()),
+        CoordinatorError::WrongSecret { .. } | CoordinatorError::NotTheWorker { .. } => {
+            Status::unauthenticated(e.to_string())
+        }
         _ => Status::internal(e.to_string()),
     }
+}
+
+/// The SHA-256 (hex) of the caller's client certificate, when it presented one (mutual TLS):
+/// a worker registered with one is that certificate's, and no other caller may speak for it.
+fn client_cert<T>(req: &Request<T>) -> Option<String> {
+    use sha2::{Digest, Sha256};
+    let certs = req.peer_certs()?;
+    let leaf = certs.first()?;
+    Some(hex::encode(Sha256::digest(leaf.as_ref())))
 }
 
 /// Rejects calls without the shared token, when one is configured.
@@ -279,9 +347,33 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::RegisterRequest>,
     ) -> Result<Response<pb::RegisterResponse>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
+        RequestLimits::check(self.limits.register, "register", &r)?;
         let (id, job) = self.with(|c| {
-            let id = c.register(&r.name, r.threads, now_ms())?;
+            let now = now_ms();
+            let id = c.register_with_cert(&r.name, r.threads, cert.clone(), now)?;
+            // What the process before this one in the worker's scratch slot was labelling
+            // when it died. A report is bounded by the shard size; more than a few per
+            // registration is not a journal's.
+            for crash in r.crashes.iter().take(MAX_CRASH_REPORTS) {
+                let in_flight: Vec<String> = crash
+                    .object_ids
+                    .iter()
+                    .take(c.spec().shard_size)
+                    .cloned()
+                    .collect();
+                tracing::warn!(worker = %id, dead = %cap(&crash.worker_id, MAX_NAME_BYTES), shard = crash.shard, attempt = crash.attempt, objects = ?in_flight, "a worker died while labelling");
+                // Only the dead lease's holder had its secret: a report without it is ignored.
+                if c
+                    .check_secret(&crash.worker_id, crash.shard, crash.attempt, &crash.lease_secret)
+                    .is_err()
+                {
+                    tracing::warn!(worker = %id, shard = crash.shard, "a crash report without its lease's secret: ignored");
+                    continue;
+                }
+                c.died(&id, &crash.worker_id, crash.shard, crash.attempt, &in_flight, now)?;
+            }
             let s = c.spec();
             Ok((
                 id,
@@ -309,7 +401,10 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::LeaseRequest>,
     ) -> Result<Response<pb::LeaseResponse>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
+        RequestLimits::check(self.limits.other, "lease", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
         let outcome = self.with(|c| c.lease(&r.worker_id, now_ms()))?;
         let resp = match outcome {
             LeaseOutcome::Lease(l) => {
@@ -322,15 +417,23 @@ impl Farm for FarmService {
                     objects: l
                         .objects
                         .into_iter()
-                        .map(|e| pb::CatalogObject {
-                            object_id: e.object_id,
-                            rel_path: e.rel_path,
-                            source: e.source,
-                            bytes: e.bytes,
+                        .map(|e| {
+                            let suspect = l.suspects.iter().find(|(o, _)| *o == e.object_id);
+                            pb::CatalogObject {
+                                alone: suspect.is_some_and(|(_, isolated)| isolated.is_none()),
+                                crashed: suspect
+                                    .and_then(|(_, isolated)| isolated.clone())
+                                    .unwrap_or_default(),
+                                object_id: e.object_id,
+                                rel_path: e.rel_path,
+                                source: e.source,
+                                bytes: e.bytes,
+                            }
                         })
                         .collect(),
                     duplicate: l.duplicate,
                     retry_after_ms: 0,
+                    lease_secret: l.secret,
                 }
             }
             LeaseOutcome::Wait => pb::LeaseResponse {
@@ -350,8 +453,14 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::RenewRequest>,
     ) -> Result<Response<pb::RenewResponse>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
-        let deadline = self.with(|c| c.renew(&r.worker_id, r.shard, r.attempt, now_ms()))?;
+        RequestLimits::check(self.limits.other, "renew", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        let deadline = self.with(|c| {
+            c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
+            c.renew(&r.worker_id, r.shard, r.attempt, now_ms())
+        })?;
         Ok(Response::new(pb::RenewResponse {
             deadline_unix_ms: deadline,
         }))
@@ -361,7 +470,10 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::CompleteRequest>,
     ) -> Result<Response<pb::CompleteResponse>, Status> {
+        let cert = client_cert(&req);
         let mut r = req.into_inner();
+        RequestLimits::check(self.limits.complete, "complete", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
         // Kept in the job state and listed in the status: bounded here, whatever was sent.
         for f in &mut r.failures {
             *f = pb::ObjectFailure {
@@ -391,8 +503,25 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::ReleaseRequest>,
     ) -> Result<Response<pb::ReleaseResponse>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
-        if r.fault.is_empty() {
+        RequestLimits::check(self.limits.other, "release", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        self.with(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))?;
+        if !r.crashed_object.is_empty() {
+            self.with(|c| {
+                c.panicked(
+                    &r.worker_id,
+                    r.shard,
+                    r.attempt,
+                    &r.crashed_object,
+                    &r.fault,
+                    now_ms(),
+                )
+            })?;
+            let fault = cap(&r.fault, MAX_REASON_BYTES);
+            tracing::warn!(worker = %r.worker_id, shard = r.shard, object = %cap(&r.crashed_object, MAX_NAME_BYTES), %fault, "lease released: the labeller panicked");
+        } else if r.fault.is_empty() {
             self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
             tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
         } else {
@@ -408,9 +537,15 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::FailRequest>,
     ) -> Result<Response<pb::FailResponse>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
+        RequestLimits::check(self.limits.other, "fail", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
         let error = cap(&r.error, MAX_REASON_BYTES);
-        self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
+        self.with(|c| {
+            c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
+            c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms())
+        })?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
         // A quarantine can finish the run.
         self.record_if_finished(true).await;
@@ -423,14 +558,19 @@ impl Farm for FarmService {
         &self,
         req: Request<pb::FetchMeshRequest>,
     ) -> Result<Response<MeshStream>, Status> {
+        let cert = client_cert(&req);
         let r = req.into_inner();
+        RequestLimits::check(self.limits.other, "fetch_mesh", &r)?;
+        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
         let (entry, path, max_bytes) = {
             let c = self
                 .inner
                 .lock()
                 .map_err(|_| Status::internal("coordinator state poisoned"))?;
+            c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)
+                .map_err(to_status)?;
             let entry = c
-                .leased_object(&r.worker_id, &r.object_id, now_ms())
+                .leased_object(&r.worker_id, r.shard, r.attempt, &r.object_id, now_ms())
                 .map_err(to_status)?
                 .clone();
             let path = c.catalog().path_of(&entry);
@@ -512,20 +652,27 @@ impl Farm for FarmService {
         req: Request<pb::StatusRequest>,
     ) -> Result<Response<pb::StatusResponse>, Status> {
         let r = req.into_inner();
+        RequestLimits::check(self.limits.other, "status", &r)?;
         let limit = match (r.all_failures, r.failures_limit) {
             (true, _) => None,
             (false, 0) => Some(DEFAULT_FAILURES_LISTED),
             (false, n) => Some(n as usize),
         };
+        let page = Page {
+            offset: r.list_offset as usize,
+            limit: match r.list_limit {
+                0 => DEFAULT_LISTED,
+                n => n as usize,
+            },
+        };
         // Only the audits of the completions: cloning their failure lists on every poll would
         // cost as much as the failures the status is bounded to avoid.
-        let (s, output, (failures, counts), audits) = self.with(|c| {
-            let audits = c.audits();
+        let (s, output, (failures, counts), (audit, audits, audits_total)) = self.with(|c| {
             Ok((
-                c.status(now_ms()),
+                c.status_page(now_ms(), page),
                 c.spec().output.clone(),
                 c.failures(limit),
-                audits,
+                c.audits(page),
             ))
         })?;
         Ok(Response::new(pb::StatusResponse {
@@ -570,7 +717,9 @@ impl Farm for FarmService {
                 .into_iter()
                 .map(|(kind, count)| pb::FailureCount { kind, count })
                 .collect(),
-            audit: pb::LabelAudit::sum(audits.iter().map(|(_, a)| a)),
+            audit,
+            workers_total: s.workers_total,
+            shard_audits_total: audits_total,
             shard_audits: audits
                 .iter()
                 .map(|(k, a)| pb::ShardAudit {
@@ -603,11 +752,19 @@ mod tests {
         }
     }
 
-    async fn fetch(svc: &FarmService, worker: &str, object: &str) -> Result<Vec<u8>, Status> {
+    async fn fetch(
+        svc: &FarmService,
+        worker: &str,
+        lease: &crate::jobs::Lease,
+        object: &str,
+    ) -> Result<Vec<u8>, Status> {
         let mut stream = svc
             .fetch_mesh(Request::new(pb::FetchMeshRequest {
                 worker_id: worker.into(),
                 object_id: object.into(),
+                shard: lease.shard,
+                attempt: lease.attempt,
+                lease_secret: lease.secret.clone(),
             }))
             .await?
             .into_inner();
@@ -633,10 +790,9 @@ mod tests {
             Coordinator::open(&dir.path().join("s.redb"), spec(), catalog, now_ms()).unwrap();
         let w = c.register("w", 1, now_ms()).unwrap();
         let other = c.register("other", 1, now_ms()).unwrap();
-        assert!(matches!(
-            c.lease(&w, now_ms()).unwrap(),
-            LeaseOutcome::Lease(_)
-        ));
+        let LeaseOutcome::Lease(l) = c.lease(&w, now_ms()).unwrap() else {
+            panic!("no lease")
+        };
         let svc = FarmService::new(
             Arc::new(Mutex::new(c)),
             Arc::new(Metrics::new()),
@@ -648,23 +804,24 @@ mod tests {
         std::fs::create_dir(root.join("dir.obj")).unwrap();
         std::fs::write(root.join("big.obj"), vec![b' '; 2000]).unwrap();
 
-        assert_eq!(fetch(&svc, &w, &id("ok")).await.unwrap(), b"v 0 0 0");
+        assert_eq!(fetch(&svc, &w, &l, &id("ok")).await.unwrap(), b"v 0 0 0");
         let code = |r: Result<Vec<u8>, Status>| r.unwrap_err().code();
         assert_eq!(
-            code(fetch(&svc, &w, &id("gone")).await),
+            code(fetch(&svc, &w, &l, &id("gone")).await),
             tonic::Code::NotFound
         );
         assert_eq!(
-            code(fetch(&svc, &w, &id("dir")).await),
+            code(fetch(&svc, &w, &l, &id("dir")).await),
             tonic::Code::DataLoss
         );
         assert_eq!(
-            code(fetch(&svc, &w, &id("big")).await),
+            code(fetch(&svc, &w, &l, &id("big")).await),
             tonic::Code::ResourceExhausted
         );
+        // Another worker, with the lease's secret it could not have had from the status.
         assert_eq!(
-            code(fetch(&svc, &other, &id("ok")).await),
-            tonic::Code::FailedPrecondition
+            code(fetch(&svc, &other, &l, &id("ok")).await),
+            tonic::Code::Unauthenticated
         );
         // A link swapped in after the scan, leading out of the root.
         let outside = dir.path().join("secret.obj");
@@ -672,7 +829,7 @@ mod tests {
         std::fs::remove_file(root.join("ok.obj")).unwrap();
         std::os::unix::fs::symlink(&outside, root.join("ok.obj")).unwrap();
         assert_eq!(
-            code(fetch(&svc, &w, &id("ok")).await),
+            code(fetch(&svc, &w, &l, &id("ok")).await),
             tonic::Code::PermissionDenied
         );
     }

@@ -30,6 +30,7 @@ pub struct Batch {
     meta: Vec<(String, Vec<u8>)>,
     shards: Vec<(u32, Vec<u8>)>,
     workers: Vec<(String, Vec<u8>)>,
+    workers_removed: Vec<String>,
 }
 
 impl Batch {
@@ -49,6 +50,11 @@ impl Batch {
     pub fn worker<T: Serialize>(&mut self, id: &str, v: &T) -> &mut Self {
         self.workers
             .push((id.to_string(), serde_json::to_vec(v).unwrap_or_default()));
+        self
+    }
+    /// Removes the record of worker `id`.
+    pub fn remove_worker(&mut self, id: &str) -> &mut Self {
+        self.workers_removed.push(id.to_string());
         self
     }
 }
@@ -107,6 +113,9 @@ impl Store {
                 workers
                     .insert(k.as_str(), v.as_slice())
                     .map_err(|e| self.err(e))?;
+            }
+            for k in &batch.workers_removed {
+                workers.remove(k.as_str()).map_err(|e| self.err(e))?;
             }
         }
         tx.commit().map_err(|e| self.err(e))

@@ -177,6 +177,7 @@ impl FailureKind {
             FailureKind::TooLarge => "too_large",
             FailureKind::Timeout => "timeout",
             FailureKind::Refused => "refused",
+            FailureKind::Crashed => "crashed",
         }
     }
 
@@ -190,6 +191,7 @@ impl FailureKind {
             FailureKind::TooLarge,
             FailureKind::Timeout,
             FailureKind::Refused,
+            FailureKind::Crashed,
         ]
         .into_iter()
         .find(|k| k.name() == name)

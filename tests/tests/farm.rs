@@ -96,6 +96,68 @@ fn bad_meshes_are_failed_objects_and_the_run_finishes() {
 }
 
 #[test]
+fn objects_that_panic_or_abort_the_labeller_fail_alone_as_crashed_and_the_run_ends() {
+    // Crash injection (the binary's `failpoints`): the labeller panics on one mesh and aborts
+    // the whole worker process on another. Before, the panic was a fault of each worker in
+    // turn (fenced, the run dead with fewer workers than attempts), and the abort cost its
+    // whole shard as an expired lease after another, then quarantine, with no object named.
+    let (_work, meshes, out) = setup(10);
+    let mut names: Vec<String> = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let (panics, aborts) = (names[1].clone(), names[6].clone());
+    let o = uop()
+        .args(["farm", "local", "--workers", "2", "--threads", "2"])
+        .args(["--shard-size", "4"])
+        .args(["--meshes", meshes.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .args(FAST)
+        .env(
+            "FAILPOINTS",
+            format!("label-object:{panics}=panic(injected);label-object:{aborts}=return(abort)"),
+        )
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    // The aborted worker was restarted twice: once for each crash it took to isolate the mesh.
+    assert!(
+        log.contains("was killed by signal 6; restarting it"),
+        "{log}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let mut crashed: Vec<(String, String)> = report
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["path"].as_str().unwrap().to_string(),
+                f["kind"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    crashed.sort();
+    let mut want = vec![
+        (panics.clone(), "crashed".to_string()),
+        (aborts.clone(), "crashed".to_string()),
+    ];
+    want.sort();
+    assert_eq!(crashed, want, "{report:#}");
+    // Every other mesh is labelled, the crashers' shard mates too, and exactly once.
+    let held = holders(&out);
+    assert_eq!(held.len(), 8, "{held:?}");
+    assert!(held.values().all(|s| s.len() == 1), "{held:?}");
+    assert!(out.join("manifest.json").is_file());
+    assert!(verify(&out));
+    let card = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(card.contains("crashed"), "{card}");
+}
+
+#[test]
 fn a_catalog_file_the_coordinator_cannot_read_fails_alone_and_the_run_ends_with_a_manifest() {
     // `x.obj` is a link to a directory inside the root: the coordinator lists it but cannot
     // serve it. Before, the workers took its DATA_LOSS as their own fault, were fenced, gave up,
@@ -657,6 +719,7 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
             name: "liar".into(),
             threads: 1,
             version: String::new(),
+            ..Default::default()
         }))
         .unwrap()
         .into_inner()
@@ -681,8 +744,39 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
             objects: 2,
             ..Default::default()
         }),
+        lease_secret: lease.lease_secret.clone(),
         ..Default::default()
     };
+    // Another client that knows the worker's id (the status lists it) but not the lease's
+    // secret can neither complete, renew nor release it.
+    let mut forged = complete("00".repeat(32), 1000);
+    forged.lease_secret = "ab".repeat(32);
+    let e = rt.block_on(c.complete(forged)).unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    assert!(e.message().contains("lease secret"), "{e}");
+    let e = rt
+        .block_on(c.renew(pb::RenewRequest {
+            worker_id: id.clone(),
+            shard: lease.shard,
+            attempt: lease.attempt,
+            lease_secret: String::new(),
+        }))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    let e = rt
+        .block_on(c.release(pb::ReleaseRequest {
+            worker_id: id.clone(),
+            shard: lease.shard,
+            attempt: lease.attempt,
+            ..Default::default()
+        }))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    let status_text = status(&url, &[]).unwrap().to_string();
+    assert!(
+        !lease.lease_secret.is_empty() && !status_text.contains(&lease.lease_secret),
+        "the status never shows a lease's secret"
+    );
     // A live lease, but nothing stored: refused as a fault of the caller (its output is not
     // the coordinator's), the lease given back at once, and the shard is not done.
     let e = rt
@@ -1081,11 +1175,37 @@ fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_loc
             .await
             .unwrap()
             .max_encoding_message_size(64 << 20);
-        let r = c
+        // Every request is held to what its RPC can need: a 5 MiB name is refused outright.
+        let e = c
             .register(pb::RegisterRequest {
                 name: "n".repeat(5 << 20),
                 threads: 1,
                 version: "test".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        // Past the server's message limit, tonic's own refusal.
+        assert_eq!(e.code(), tonic::Code::OutOfRange, "{e}");
+        let e = c
+            .register(pb::RegisterRequest {
+                name: "n".repeat(100 << 10),
+                threads: 1,
+                version: "test".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        // Under it but over Register's own.
+        assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e}");
+        assert!(e.message().contains("over its limit"), "{e}");
+        // One under the limit is taken, and cut to a status-sized name.
+        let r = c
+            .register(pb::RegisterRequest {
+                name: "n".repeat(60 << 10),
+                threads: 1,
+                version: "test".into(),
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -1106,12 +1226,14 @@ fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_loc
             .fetch_mesh(pb::FetchMeshRequest {
                 worker_id: r.worker_id.clone(),
                 object_id: failed.clone(),
+                ..Default::default()
             })
             .await
         else {
             panic!("a mesh outside the caller's lease was served");
         };
-        assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+        // No lease, so no lease secret to give.
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
         failed
     });
     let s = status(&url, &[]).expect("status works beside the huge name");

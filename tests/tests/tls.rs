@@ -52,6 +52,8 @@ struct Pki {
     other_ca: PathBuf,
     server: (PathBuf, PathBuf),
     client: (PathBuf, PathBuf),
+    /// Another worker's client certificate, from the same CA.
+    client2: (PathBuf, PathBuf),
     /// A client certificate from a CA the coordinator does not trust.
     stranger: (PathBuf, PathBuf),
 }
@@ -62,6 +64,7 @@ fn pki(dir: &Path) -> Pki {
     Pki {
         server: leaf(dir, &ca1, "coordinator", &["localhost", "127.0.0.1"], false),
         client: leaf(dir, &ca1, "worker", &["worker"], true),
+        client2: leaf(dir, &ca1, "worker-2", &["worker-2"], true),
         stranger: leaf(dir, &ca2, "stranger", &["stranger"], true),
         ca: ca1.pem,
         other_ca: ca2.pem,
@@ -261,6 +264,47 @@ fn mutual_tls_refuses_workers_without_a_trusted_client_certificate() {
     assert_eq!(st["workers"].as_array().unwrap().len(), 1, "{st}");
     assert_eq!(object_ids(&out).len(), 2);
     assert_eq!(st["objects"]["failed"], 1, "{st}");
+
+    // A worker speaks only for itself: a client with another certificate of the same CA cannot
+    // act for the worker that registered with this one, though the status shows its id.
+    let id = st["workers"][0]["id"].as_str().unwrap().to_string();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        use tonic::transport::{Certificate, ClientTlsConfig, Endpoint, Identity};
+        use uop_proto::farm::v1 as pb;
+        let client = |cert: &(PathBuf, PathBuf)| {
+            let tls = ClientTlsConfig::new()
+                .ca_certificate(Certificate::from_pem(std::fs::read(&pki.ca).unwrap()))
+                .identity(Identity::from_pem(
+                    std::fs::read(&cert.0).unwrap(),
+                    std::fs::read(&cert.1).unwrap(),
+                ))
+                .domain_name("localhost");
+            let endpoint = Endpoint::from_shared(url.clone())
+                .unwrap()
+                .tls_config(tls)
+                .unwrap();
+            async move { pb::farm_client::FarmClient::new(endpoint.connect().await.unwrap()) }
+        };
+        let ask = |id: &str| pb::LeaseRequest {
+            worker_id: id.to_string(),
+        };
+        let e = client(&pki.client2)
+            .await
+            .lease(ask(&id))
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+        assert!(e.message().contains("another client certificate"), "{e}");
+        // With the certificate it registered with, the call is answered: the run is over.
+        let r = client(&pki.client)
+            .await
+            .lease(ask(&id))
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(r.outcome(), pb::lease_response::Outcome::Finished);
+    });
 }
 
 #[test]

@@ -126,4 +126,12 @@ pub enum WorkerError {
         #[source]
         source: std::io::Error,
     },
+    /// Every slot of the scratch directory is held by a live worker.
+    #[error("scratch directory {path}: all {slots} slots are held by running workers; give this worker its own --scratch")]
+    ScratchFull {
+        /// The directory.
+        path: String,
+        /// The slots there are.
+        slots: usize,
+    },
 }

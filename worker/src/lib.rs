@@ -3,9 +3,11 @@
 //! [`run`] is the worker's life (register, lease, label, commit); [`shard`] the one path from
 //! meshes to a shard file, which `uop label --out FILE.mcap` takes too; [`transport`] the link
 //! to the coordinator; [`output`] where shards are published; [`lease`] a lease's deadline as
-//! the worker keeps it.
+//! the worker keeps it; [`journal`] the scratch slot a worker process holds and the journal that
+//! names what it was labelling should it die.
 
 pub mod error;
+pub mod journal;
 pub mod lease;
 pub mod output;
 pub mod run;

@@ -1,6 +1,7 @@
 //! The worker's life: connect (with backoff), register, lease, label, commit, repeat.
 
 use crate::error::WorkerError;
+use crate::journal::Slot;
 use crate::lease::LeaseClock;
 use crate::output::Output;
 use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
@@ -81,16 +82,35 @@ pub async fn run(
     #[cfg(unix)]
     let _xfsz =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::from_raw(libc::SIGXFSZ));
+    #[cfg(feature = "failpoints")]
+    std::mem::forget(fail::FailScenario::setup());
+    // The slot is this process's part of the scratch directory (a scratch this worker cannot
+    // write to is a misconfiguration, said now rather than as a fault on every shard). A
+    // process that died in it left what it was labelling: reported at registration.
+    let (slot, crashed) = Slot::claim(&cfg.scratch)?;
+    let slot = Arc::new(slot);
+    if let Some(r) = &crashed {
+        tracing::warn!(
+            dead_worker = %r.worker_id,
+            shard = r.shard,
+            attempt = r.attempt,
+            objects = ?r.object_ids,
+            "the previous worker in {} died while labelling: reporting it",
+            slot.dir().display()
+        );
+    }
     let reg = with_retry(&link, "register", || {
         let mut c = c.clone();
         let req = pb::RegisterRequest {
             name: cfg.name.clone(),
             threads: cfg.threads as u32,
             version: env!("CARGO_PKG_VERSION").to_string(),
+            crashes: crashed.iter().cloned().collect(),
         };
         async move { c.register(req).await.map(|r| r.into_inner()) }
     })
     .await?;
+    slot.clear();
     let job = reg
         .job
         .ok_or_else(|| WorkerError::Refused("register returned no job".into()))?;
@@ -111,21 +131,6 @@ pub async fn run(
             })
         }
     };
-    std::fs::create_dir_all(&cfg.scratch).map_err(|source| WorkerError::Scratch {
-        path: cfg.scratch.display().to_string(),
-        source,
-    })?;
-    // A scratch directory this worker cannot write to is a misconfiguration: said now, not as
-    // a fault on every shard.
-    let probe = cfg
-        .scratch
-        .join(format!(".uop-probe-{}", std::process::id()));
-    std::fs::write(&probe, b"probe")
-        .and_then(|()| std::fs::remove_file(&probe))
-        .map_err(|source| WorkerError::Scratch {
-            path: cfg.scratch.display().to_string(),
-            source,
-        })?;
     let threads = cfg.threads.max(1);
     let pool = Arc::new(
         rayon::ThreadPoolBuilder::new()
@@ -163,6 +168,7 @@ pub async fn run(
             }
         }
         let (shard, attempt) = (lease.shard, lease.attempt);
+        let secret = lease.lease_secret.clone();
         tracing::info!(
             shard,
             attempt,
@@ -181,6 +187,7 @@ pub async fn run(
             let cancel = cancel.clone();
             let clock = clock.clone();
             let worker_id = worker_id.clone();
+            let secret = secret.clone();
             tokio::spawn(async move {
                 loop {
                     tokio::time::sleep(renew_every.min(clock.remaining())).await;
@@ -193,6 +200,7 @@ pub async fn run(
                         worker_id: worker_id.clone(),
                         shard,
                         attempt,
+                        lease_secret: secret.clone(),
                     };
                     let sent = Instant::now();
                     // A renewal that hangs (a partition) must not hold up the next one.
@@ -231,8 +239,10 @@ pub async fn run(
             })
         };
 
+        slot.begin_lease(&worker_id, shard, attempt, &secret);
         let session = Session {
             cfg: &cfg,
+            slot: &slot,
             link: &link,
             worker_id: &worker_id,
             job: &job,
@@ -249,6 +259,8 @@ pub async fn run(
             clock: &clock,
         };
         let result = work_on(session, &mut c, held).await;
+        // Labelling is over, however it ended: a death from here on is not an object's doing.
+        slot.clear();
         // A published shard keeps its lease renewed until Complete answers: a completion that
         // waits out a coordinator restart must not find the lease expired and counted.
         if !matches!(result, Ok(ShardEnd::Commit(..))) {
@@ -263,6 +275,8 @@ pub async fn run(
                 shard,
                 attempt,
                 fault: cap(&fault, MAX_REASON_BYTES),
+                crashed_object: String::new(),
+                lease_secret: secret.clone(),
             };
             async move {
                 if let Err(s) = c.release(req).await {
@@ -327,6 +341,8 @@ pub async fn run(
                         shard,
                         attempt,
                         fault: String::new(),
+                        crashed_object: String::new(),
+                        lease_secret: secret.clone(),
                     };
                     async move { c.release(req).await }
                 })
@@ -338,6 +354,22 @@ pub async fn run(
                 }
             }
             Ok(ShardEnd::Dropped) => tracing::warn!(shard, "dropped: lease lost"),
+            Ok(ShardEnd::Crashed { object_id, reason }) => {
+                // The object's doing, not this worker's: no fault counted. The coordinator
+                // isolates the object once it has crashed a second worker.
+                tracing::error!(shard, object = %object_id, "{reason}; lease given back");
+                let req = pb::ReleaseRequest {
+                    worker_id: worker_id.clone(),
+                    shard,
+                    attempt,
+                    fault: cap(&reason, MAX_REASON_BYTES),
+                    crashed_object: object_id,
+                    lease_secret: secret.clone(),
+                };
+                if let Err(s) = c.clone().release(req).await {
+                    tracing::warn!(shard, "release refused: {}", status_chain(&s));
+                }
+            }
             Ok(ShardEnd::Fault(fault)) => {
                 faults += 1;
                 tracing::error!(
@@ -373,9 +405,16 @@ enum ShardEnd {
     Commit(Box<pb::CompleteRequest>, String),
     /// Cancelled (lease lost, or shutting down): nothing published.
     Dropped,
-    /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
-    /// with this reason, and counts against the worker rather than the shard.
+    /// A fault of this worker (I/O, full disk, output): the lease goes back, with this reason,
+    /// and counts against the worker rather than the shard.
     Fault(String),
+    /// The labeller panicked on this object: the lease goes back naming it, a crash suspect.
+    Crashed {
+        /// The object.
+        object_id: String,
+        /// The panic, said.
+        reason: String,
+    },
 }
 
 /// `--mesh-root` must be a directory this worker can list; checked before any lease.
@@ -407,7 +446,7 @@ async fn acquire(
     cfg: &WorkerConfig,
     link: &Link,
     c: &mut Client,
-    worker_id: &str,
+    holder: Holder<'_>,
     job: &pb::Job,
     o: &pb::CatalogObject,
 ) -> Result<Acquired, WorkerError> {
@@ -426,7 +465,7 @@ async fn acquire(
         return Ok(too_large(o.bytes));
     }
     let Some(root) = &cfg.mesh_root else {
-        return fetch(link, c, worker_id, o, max).await;
+        return fetch(link, c, holder, o, max).await;
     };
     let rel = Path::new(&o.rel_path);
     if rel.is_absolute()
@@ -446,7 +485,7 @@ async fn acquire(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             // Missing here: the object's fault only if the coordinator has no such file either;
             // otherwise this worker's mesh root is wrong.
-            return match fetch(link, c, worker_id, o, max).await? {
+            return match fetch(link, c, holder, o, max).await? {
                 Acquired::Mesh(MeshSource::Bytes(_)) => Err(WorkerError::MeshRoot {
                     root: root.display().to_string(),
                     rel_path: o.rel_path.clone(),
@@ -464,6 +503,13 @@ async fn acquire(
     })
 }
 
+/// The worker and the lease it asks for a mesh under.
+#[derive(Clone, Copy)]
+struct Holder<'a> {
+    worker_id: &'a str,
+    lease: &'a pb::LeaseResponse,
+}
+
 /// The job's output as the coordinator names it, and where this worker publishes into it.
 #[derive(Clone, Copy)]
 struct Outputs<'a> {
@@ -476,6 +522,7 @@ struct Outputs<'a> {
 #[derive(Clone, Copy)]
 struct Session<'a> {
     cfg: &'a WorkerConfig,
+    slot: &'a Arc<Slot>,
     link: &'a Link,
     worker_id: &'a str,
     job: &'a pb::Job,
@@ -501,6 +548,7 @@ async fn work_on(
 ) -> Result<ShardEnd, WorkerError> {
     let Session {
         cfg,
+        slot,
         link,
         worker_id,
         job,
@@ -521,12 +569,21 @@ async fn work_on(
     // are in memory, never the whole shard.
     let (tx, mut rx) = tokio::sync::mpsc::channel::<Input>(pool.current_num_threads().max(2));
     let labelling = {
-        let (scratch, file_name) = (cfg.scratch.clone(), name.clone());
+        let (slot, file_name) = (slot.clone(), name.clone());
         let (params, pool, cancel) = (params.clone(), pool.clone(), cancel.clone());
         tokio::task::spawn_blocking(move || {
-            let writer = uop_dataset::ShardWriter::create(&scratch, &file_name, meta)?;
+            let writer = uop_dataset::ShardWriter::create(slot.dir(), &file_name, meta)?;
             let inputs = std::iter::from_fn(move || rx.blocking_recv());
-            label_shard(inputs, &params, writer, &pool, &cancel, budget, |_| {})
+            label_shard(
+                inputs,
+                &params,
+                writer,
+                &pool,
+                &cancel,
+                budget,
+                |id| slot.begin(id),
+                |id, _| slot.end(id),
+            )
         })
     };
     let mut stop: Option<Result<ShardEnd, WorkerError>> = None;
@@ -534,7 +591,19 @@ async fn work_on(
         if cancel.load(Ordering::Relaxed) {
             break;
         }
-        let mesh = match acquire(cfg, link, c, worker_id, job, o).await {
+        // Isolated by the coordinator: it crashed the labeller on two workers.
+        let isolated = (!o.crashed.is_empty()).then(|| MeshSource::Unavailable {
+            kind: FailureKind::Crashed,
+            reason: cap(&o.crashed, MAX_REASON_BYTES),
+        });
+        let acquired = match isolated {
+            Some(m) => Ok(Acquired::Mesh(m)),
+            None => {
+                let holder = Holder { worker_id, lease };
+                acquire(cfg, link, c, holder, job, o).await
+            }
+        };
+        let mesh = match acquired {
             Ok(Acquired::Mesh(m)) => m,
             Ok(Acquired::Fault(f)) => {
                 stop = Some(Ok(ShardEnd::Fault(f)));
@@ -554,6 +623,7 @@ async fn work_on(
             rel_path: o.rel_path.clone(),
             source: o.source.clone(),
             mesh,
+            alone: o.alone,
         };
         // The labeller stopped early (its error comes below).
         if tx.send(input).await.is_err() {
@@ -574,6 +644,16 @@ async fn work_on(
     }
     let written = match written {
         Ok(Ok(w)) => w,
+        Ok(Err(crate::shard::ShardError::Panic {
+            object_id,
+            rel_path,
+            message,
+        })) => {
+            return Ok(ShardEnd::Crashed {
+                object_id,
+                reason: format!("the labeller panicked on {rel_path}: {message}"),
+            })
+        }
         Ok(Err(source)) => {
             // With the causes: "writing MCAP: I/O error" alone does not say "File too large".
             return Ok(ShardEnd::Fault(error_chain(&WorkerError::Shard {
@@ -615,6 +695,7 @@ async fn work_on(
             failures: written.failures,
             // The writer's summary, whole: the coordinator keeps it and the manifest lists it.
             summary: Some(summary),
+            lease_secret: lease.lease_secret.clone(),
         }),
         published.location,
     ))
@@ -629,7 +710,7 @@ async fn work_on(
 async fn fetch(
     link: &Link,
     c: &mut Client,
-    worker_id: &str,
+    holder: Holder<'_>,
     o: &pb::CatalogObject,
     max_bytes: u64,
 ) -> Result<Acquired, WorkerError> {
@@ -642,8 +723,11 @@ async fn fetch(
     with_retry(link, "fetch mesh", || {
         let mut c = c.clone();
         let req = pb::FetchMeshRequest {
-            worker_id: worker_id.to_string(),
+            worker_id: holder.worker_id.to_string(),
             object_id: o.object_id.clone(),
+            shard: holder.lease.shard,
+            attempt: holder.lease.attempt,
+            lease_secret: holder.lease.lease_secret.clone(),
         };
         let classify = move |s: tonic::Status| -> Result<Acquired, tonic::Status> {
             let m = status_chain(&s);

@@ -20,9 +20,11 @@ pub enum ShardError {
     #[error(transparent)]
     Write(#[from] uop_dataset::DatasetError),
     /// The labeller panicked on an object: caught, and the shard abandoned rather than the
-    /// worker.
+    /// worker. The object is a crash suspect (the farm tells the coordinator so).
     #[error("the labeller panicked on {rel_path}: {message}")]
     Panic {
+        /// The object's id.
+        object_id: String,
         /// The object's catalog path.
         rel_path: String,
         /// The panic's message.
@@ -60,6 +62,9 @@ pub struct Input {
     pub source: String,
     /// Its mesh.
     pub mesh: MeshSource,
+    /// Label it with no other object in flight (a crash suspect): should it crash the process,
+    /// the journal then names it alone.
+    pub alone: bool,
 }
 
 /// A written shard and the objects that are not in it.
@@ -108,6 +113,8 @@ fn label_one(
         reason: cap(reason, MAX_REASON_BYTES),
         kind: kind.into(),
     };
+    #[cfg(feature = "failpoints")]
+    crash_point(&inp.rel_path);
     let within = |f: &dyn Fn() -> Result<uop_labeler::Annotation, LabelError>| {
         uop_labeler::budget::with_budget(budget, f)
     };
@@ -132,6 +139,43 @@ fn label_one(
     ))
 }
 
+/// The next batch: up to `n` inputs, stopping before one to be labelled alone, which makes a
+/// batch by itself.
+fn next_batch<I: Iterator<Item = Input>>(
+    inputs: &mut std::iter::Peekable<I>,
+    n: usize,
+) -> Vec<Input> {
+    let mut batch = Vec::new();
+    while batch.len() < n {
+        match inputs.peek() {
+            None => break,
+            Some(i) if i.alone && !batch.is_empty() => break,
+            Some(_) => {}
+        }
+        let Some(i) = inputs.next() else { break };
+        let alone = i.alone;
+        batch.push(i);
+        if alone {
+            break;
+        }
+    }
+    batch
+}
+
+/// Fault injection for the crash tests (feature `failpoints`, which release builds leave out):
+/// with `FAILPOINTS='label-object:<rel_path>=panic'` the labeller panics on that object, and with
+/// `...=return(abort)` the process aborts, as an out-of-memory kill or a native crash would end it.
+#[cfg(feature = "failpoints")]
+fn crash_point(rel_path: &str) {
+    fail::fail_point!(&format!("label-object:{rel_path}"), |how: Option<
+        String,
+    >| {
+        if how.as_deref() == Some("abort") {
+            std::process::abort();
+        }
+    });
+}
+
 /// The message a caught panic carries.
 fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
     p.downcast_ref::<&str>()
@@ -143,13 +187,16 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
 /// Labels `inputs` on the pool's threads and writes their records, in input order, into
 /// `writer` (made with [`ShardWriter::create`] and [`shard_provenance`]), then finishes the shard.
 /// Inputs are taken a batch at a time, so an input stream that fetches meshes as it goes holds
-/// only a batch of them in memory. Each object may take `budget` (else it fails as "timeout").
-/// `on_object` hears of every object once it is labelled (with its failure, if any), from the
-/// labelling threads.
+/// only a batch of them in memory; an input marked [`Input::alone`] is a batch of its own. Each
+/// object may take `budget` (else it fails as "timeout"). From the labelling threads,
+/// `on_begin` hears of every object (by id) as its labelling begins and `on_object` once it is
+/// labelled (with its failure, if any): the worker journals both, so that a process that dies
+/// leaves the objects it was labelling behind.
 ///
 /// Returns `Ok(None)`, leaving no file behind, when `cancel` is set before the end; an object
 /// that cannot be labelled is a failure of that object, not of the shard. A panic in the
 /// labeller is caught and abandons the shard ([`ShardError::Panic`]).
+#[allow(clippy::too_many_arguments)]
 pub fn label_shard(
     inputs: impl IntoIterator<Item = Input>,
     params: &Params,
@@ -157,13 +204,14 @@ pub fn label_shard(
     pool: &rayon::ThreadPool,
     cancel: &AtomicBool,
     budget: Option<Duration>,
-    on_object: impl Fn(Option<&ObjectFailure>) + Sync,
+    on_begin: impl Fn(&str) + Sync,
+    on_object: impl Fn(&str, Option<&ObjectFailure>) + Sync,
 ) -> Result<Option<Labelled>, ShardError> {
     let mut failures = Vec::new();
-    let mut inputs = inputs.into_iter();
+    let mut inputs = inputs.into_iter().peekable();
     let n = batch_len(pool);
     loop {
-        let batch: Vec<Input> = inputs.by_ref().take(n).collect();
+        let batch = next_batch(&mut inputs, n);
         if batch.is_empty() {
             break;
         }
@@ -175,15 +223,17 @@ pub fn label_shard(
                     if cancel.load(Ordering::Relaxed) {
                         return None;
                     }
+                    on_begin(&inp.object_id);
                     let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
                         label_one(inp, params, budget)
                     }))
                     .map_err(|p| ShardError::Panic {
+                        object_id: inp.object_id.clone(),
                         rel_path: inp.rel_path.clone(),
                         message: cap(&panic_message(p.as_ref()), MAX_REASON_BYTES),
                     });
                     if let Ok(r) = &r {
-                        on_object(r.as_ref().err());
+                        on_object(&inp.object_id, r.as_ref().err());
                     }
                     Some(r)
                 })
@@ -236,6 +286,7 @@ mod tests {
             rel_path: format!("set/{id}.obj"),
             source: "set".into(),
             mesh,
+            alone: false,
         }
     }
 
@@ -272,7 +323,8 @@ mod tests {
                 &pool,
                 &AtomicBool::new(false),
                 None,
-                |_| {
+                |_| {},
+                |_, _| {
                     seen.fetch_add(1, Ordering::Relaxed);
                 },
             )
@@ -330,6 +382,7 @@ mod tests {
             &AtomicBool::new(cancelled),
             budget,
             |_| {},
+            |_, _| {},
         )
         .unwrap()
     }
@@ -362,5 +415,65 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let out = one_cube(dir.path(), false, Some(Duration::from_secs(600))).unwrap();
         assert_eq!((out.summary.objects, out.failures.len()), (1, 0));
+    }
+
+    #[test]
+    fn an_object_to_label_alone_is_a_batch_of_its_own_and_changes_no_byte() {
+        let ids = ["a", "b", "c", "d", "e"];
+        let inputs = |alone: &[&str]| {
+            ids.iter()
+                .map(|id| Input {
+                    alone: alone.contains(id),
+                    ..input(id, MeshSource::Bytes(CUBE.as_bytes().to_vec()))
+                })
+                .collect::<Vec<_>>()
+        };
+        let batches = |alone: &[&str]| {
+            let mut it = inputs(alone).into_iter().peekable();
+            std::iter::from_fn(|| Some(next_batch(&mut it, 16)).filter(|b| !b.is_empty()))
+                .map(|b| b.iter().map(|i| i.object_id.clone()).collect::<String>())
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(batches(&[]), ["abcde"]);
+        assert_eq!(batches(&["c"]), ["ab", "c", "de"]);
+        assert_eq!(batches(&["a", "e"]), ["a", "bcd", "e"]);
+
+        // Nothing else is in flight while an alone object is labelled, and the shard is the
+        // same bytes as one labelled in full batches.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let params = quick();
+        let in_flight = std::sync::Mutex::new(Vec::<String>::new());
+        let alone_with = std::sync::Mutex::new(Vec::new());
+        let label = |name: &str, alone: &[&str]| {
+            let writer =
+                ShardWriter::create(dir.path(), name, shard_provenance(0, "{}", "h", 0)).unwrap();
+            label_shard(
+                inputs(alone),
+                &params,
+                writer,
+                &pool,
+                &AtomicBool::new(false),
+                None,
+                |id| {
+                    let mut f = in_flight.lock().unwrap();
+                    f.push(id.to_string());
+                    if alone.contains(&id) || f.iter().any(|o| alone.contains(&o.as_str())) {
+                        alone_with.lock().unwrap().push(f.clone());
+                    }
+                },
+                |id, _| in_flight.lock().unwrap().retain(|o| o != id),
+            )
+            .unwrap()
+            .unwrap()
+        };
+        let whole = label("whole.mcap", &[]);
+        let split = label("split.mcap", &["c"]);
+        assert_eq!(whole.summary.sha256, split.summary.sha256);
+        assert_eq!(split.summary.objects, 5);
+        assert_eq!(alone_with.into_inner().unwrap(), [vec!["c".to_string()]]);
     }
 }

@@ -55,6 +55,12 @@ const RECORD_GRACE: Duration = Duration::from_secs(5);
 /// up: its own coordinator, on loopback, so anything longer is not a hiccup.
 const STATUS_GIVE_UP: Duration = Duration::from_secs(60);
 
+/// Times one worker is restarted after being killed by a signal (an abort, an out-of-memory
+/// kill), as a container's restart policy would: its successor reports what it was labelling,
+/// so the coordinator can isolate an object that kills the labeller. A worker that keeps dying
+/// past this is left dead, with its signal said.
+const MAX_RESTARTS: u32 = 8;
+
 /// The worker processes, killed if the run ends early.
 struct Workers(Vec<Child>);
 
@@ -64,6 +70,20 @@ impl Drop for Workers {
             let _ = c.kill();
             let _ = c.wait();
         }
+    }
+}
+
+/// The signal that ended a process, if one did.
+fn killed_by(status: std::process::ExitStatus) -> Option<i32> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        status.signal()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = status;
+        None
     }
 }
 
@@ -156,9 +176,8 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     );
 
     let exe = std::env::current_exe().context("cannot find the uop executable")?;
-    let mut workers = Workers(Vec::new());
-    for i in 0..a.workers {
-        let child = Command::new(&exe)
+    let spawn = |i: usize| {
+        Command::new(&exe)
             .args([
                 "worker",
                 "--coordinator",
@@ -177,9 +196,13 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
             .env_remove("UOP_TLS_DOMAIN")
             .stdin(Stdio::null())
             .spawn()
-            .context("cannot start a worker process")?;
-        workers.0.push(child);
+            .context("cannot start a worker process")
+    };
+    let mut workers = Workers(Vec::new());
+    for i in 0..a.workers {
+        workers.0.push(spawn(i)?);
     }
+    let mut restarts = vec![0u32; a.workers];
 
     let bar = progress_bar(total);
     let started = Instant::now();
@@ -212,12 +235,28 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
                     }
                 }
             }
-            let alive = workers
-                .0
-                .iter_mut()
-                .filter_map(|c| c.try_wait().ok())
-                .filter(|st| st.is_none())
-                .count();
+            let mut alive = 0;
+            for (i, c) in workers.0.iter_mut().enumerate() {
+                match c.try_wait() {
+                    Ok(None) => alive += 1,
+                    Ok(Some(st)) => {
+                        let Some(sig) = killed_by(st) else { continue };
+                        if restarts[i] >= MAX_RESTARTS {
+                            continue;
+                        }
+                        restarts[i] += 1;
+                        bar.suspend(|| {
+                            eprintln!(
+                                "worker local-{i} was killed by signal {sig}; restarting it ({} of {MAX_RESTARTS})",
+                                restarts[i]
+                            )
+                        });
+                        *c = spawn(i)?;
+                        alive += 1;
+                    }
+                    Err(_) => {}
+                }
+            }
             // Workers leave once told the run is over, which can be a moment before its record
             // is written and the status says finished (a run ended by expiry, on the ticker).
             if alive == 0 && all_exited.get_or_insert_with(Instant::now).elapsed() > RECORD_GRACE {

@@ -31,6 +31,22 @@ pub struct StatusArgs {
     /// Write every failed object to this JSON file (as `failures.json` of `uop farm local`).
     #[arg(long)]
     pub failures_file: Option<std::path::PathBuf>,
+    /// Workers, quarantined shards and shard audits to list, each (the status counts them all):
+    /// a page, so the answer stays small on a large fleet or plan.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u32).range(1..))]
+    pub list_limit: u32,
+    /// Skip this many of each list first: the next page is `--list-offset 100`.
+    #[arg(long, default_value_t = 0)]
+    pub list_offset: u32,
+}
+
+/// The page of the status's lists a call asks for (see `StatusRequest.list_limit`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Listing {
+    /// Items of each list (0: the coordinator's default).
+    pub limit: u32,
+    /// Items skipped first.
+    pub offset: u32,
 }
 
 /// Which failed objects a status call asks for.
@@ -50,11 +66,16 @@ pub fn run(a: StatusArgs) -> Result<ExitCode> {
     } else {
         Failures::First(a.failures)
     };
+    let listing = Listing {
+        limit: a.list_limit,
+        offset: a.list_offset,
+    };
     let s = rt()?.block_on(status_client(
         &a.url,
         a.token.as_deref(),
         tls.as_ref(),
         which,
+        listing,
     ))?;
     if let Some(path) = &a.failures_file {
         write_failures(path, &s.failures)?;
@@ -62,14 +83,14 @@ pub fn run(a: StatusArgs) -> Result<ExitCode> {
     if a.json {
         println!("{}", serde_json::to_string_pretty(&status_json(&s))?);
     } else {
-        print_status(&s);
+        print_status(&s, listing);
     }
     Ok(ExitCode::SUCCESS)
 }
 
 /// The status of the plain-text coordinator at `url` (the local farm's).
 pub async fn status_of(url: &str, which: Failures) -> Result<pb::StatusResponse> {
-    status_client(url, None, None, which).await
+    status_client(url, None, None, which, Listing::default()).await
 }
 
 /// Writes `failures` as a JSON list of `{object_id, path, kind, reason}`.
@@ -89,6 +110,7 @@ async fn status_client(
     token: Option<&str>,
     tls: Option<&tonic::transport::ClientTlsConfig>,
     which: Failures,
+    listing: Listing,
 ) -> Result<pb::StatusResponse> {
     let channel = uop_worker::transport::endpoint(url, tls)?
         .connect()
@@ -105,6 +127,8 @@ async fn status_client(
     let mut req = tonic::Request::new(pb::StatusRequest {
         failures_limit,
         all_failures,
+        list_limit: listing.limit,
+        list_offset: listing.offset,
     });
     if let Some(t) = token {
         req.metadata_mut().insert(
@@ -140,6 +164,7 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
             "last_fault": w.last_fault,
             "fenced_until_unix_ms": (w.fenced_until_unix_ms > 0).then_some(w.fenced_until_unix_ms)}))
             .collect::<Vec<_>>(),
+        "workers_total": s.workers_total,
         "quarantine": s.quarantine.iter().map(|q| serde_json::json!({
             "shard": q.shard, "errors": q.errors})).collect::<Vec<_>>(),
         "failures": s.failures.iter().map(failure_json).collect::<Vec<_>>(),
@@ -147,10 +172,11 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
         "shard_audits": s.shard_audits.iter().map(|a| serde_json::json!({
             "shard": a.shard, "audit": a.audit}))
             .collect::<Vec<_>>(),
+        "shard_audits_total": s.shard_audits_total,
     })
 }
 
-fn print_status(s: &pb::StatusResponse) {
+fn print_status(s: &pb::StatusResponse, listing: Listing) {
     println!(
         "shards   {} total: {} pending, {} leased, {} done, {} quarantined",
         s.shards_total, s.pending, s.leased, s.done, s.quarantined
@@ -171,7 +197,7 @@ fn print_status(s: &pb::StatusResponse) {
         println!("labels   {}", uop_labeler::audit::summary(&a));
     }
     println!("output   {}", s.output);
-    println!("workers  {}", s.workers.len());
+    println!("workers  {}", s.workers_total);
     let now = uop_coordinator::service::now_ms();
     for w in &s.workers {
         println!(
@@ -193,9 +219,24 @@ fn print_status(s: &pb::StatusResponse) {
             );
         }
     }
+    let more = |listed: usize, total: usize, what: &str| {
+        let after = listing.offset as usize + listed;
+        if after < total {
+            println!(
+                "  ... {} more {what} (--list-offset {after})",
+                total - after
+            );
+        }
+    };
+    more(s.workers.len(), s.workers_total as usize, "workers");
     for q in &s.quarantine {
         println!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }
+    more(
+        s.quarantine.len(),
+        s.quarantined as usize,
+        "quarantined shards",
+    );
     if s.objects_failed > 0 {
         let kinds: Vec<String> = s
             .failure_counts

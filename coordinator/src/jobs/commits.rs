@@ -25,6 +25,8 @@ impl Coordinator {
             failures,
             etag,
             summary,
+            // Checked by the service before the stored shard is read.
+            lease_secret: _,
         } = req;
         let summary = summary.ok_or(CoordinatorError::NoSummary { shard })?;
         let mut failures = failures;
@@ -90,7 +92,19 @@ impl Coordinator {
                 ));
             }
         }
+        let record = &self.shards[shard as usize];
         for f in failures.iter_mut() {
+            // Only the coordinator decides that an object crashed: a worker reports it for the
+            // objects its lease said were isolated.
+            let isolated = record
+                .suspect(&f.object_id)
+                .is_some_and(|x| x.isolated.is_some());
+            if f.kind() == uop_proto::farm::v1::FailureKind::Crashed && !isolated {
+                return refuse(format!(
+                    "object {:?} is reported crashed, but this coordinator has not isolated it",
+                    f.object_id
+                ));
+            }
             match left.remove(f.object_id.as_str()) {
                 Some(path) => f.rel_path = path.to_string(),
                 None => {
@@ -140,14 +154,26 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
-    /// The label audit of every committed shard whose worker reported one, without copying the
-    /// commits' failure lists or object ids (status asks for it on every poll).
-    pub fn audits(&self) -> Vec<(u32, LabelAudit)> {
-        self.shards
-            .iter()
-            .enumerate()
-            .filter_map(|(k, s)| Some((k as u32, s.commit()?.summary.audit?)))
-            .collect()
+    /// The label audits of the committed shards whose worker reported one, summed, and `page`
+    /// of them by shard with their number: without copying the commits' failure lists or
+    /// object ids (status asks for it on every poll).
+    pub fn audits(
+        &self,
+        page: super::status::Page,
+    ) -> (Option<LabelAudit>, Vec<(u32, LabelAudit)>, u32) {
+        let mut sum: Option<LabelAudit> = None;
+        let (mut n, mut listed) = (0usize, Vec::new());
+        for (k, s) in self.shards.iter().enumerate() {
+            let Some(a) = s.commit().and_then(|c| c.summary.audit) else {
+                continue;
+            };
+            sum.get_or_insert_with(Default::default).add(&a);
+            if n >= page.offset && listed.len() < page.limit {
+                listed.push((k as u32, a));
+            }
+            n += 1;
+        }
+        (sum, listed, n as u32)
     }
 
     /// Every committed shard as the manifest lists it: its writer's summary, as checked at

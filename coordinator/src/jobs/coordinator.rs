@@ -4,6 +4,7 @@
 //! The calls are spread by concept over the sibling modules (`lease`, `workers`, `commits`,
 //! `status`), each an `impl Coordinator` of its own.
 
+use super::secrets::LeaseKey;
 use super::shard::ShardRecord;
 use super::spec::{JobRecord, JobSpec};
 use super::workers::WorkerInfo;
@@ -37,6 +38,12 @@ pub struct Coordinator {
     /// two lease times, oldest first: whether the coordinator itself was reachable while a
     /// lease ran out (see `Coordinator::expire`).
     pub(super) heard_ms: VecDeque<u64>,
+    /// The key lease secrets are made with (see `secrets`).
+    pub(super) lease_key: LeaseKey,
+    /// Registrations so far (stored): the number in the next worker's id.
+    pub(super) registered: u64,
+    /// Workers kept registered ([`super::workers::MAX_WORKERS`]; smaller in tests).
+    pub(super) max_workers: usize,
 }
 
 // The whole job state would be megabytes at scale; a debug print says which job and how big.
@@ -161,7 +168,15 @@ impl Coordinator {
                 (shards, BTreeMap::new())
             }
         };
+        let lease_key = LeaseKey::load_or_make(&store)?;
+        // A state from before the count was kept never evicted: its workers are all there.
+        let registered = store
+            .get_meta::<u64>(super::workers::REGISTERED_KEY)?
+            .unwrap_or(workers.len() as u64);
         Ok(Coordinator {
+            lease_key,
+            registered,
+            max_workers: super::workers::MAX_WORKERS,
             store,
             spec,
             catalog,

@@ -29,6 +29,11 @@ pub struct Lease {
     pub objects: Vec<CatalogEntry>,
     /// A second copy of a straggling shard: the first valid completion wins.
     pub duplicate: bool,
+    /// The secret issued with it (see `secrets`): every call about the lease must carry it.
+    pub secret: String,
+    /// Its objects that crashed the labeller before, by id: with the failure's reason once
+    /// isolated (not to be labelled), else `None` (to be labelled alone).
+    pub suspects: Vec<(String, Option<String>)>,
 }
 
 /// The answer to a worker asking for work.
@@ -129,10 +134,13 @@ impl Coordinator {
             .workers
             .get(worker)
             .is_some_and(|w| w.fenced_until_ms > now_ms);
+        // A worker that crashed on a shard's suspect leaves it to another, when there is one,
+        // so that a second crash is another worker's.
+        let others = self.live_workers(now_ms) > 1;
         let pick = self
             .shards
             .iter()
-            .position(|s| s.state == ShardState::Pending)
+            .position(|s| s.state == ShardState::Pending && !(others && s.crashed_on(worker)))
             .map(|k| (k, false))
             .or_else(|| {
                 if !self.spec.speculate {
@@ -169,11 +177,17 @@ impl Coordinator {
                 });
                 touched.push(k as u32);
                 LeaseOutcome::Lease(Lease {
+                    secret: self.lease_key.secret(worker, k as u32, s.attempts),
                     shard: k as u32,
                     attempt: s.attempts,
                     deadline_ms,
                     objects: self.plan.objects(&self.catalog, k as u32).to_vec(),
                     duplicate,
+                    suspects: s
+                        .suspects
+                        .iter()
+                        .map(|x| (x.object_id.clone(), x.isolated.clone()))
+                        .collect(),
                 })
             }
             None if self.finished() => LeaseOutcome::Finished,
@@ -287,11 +301,13 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
-    /// The catalog entry of `object_id` if it belongs to a shard `worker` holds a live lease on:
-    /// meshes are served only to the workers labelling them.
+    /// The catalog entry of `object_id` if it belongs to `shard`, on which `worker` holds the
+    /// live lease of `attempt`: meshes are served only to the workers labelling them.
     pub fn leased_object(
         &self,
         worker: &str,
+        shard: u32,
+        attempt: u32,
         object_id: &str,
         now_ms: u64,
     ) -> Result<&CatalogEntry, CoordinatorError> {
@@ -305,11 +321,13 @@ impl Coordinator {
             .entries
             .binary_search_by(|e| e.object_id.as_str().cmp(object_id))
             .map_err(|_| not_leased())?;
-        let shard = index / self.plan.shard_size;
-        let live = self.shards.get(shard).is_some_and(|s| {
+        if index / self.plan.shard_size != shard as usize {
+            return Err(not_leased());
+        }
+        let live = self.shards.get(shard as usize).is_some_and(|s| {
             s.leases()
                 .iter()
-                .any(|l| l.worker == worker && l.deadline_ms > now_ms)
+                .any(|l| l.worker == worker && l.attempt == attempt && l.deadline_ms > now_ms)
         });
         if live {
             Ok(&self.catalog.entries[index])

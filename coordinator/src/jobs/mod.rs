@@ -9,6 +9,8 @@
 //!   is stored;
 //! - `coordinator`: the state machine itself ([`Coordinator`]), opening and resuming it;
 //! - `lease`: handing out, renewing, releasing and expiring leases ([`Lease`], [`LeaseOutcome`]);
+//! - `crashes`: objects that crash the labeller, suspected, tried alone and isolated;
+//! - `secrets`: the secret each lease carries, checked on every call about it;
 //! - `workers`: the worker registry, worker faults and fencing ([`WorkerInfo`]);
 //! - `commits`: recording what a worker reports when a shard is committed (the wire's
 //!   `CompleteRequest`, with the writer's `ShardSummary`) and what the committed shards hold;
@@ -16,7 +18,9 @@
 
 mod commits;
 mod coordinator;
+mod crashes;
 mod lease;
+mod secrets;
 mod shard;
 mod spec;
 mod status;
@@ -27,7 +31,8 @@ mod tests;
 
 pub use commits::ObjectFailure;
 pub use coordinator::{Coordinator, RESTART_GRACE_MS};
+pub use crashes::MAX_CRASHES_PER_ATTEMPT;
 pub use lease::{Lease, LeaseOutcome, SPECULATE_AFTER_MEDIAN};
 pub use spec::JobSpec;
-pub use status::{Status, DEFAULT_FAILURES_LISTED};
-pub use workers::{WorkerInfo, FENCE_AFTER};
+pub use status::{Page, Status, DEFAULT_FAILURES_LISTED, DEFAULT_LISTED};
+pub use workers::{WorkerInfo, FENCE_AFTER, MAX_WORKERS};

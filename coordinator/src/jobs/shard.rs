@@ -3,6 +3,7 @@
 //! "pending with a live lease" cannot be represented; and the layout it is stored in.
 
 use super::commits::ObjectFailure;
+use super::crashes::Suspect;
 use crate::error::StaleReason;
 use serde::{Deserialize, Serialize};
 use uop_proto::farm::v1::ShardSummary;
@@ -114,6 +115,8 @@ pub(super) struct ShardRecord {
     /// Workers that gave the shard back with a fault of their own: such faults do not count
     /// against the shard, unless `max_attempts` different workers all had one on it.
     pub(super) fault_workers: Vec<String>,
+    /// Objects that were in flight when the labeller crashed (see `crashes`).
+    pub(super) suspects: Vec<Suspect>,
 }
 
 impl ShardRecord {
@@ -125,6 +128,7 @@ impl ShardRecord {
             failed: 0,
             errors: Vec::new(),
             fault_workers: Vec::new(),
+            suspects: Vec::new(),
         }
     }
 
@@ -218,6 +222,9 @@ struct StoredShard {
     errors: Vec<String>,
     #[serde(default)]
     fault_workers: Vec<String>,
+    // Left out when empty: a shard that never crashed is stored as before suspects existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    suspects: Vec<Suspect>,
 }
 
 /// A stored shard whose state and data disagree (no version writes one).
@@ -251,6 +258,7 @@ impl TryFrom<StoredShard> for ShardRecord {
             failed: s.failed,
             errors: s.errors,
             fault_workers: s.fault_workers,
+            suspects: s.suspects,
         })
     }
 }
@@ -271,6 +279,7 @@ impl From<ShardRecord> for StoredShard {
             completion,
             errors: r.errors,
             fault_workers: r.fault_workers,
+            suspects: r.suspects,
         }
     }
 }

@@ -11,6 +11,37 @@ use std::collections::BTreeMap;
 /// Failed objects a status lists unless asked for another number.
 pub const DEFAULT_FAILURES_LISTED: usize = 20;
 
+/// Workers, quarantined shards and shard audits a status lists unless asked for another
+/// number: a status's size must not grow with the fleet or the plan.
+pub const DEFAULT_LISTED: usize = 100;
+
+/// Which part of the status's lists (workers, quarantined shards, shard audits) to return:
+/// `limit` items of each from `offset` on; the totals are always counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Page {
+    /// Items skipped at the start of each list.
+    pub offset: usize,
+    /// Items listed at most, per list.
+    pub limit: usize,
+}
+
+impl Page {
+    /// Every item.
+    pub const ALL: Page = Page {
+        offset: 0,
+        limit: usize::MAX,
+    };
+    /// No item: the counts alone (what the metrics need).
+    pub const NONE: Page = Page {
+        offset: 0,
+        limit: 0,
+    };
+
+    fn take<T>(self, items: impl Iterator<Item = T>) -> Vec<T> {
+        items.skip(self.offset).take(self.limit).collect()
+    }
+}
+
 /// The run at a glance, as `uop farm status` and the metrics show it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
@@ -37,9 +68,11 @@ pub struct Status {
     pub eta_secs: Option<f64>,
     /// Every shard is done or quarantined.
     pub finished: bool,
-    /// Every worker that registered.
+    /// The page of registered workers asked for, by id.
     pub workers: Vec<WorkerInfo>,
-    /// Quarantined shards and their errors.
+    /// Registered workers, in all.
+    pub workers_total: u32,
+    /// The page of quarantined shards asked for, with their errors, in shard order.
     pub quarantine: Vec<(u32, Vec<String>)>,
 }
 
@@ -109,8 +142,13 @@ impl Coordinator {
             .collect()
     }
 
-    /// The run's counts, rate, workers and quarantine at `now_ms`.
+    /// The run's counts, rate, every worker and the whole quarantine at `now_ms`.
     pub fn status(&self, now_ms: u64) -> Status {
+        self.status_page(now_ms, Page::ALL)
+    }
+
+    /// The run's counts and rate at `now_ms`, with `page` of its workers and quarantine.
+    pub fn status_page(&self, now_ms: u64, page: Page) -> Status {
         let count = |pick: fn(&ShardState) -> bool| {
             self.shards.iter().filter(|s| pick(&s.state)).count() as u32
         };
@@ -149,14 +187,15 @@ impl Coordinator {
             objects_per_sec: rate,
             eta_secs: (rate > 0.0).then(|| remaining as f64 / rate),
             finished: self.finished(),
-            workers: self.workers.values().cloned().collect(),
-            quarantine: self
-                .shards
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| s.state == ShardState::Quarantined)
-                .map(|(k, s)| (k as u32, s.errors.clone()))
-                .collect(),
+            workers: page.take(self.workers.values().cloned()),
+            workers_total: self.workers.len() as u32,
+            quarantine: page.take(
+                self.shards
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| s.state == ShardState::Quarantined)
+                    .map(|(k, s)| (k as u32, s.errors.clone())),
+            ),
         }
     }
 }

@@ -363,7 +363,10 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
     assert_eq!(expect.len(), 1);
     assert_eq!(expect[0].object_ids, written);
     assert_eq!(expect[0].file, "shard-00000.mcap");
-    assert_eq!(c.audits(), vec![(0, expect[0].audit.unwrap())]);
+    let (sum, listed, n) = c.audits(Page::ALL);
+    assert_eq!(listed, vec![(0, expect[0].audit.unwrap())]);
+    assert_eq!((sum, n), (expect[0].audit, 1));
+    assert_eq!(c.audits(Page::NONE).1, vec![]);
     // ... and the same after a restart, from the job state.
     drop(c);
     let c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 20).unwrap();
@@ -593,21 +596,44 @@ fn meshes_are_served_only_within_a_live_lease() {
     let other = &c.plan().objects(c.catalog(), l.shard + 1)[0]
         .object_id
         .clone();
-    assert_eq!(&c.leased_object(&a, mine, 10).unwrap().object_id, mine);
-    for (w, o, t) in [
-        (&b, mine, 10),
-        (&a, other, 10),
-        (&a, mine, 5000),
-        (&a, &"0".repeat(16), 10),
+    let (k, n) = (l.shard, l.attempt);
+    assert_eq!(
+        &c.leased_object(&a, k, n, mine, 10).unwrap().object_id,
+        mine
+    );
+    for (w, shard, attempt, o, t) in [
+        (&b, k, n, mine, 10),
+        (&a, k, n, other, 10),
+        (&a, k + 1, n, other, 10),
+        (&a, k, n + 1, mine, 10),
+        (&a, k, n, mine, 5000),
+        (&a, k, n, &"0".repeat(16), 10),
     ] {
         assert!(
             matches!(
-                c.leased_object(w, o, t),
+                c.leased_object(w, shard, attempt, o, t),
                 Err(CoordinatorError::NotLeased { .. })
             ),
-            "{w} {o} at {t}"
+            "{w} {shard} {attempt} {o} at {t}"
         );
     }
+    // The lease's secret is its holder's alone: b, knowing a's id, cannot use a's lease.
+    c.check_secret(&a, k, n, &l.secret).unwrap();
+    let b_secret = match c.lease(&b, 20).unwrap() {
+        LeaseOutcome::Lease(lb) => lb.secret,
+        other => panic!("{other:?}"),
+    };
+    for wrong in [b_secret.as_str(), "", "zz", &l.secret[..10]] {
+        assert!(
+            matches!(
+                c.check_secret(&a, k, n, wrong),
+                Err(CoordinatorError::WrongSecret { .. })
+            ),
+            "{wrong}"
+        );
+    }
+    assert!(c.check_secret(&b, k, n, &l.secret).is_err());
+    assert!(c.check_secret(&a, k, n + 1, &l.secret).is_err());
 }
 
 #[test]
@@ -642,4 +668,184 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
     assert_eq!(counts.get("timeout"), Some(&2));
     assert_eq!(counts.get("mesh"), Some(&6));
     assert_eq!(c.failures(None).0.len(), 8);
+}
+
+#[test]
+fn an_object_that_crashes_two_workers_is_isolated_and_its_shard_mates_are_labelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 2, 0).unwrap();
+    let b = c.register("b", 2, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let ids: Vec<String> = l.objects.iter().map(|e| e.object_id.clone()).collect();
+    assert!(l.suspects.is_empty());
+    // a's process dies with two objects in flight; its successor a2 reports it.
+    let a2 = c.register("a", 2, 10).unwrap();
+    let in_flight = [ids[1].clone(), ids[2].clone()];
+    c.died(&a2, &a, 0, l.attempt, &in_flight, 10).unwrap();
+    // The lease went at once (no expiry awaited) and no attempt was charged.
+    assert_eq!(c.shards[0].state, super::shard::ShardState::Pending);
+    assert_eq!(c.shards[0].failed, 0);
+    // b takes it, and both suspects are to be labelled alone.
+    let l = lease(&mut c, &b, 20);
+    let mut alone: Vec<_> = l.suspects.iter().filter(|(_, i)| i.is_none()).collect();
+    alone.sort();
+    assert_eq!(alone.len(), 2);
+    // b's labeller panics on ids[1], alone: two workers, one crash alone: isolated.
+    c.panicked(
+        &b,
+        0,
+        l.attempt,
+        &ids[1],
+        "the labeller panicked on m.obj: boom",
+        30,
+    )
+    .unwrap();
+    let wb = c
+        .status(30)
+        .workers
+        .into_iter()
+        .find(|w| w.id == b)
+        .unwrap();
+    assert_eq!(wb.faults, 0, "not the worker's fault");
+    let l = lease(&mut c, &a2, 40);
+    let isolated: Vec<_> = l.suspects.iter().filter(|(_, i)| i.is_some()).collect();
+    assert_eq!(isolated.len(), 1);
+    assert_eq!(isolated[0].0, ids[1]);
+    // Only the coordinator decides what crashed: ids[2] reported crashed is refused.
+    let claim = |id: &str| ObjectFailure {
+        object_id: id.to_string(),
+        kind: FailureKind::Crashed.into(),
+        reason: "crashed".into(),
+        ..Default::default()
+    };
+    let mut d = done();
+    d.failures = vec![claim(&ids[2])];
+    let e = c
+        .complete(report(&c, &a2, 0, l.attempt, d), 50)
+        .unwrap_err();
+    assert!(e.to_string().contains("not isolated"), "{e}");
+    let mut d = done();
+    d.failures = vec![claim(&ids[1])];
+    c.complete(report(&c, &a2, 0, l.attempt, d), 50).unwrap();
+    let st = c.status(60);
+    assert!(st.finished);
+    assert_eq!((st.objects_done, st.objects_failed), (4, 1));
+    assert_eq!(c.failures(None).1.get("crashed"), Some(&1));
+}
+
+#[test]
+fn a_lone_worker_isolates_an_object_after_two_crashes_alone_and_crashes_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let id = l.objects[0].object_id.clone();
+    c.panicked(&a, 0, l.attempt, &id, "boom", 10).unwrap();
+    // Alone, it gets the shard again (no one else would), and the second crash decides.
+    let l = lease(&mut c, &a, 20);
+    assert_eq!(l.suspects, [(id.clone(), None)]);
+    c.panicked(&a, 0, l.attempt, &id, "boom", 30).unwrap();
+    let l = lease(&mut c, &a, 40);
+    assert!(l.suspects[0].1.is_some(), "{:?}", l.suspects);
+    // An object of another shard cannot be blamed.
+    let e = c
+        .panicked(&a, 0, l.attempt, "not-in-this-shard", "boom", 50)
+        .unwrap_err();
+    assert!(matches!(e, CoordinatorError::InvalidRequest(_)), "{e}");
+    c.release(&a, 0, l.attempt, 55).unwrap();
+    // Crashes without end quarantine the shard: every run ends.
+    let mut t = 60;
+    while c.shards[0].state != super::shard::ShardState::Quarantined {
+        let l = lease(&mut c, &a, t);
+        let other = l.objects[1 + (t as usize / 10) % 3].object_id.clone();
+        c.panicked(&a, 0, l.attempt, &other, "boom", t + 1).unwrap();
+        t += 10;
+        assert!(t < 10_000, "never quarantined");
+    }
+    assert!(c.status(t).finished);
+}
+
+#[test]
+fn a_death_with_nothing_in_flight_is_a_failed_attempt_and_reports_about_no_lease_are_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let a2 = c.register("a", 1, 10).unwrap();
+    c.died(&a2, "never-registered", 0, 1, &[], 10).unwrap();
+    c.died(&a2, &a, 0, 7, &[], 10).unwrap();
+    assert_eq!(c.shards[0].leases().len(), 1, "nothing dropped");
+    c.died(&a2, &a, 0, l.attempt, &[], 10).unwrap();
+    assert_eq!(c.shards[0].state, super::shard::ShardState::Pending);
+    assert_eq!(c.shards[0].failed, 1);
+    // Reported again (a successor that restarted before clearing its journal): counted once.
+    c.died(&a2, &a, 0, l.attempt, &[], 20).unwrap();
+    assert_eq!(c.shards[0].failed, 1);
+}
+
+#[test]
+fn the_registry_evicts_long_silent_workers_without_a_lease_and_ids_are_never_reused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+    c.max_workers = 10;
+    let holder = c.register("holder", 1, 0).unwrap();
+    let l = lease(&mut c, &holder, 0);
+    let mut ids = vec![holder.clone()];
+    for i in 0..9 {
+        ids.push(c.register("w", 1, i).unwrap());
+    }
+    // Ten registered: the next one, long after, evicts the silent ones, not the holder.
+    for t in (900..=12_000).step_by(900) {
+        c.renew(&holder, l.shard, l.attempt, t).unwrap();
+    }
+    let late = c.register("w", 1, 12_000).unwrap();
+    let st = c.status(12_000);
+    assert_eq!(st.workers_total, 10, "one evicted to make room");
+    assert!(
+        st.workers.iter().any(|w| w.id == holder),
+        "a lease holder stays"
+    );
+    assert!(st.workers.iter().any(|w| w.id == late));
+    assert!(!ids.contains(&late), "{late} was given out before");
+    // As stored: a reopened coordinator has the same registry and goes on numbering.
+    let kept: Vec<String> = st.workers.iter().map(|w| w.id.clone()).collect();
+    drop(c);
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 12_001).unwrap();
+    let ids_after: Vec<String> = c
+        .status(12_001)
+        .workers
+        .iter()
+        .map(|w| w.id.clone())
+        .collect();
+    assert_eq!(ids_after, kept);
+    let next = c.register("w", 1, 12_002).unwrap();
+    assert!(!ids.contains(&next) && next != late, "{next}");
+    // A status page lists part of the workers and counts them all.
+    let page = c.status_page(
+        12_002,
+        Page {
+            offset: 1,
+            limit: 2,
+        },
+    );
+    assert_eq!(page.workers.len(), 2);
+    assert_eq!(page.workers_total as usize, kept.len() + 1);
+    assert_eq!(page.workers[0].id, c.status(12_002).workers[1].id);
+}
+
+#[test]
+fn a_worker_that_crashed_on_a_suspect_leaves_it_to_another() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let b = c.register("b", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let id = l.objects[0].object_id.clone();
+    c.panicked(&a, 0, l.attempt, &id, "boom", 10).unwrap();
+    // b is alive: a second crash should be b's, not a's again.
+    assert_eq!(c.lease(&a, 20).unwrap(), LeaseOutcome::Wait);
+    let l = lease(&mut c, &b, 20);
+    assert_eq!(l.suspects, [(id, None)]);
 }

@@ -14,6 +14,18 @@ pub const FENCE_AFTER: u32 = 3;
 /// Longest fence, however often a worker keeps failing.
 const MAX_FENCE_MS: u64 = 10 * 60 * 1000;
 
+/// Workers kept registered: past this, a registration evicts the workers silent the longest
+/// that hold no lease (each restart of a worker registers a new one, so a long run would
+/// otherwise grow the registry, and the state, without end).
+pub const MAX_WORKERS: usize = 4096;
+
+/// A worker is evicted only once silent for this many lease times: long past any lease it held.
+const EVICT_AFTER_LEASES: u64 = 10;
+
+/// The job state's key for the number of registrations so far: a worker's id carries it, so no
+/// id is given out twice even after evictions.
+pub(super) const REGISTERED_KEY: &str = "workers_registered";
+
 /// A registered worker as the status shows it.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WorkerInfo {
@@ -38,6 +50,10 @@ pub struct WorkerInfo {
     /// No lease is handed to it before this time: it kept failing.
     #[serde(default)]
     pub fenced_until_ms: u64,
+    /// The SHA-256 of the client certificate it registered with (mutual TLS), empty without
+    /// one: every call naming this worker must come with that certificate.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub cert_sha256: String,
 }
 
 impl Coordinator {
@@ -48,7 +64,20 @@ impl Coordinator {
         threads: u32,
         now_ms: u64,
     ) -> Result<String, CoordinatorError> {
-        let id = format!("{}-{}", sanitize(name), self.workers.len() + 1);
+        self.register_with_cert(name, threads, None, now_ms)
+    }
+
+    /// [`register`](Self::register), bound to the SHA-256 of the client certificate the worker
+    /// registered with, when it had one (see [`check_identity`](Self::check_identity)).
+    pub fn register_with_cert(
+        &mut self,
+        name: &str,
+        threads: u32,
+        cert_sha256: Option<String>,
+        now_ms: u64,
+    ) -> Result<String, CoordinatorError> {
+        self.registered += 1;
+        let id = format!("{}-{}", sanitize(name), self.registered);
         let info = WorkerInfo {
             id: id.clone(),
             name: cap(name, MAX_NAME_BYTES),
@@ -59,13 +88,73 @@ impl Coordinator {
             faults: 0,
             last_fault: String::new(),
             fenced_until_ms: 0,
+            cert_sha256: cert_sha256.unwrap_or_default(),
         };
         let mut b = Batch::default();
         b.worker(&id, &info);
+        b.meta(REGISTERED_KEY, &self.registered);
+        let evicted = self.stale_workers(now_ms);
+        for w in &evicted {
+            b.remove_worker(w);
+        }
         self.store.commit(b)?;
+        for w in &evicted {
+            self.workers.remove(w);
+        }
+        if !evicted.is_empty() {
+            tracing::info!(
+                evicted = evicted.len(),
+                "stale workers evicted from the registry"
+            );
+        }
         self.workers.insert(id.clone(), info);
         self.heard(now_ms);
         Ok(id)
+    }
+
+    /// The workers to evict so that one more fits in [`MAX_WORKERS`]: the longest silent first,
+    /// among those silent for [`EVICT_AFTER_LEASES`] lease times and holding no lease. Fewer (or
+    /// none) when not enough are that stale: the registry then grows past the bound rather than
+    /// forgetting a live worker.
+    fn stale_workers(&self, now_ms: u64) -> Vec<String> {
+        let max = self.max_workers;
+        if self.workers.len() < max {
+            return Vec::new();
+        }
+        let holding: std::collections::HashSet<&str> = self
+            .shards
+            .iter()
+            .flat_map(|s| s.leases().iter().map(|l| l.worker.as_str()))
+            .collect();
+        let silent_since = now_ms.saturating_sub(EVICT_AFTER_LEASES * self.spec.lease_ms);
+        let mut stale: Vec<(&u64, &String)> = self
+            .workers
+            .iter()
+            .filter(|(id, w)| w.last_seen_ms < silent_since && !holding.contains(id.as_str()))
+            .map(|(id, w)| (&w.last_seen_ms, id))
+            .collect();
+        stale.sort_unstable();
+        // A tenth at a time, so eviction (a scan of the shards) is rare.
+        let n = (self.workers.len() + 1 - max).max(max / 10);
+        stale
+            .into_iter()
+            .take(n)
+            .map(|(_, id)| id.clone())
+            .collect()
+    }
+
+    /// Whether a caller with this client certificate (its SHA-256; `None` without one) may
+    /// speak for `worker`: a worker that registered with a certificate is that certificate's.
+    /// An unknown worker passes here and is refused by the call itself.
+    pub fn check_identity(&self, worker: &str, cert: Option<&str>) -> Result<(), CoordinatorError> {
+        match self.workers.get(worker) {
+            Some(w) if !w.cert_sha256.is_empty() && cert != Some(w.cert_sha256.as_str()) => {
+                Err(CoordinatorError::NotTheWorker {
+                    worker: cap(worker, MAX_NAME_BYTES),
+                })
+            }
+            _ => Ok(()),
+        }
     }
 
     /// A call of `worker` at `now_ms`: it is alive, and the coordinator reachable.
