@@ -242,6 +242,8 @@ pub struct StageTimes {
 /// Labels mesh bytes; `name` is the path reported in the annotation and in errors.
 pub fn label_bytes(name: &str, bytes: &[u8], params: &Params) -> Result<Annotation, LabelError> {
     let mesh = crate::mesh::load_mesh_bytes(name, bytes)?;
+    // The budget covers every stage: a mesh that took it all to parse is not labelled on.
+    out_of_time(name)?;
     let sha = hex::encode(Sha256::digest(bytes));
     label_mesh(name, &sha, &mesh, params, &mut StageTimes::default())
 }
@@ -314,6 +316,7 @@ pub fn prepare_object(
         .map(|v| DVec3::from_array(*v))
         .collect();
     let hull = ConvexHull::new(&pts).map_err(|e| geometry(e.to_string()))?;
+    out_of_time(name)?;
     let props = mass_properties(
         &norm,
         params.density,
@@ -321,6 +324,7 @@ pub fn prepare_object(
         VOXELS,
     )
     .ok_or_else(|| geometry("mesh encloses no volume".into()))?;
+    out_of_time(name)?;
     let com = props.com;
     let model = RigidModel {
         hull: hull.vertices.iter().map(|v| *v - com).collect(),
@@ -341,7 +345,8 @@ pub fn prepare_object(
 }
 
 /// [`LabelError::Timeout`] once this thread's labelling deadline ([`crate::budget`]) has passed:
-/// the physics loops stop stepping then, so what they returned must not be used.
+/// the physics loops stop stepping then, so what they returned must not be used. Checked after
+/// every stage, parsing, hull and mass properties included.
 fn out_of_time(name: &str) -> Result<(), LabelError> {
     if crate::budget::expired() {
         Err(LabelError::Timeout {

@@ -113,6 +113,10 @@ fn label_one(
         reason: cap(reason, MAX_REASON_BYTES),
         kind: kind.into(),
     };
+    // What cannot be had is never labelled (nor crashes the labeller).
+    if let MeshSource::Unavailable { kind, reason } = &inp.mesh {
+        return Err(fail(*kind, reason));
+    }
     #[cfg(feature = "failpoints")]
     crash_point(&inp.rel_path);
     let within = |f: &dyn Fn() -> Result<uop_labeler::Annotation, LabelError>| {
