@@ -115,4 +115,11 @@ pub enum StaleReason {
     /// another worker).
     #[error("the lease expired or was handed to another worker")]
     Superseded,
+    /// The lease was held for the job's maximum lease lifetime without a completion: it is
+    /// renewed no more, and the attempt counts as failed.
+    #[error("the lease reached its maximum lifetime of {max_secs} s (--max-lease-secs) and counts as a failed attempt")]
+    LifetimeReached {
+        /// The job's maximum lease lifetime, seconds.
+        max_secs: u64,
+    },
 }

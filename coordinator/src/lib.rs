@@ -2,6 +2,7 @@
 //! a labelling run. The gRPC service in `service` is a thin layer over [`Coordinator`].
 
 pub mod catalog;
+pub mod clock;
 pub mod commit;
 pub mod error;
 pub mod jobs;

@@ -7,19 +7,16 @@ use crate::metrics::Metrics;
 use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
-use std::time::{SystemTime, UNIX_EPOCH};
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 use uop_proto::farm::v1 as pb;
 use uop_proto::farm::v1::farm_server::Farm;
 use uop_proto::rpc::{cap, Refusal, MAX_REASON_BYTES};
 
-/// Milliseconds since the Unix epoch: the clock every lease deadline is on.
+/// The clock every lease deadline is on: milliseconds on the Unix epoch's scale, monotonic
+/// while this process runs ([`crate::clock`]), so a step of the wall clock expires no lease.
 pub fn now_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_millis() as u64)
-        .unwrap_or(0)
+    crate::clock::now_ms()
 }
 
 /// Bytes per streamed mesh chunk: well under gRPC's default 4 MiB message limit.
@@ -600,6 +597,7 @@ mod tests {
             output: "/out".into(),
             max_mesh_bytes: 1000,
             object_timeout_ms: 0,
+            max_lease_ms: 0,
         }
     }
 

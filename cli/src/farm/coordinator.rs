@@ -62,6 +62,13 @@ pub struct CoordinatorArgs {
     /// Seconds one object may take to label before it fails as "timeout"; 0: no budget.
     #[arg(long, default_value_t = 600)]
     pub object_timeout_secs: u64,
+    /// Longest a worker may hold one lease, renewing it, before the shard is taken back and the
+    /// attempt counts as failed (a worker stuck on it without dying); 0: no maximum
+    /// [default: --shard-size × --object-timeout-secs + 10 × --lease-secs, the most a shard of
+    /// objects that each use their whole budget takes, with room to fetch and publish; no
+    /// maximum when --object-timeout-secs is 0].
+    #[arg(long)]
+    pub max_lease_secs: Option<u64>,
     /// Do not duplicate straggling shards onto idle workers near the end.
     #[arg(long)]
     pub no_speculate: bool,
@@ -115,6 +122,7 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         output: a.out.clone(),
         max_mesh_bytes: a.max_mesh_bytes,
         object_timeout_ms: a.object_timeout_secs.saturating_mul(1000),
+        max_lease_ms: max_lease_ms(a),
     };
     tracing::info!(objects = catalog.entries.len(), "catalog ready");
     Ok(Coordinator::open(
@@ -167,6 +175,19 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How long one lease may be held: `--max-lease-secs`, or what the shard size, the object
+/// budget and the lease time allow ([`JobSpec::default_max_lease_ms`]); 0: no maximum.
+pub fn max_lease_ms(a: &CoordinatorArgs) -> u64 {
+    match a.max_lease_secs {
+        Some(secs) => secs.saturating_mul(1000),
+        None => JobSpec::default_max_lease_ms(
+            a.shard_size,
+            a.object_timeout_secs.saturating_mul(1000),
+            a.lease_secs.saturating_mul(1000),
+        ),
+    }
+}
+
 /// Where metrics listen: `--metrics-listen`, or port 9090 on the gRPC listener's IP.
 pub fn metrics_addr(a: &CoordinatorArgs) -> SocketAddr {
     a.metrics_listen
@@ -191,6 +212,18 @@ mod tests {
         let mut v = vec!["uop", "--out", "o", "--meshes", "m"];
         v.extend_from_slice(extra);
         Cli::try_parse_from(v).expect("parses").a
+    }
+
+    #[test]
+    fn a_lease_lives_at_most_what_its_shard_may_take_unless_told() {
+        // 64 objects × 600 s each, and ten leases of 60 s to fetch, write and publish.
+        assert_eq!(max_lease_ms(&args(&[])), (64 * 600 + 10 * 60) * 1000);
+        let small = args(&["--shard-size", "2", "--object-timeout-secs", "5"]);
+        assert_eq!(max_lease_ms(&small), (2 * 5 + 10 * 60) * 1000);
+        assert_eq!(max_lease_ms(&args(&["--max-lease-secs", "90"])), 90_000);
+        assert_eq!(max_lease_ms(&args(&["--max-lease-secs", "0"])), 0);
+        // No object budget: no bound follows from the job.
+        assert_eq!(max_lease_ms(&args(&["--object-timeout-secs", "0"])), 0);
     }
 
     #[test]

@@ -101,6 +101,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         max_attempts: 3,
         max_mesh_bytes: a.max_mesh_bytes,
         object_timeout_secs: a.object_timeout_secs,
+        max_lease_secs: None,
         no_speculate: false,
         license: a.license.clone(),
         token: None,

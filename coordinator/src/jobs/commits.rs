@@ -31,7 +31,16 @@ impl Coordinator {
         self.check_contents(shard, &summary, &mut failures)?;
         self.touch(&worker, now_ms)?;
         let mut touched = self.expire(now_ms);
-        let started_ms = self.active_mut(shard, attempt, &worker)?.started_ms;
+        let started_ms = match self.active_mut(shard, attempt, &worker) {
+            Ok(l) => l.started_ms,
+            Err(e) => {
+                // What expired is stored even though this completion is refused: otherwise
+                // the store would keep leases this coordinator has already dropped (and
+                // counted), and a restart would bring them back.
+                self.persist(&touched, Some(&worker))?;
+                return Err(e);
+            }
+        };
         self.shard_ms.push(now_ms.saturating_sub(started_ms));
         if let Some(w) = self.workers.get_mut(&worker) {
             w.shards_done += 1;

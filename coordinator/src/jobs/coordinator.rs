@@ -14,10 +14,39 @@ use crate::store::{Batch, Store};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
 
-/// Added to the fresh deadline a restarted coordinator gives live leases: longer than a
-/// worker's longest backoff between retries (10 s), so a worker that lost its lease during the
-/// downtime reaches the coordinator to release it before it expires.
-pub const RESTART_GRACE_MS: u64 = 15_000;
+/// The run-metadata key of the heartbeat: the latest time (on the coordinator's clock) at which
+/// the coordinator that wrote it was alive, written by every stored change and by the ticker
+/// (every second). The next coordinator measures its predecessor's downtime from it.
+pub(super) const ALIVE_KEY: &str = "alive_ms";
+
+/// The deadline a live lease gets from a coordinator that resumes the job at `now_ms`, when the
+/// one before was last alive at `last_alive_ms`: its deadline moved on by the downtime, as if
+/// the lease's clock had stopped while nobody could renew it, but by at most one lease time.
+///
+/// Only the downtime: a fixed grace added on every open would keep a crash-looping
+/// coordinator (up for less than that grace each time) from ever expiring the lease of a
+/// worker that died. Capped: after a downtime longer than the lease the holder has seen its
+/// own deadline pass and dropped the shard, so the lease ends soon after (without an attempt
+/// counted when no worker got through in its last half lease, see `Coordinator::expire`). Never
+/// more than a lease from now, whatever the wall clock did between the two processes; a store
+/// from before the heartbeat gets one full lease from now.
+pub fn resumed_deadline(
+    deadline_ms: u64,
+    last_alive_ms: Option<u64>,
+    now_ms: u64,
+    lease_ms: u64,
+) -> u64 {
+    let fresh = now_ms.saturating_add(lease_ms);
+    match last_alive_ms {
+        Some(alive) => {
+            let downtime = now_ms.saturating_sub(alive);
+            deadline_ms
+                .saturating_add(downtime.min(lease_ms))
+                .min(fresh)
+        }
+        None => fresh,
+    }
+}
 
 /// The job's state machine: shards, leases, workers, all kept in the store before a call is
 /// answered.
@@ -37,6 +66,9 @@ pub struct Coordinator {
     /// two lease times, oldest first: whether the coordinator itself was reachable while a
     /// lease ran out (see `Coordinator::expire`).
     pub(super) heard_ms: VecDeque<u64>,
+    /// The latest time this coordinator was told (a call or a tick): stored with every change
+    /// as the heartbeat ([`ALIVE_KEY`]).
+    pub(super) alive_ms: u64,
 }
 
 // The whole job state would be megabytes at scale; a debug print says which job and how big.
@@ -119,9 +151,10 @@ impl Coordinator {
                     }
                 }
                 // Workers could not renew while this coordinator was down: every live lease
-                // gets a fresh deadline, so the downtime costs no attempt. The grace covers a
-                // worker's reconnection backoff (its lapsed lease is then released, not left
-                // to expire); a worker that died meanwhile is noticed that much later.
+                // gets its deadline moved on by the measured downtime (capped at a lease), so
+                // the downtime costs no attempt and a worker that died meanwhile is still
+                // noticed (see `resumed_deadline`).
+                let last_alive: Option<u64> = store.get_meta(ALIVE_KEY)?;
                 let mut b = Batch::default();
                 for (k, s) in shards.iter_mut().enumerate() {
                     let super::shard::ShardState::Leased(active) = &mut s.state else {
@@ -129,11 +162,20 @@ impl Coordinator {
                     };
                     for l in active {
                         l.deadline_ms =
-                            l.deadline_ms.max(now_ms + spec.lease_ms + RESTART_GRACE_MS);
+                            resumed_deadline(l.deadline_ms, last_alive, now_ms, spec.lease_ms);
+                        // A lease does not start in the future, whatever the wall clock did.
+                        l.started_ms = l.started_ms.min(now_ms);
                     }
                     b.shard(k as u32, &*s);
                 }
+                b.meta(ALIVE_KEY, &now_ms);
                 store.commit(b)?;
+                if let Some(alive) = last_alive {
+                    tracing::info!(
+                        downtime_ms = now_ms.saturating_sub(alive),
+                        "live leases extended by the downtime (at most one lease time)"
+                    );
+                }
                 let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
                 tracing::info!(
                     shards = plan.shards,
@@ -157,6 +199,7 @@ impl Coordinator {
                 for (k, s) in shards.iter().enumerate() {
                     b.shard(k as u32, s);
                 }
+                b.meta(ALIVE_KEY, &now_ms);
                 store.commit(b)?;
                 (shards, BTreeMap::new())
             }
@@ -171,6 +214,7 @@ impl Coordinator {
             opened_ms: now_ms,
             shard_ms: Vec::new(),
             heard_ms: VecDeque::new(),
+            alive_ms: now_ms,
         })
     }
 
@@ -207,6 +251,12 @@ impl Coordinator {
         if let Some(w) = worker.and_then(|w| self.workers.get(w)) {
             b.worker(&w.id, w);
         }
+        b.meta(ALIVE_KEY, &self.alive_ms);
         self.store.commit(b)
+    }
+
+    /// Notes that the coordinator is alive at `now_ms` (stored with the next change).
+    pub(super) fn alive(&mut self, now_ms: u64) {
+        self.alive_ms = self.alive_ms.max(now_ms);
     }
 }

@@ -45,6 +45,7 @@ pub enum LeaseOutcome {
 impl Coordinator {
     /// A worker reached the coordinator at `now_ms`.
     pub(super) fn heard(&mut self, now_ms: u64) {
+        self.alive(now_ms);
         let keep_from = now_ms.saturating_sub(2 * self.spec.lease_ms);
         while self
             .heard_ms
@@ -66,9 +67,16 @@ impl Coordinator {
     /// network, a partition around it): the lease is dropped all the same, but no attempt is
     /// counted against the shard. (A lone worker that dies is then not charged either: with a
     /// single worker there is no telling the two apart.)
+    ///
+    /// A lease held for the job's maximum lease lifetime ends too, renewed or not, with its
+    /// reason in the shard's errors, and counts as a failed attempt whether or not workers got
+    /// through: its holder kept renewing without finishing (a stalled fetch, a labeller stuck
+    /// past every budget), which says nothing about the coordinator's reachability.
     pub(super) fn expire(&mut self, now_ms: u64) -> Vec<u32> {
+        self.alive(now_ms);
         let mut touched = Vec::new();
         let (heard, lease_ms) = (&self.heard_ms, self.spec.lease_ms);
+        let max_life = self.spec.max_lease_ms;
         let reachable_before = |deadline: u64| {
             let from = deadline.saturating_sub(lease_ms / 2);
             heard.iter().rev().any(|&t| t > from && t <= deadline)
@@ -76,7 +84,19 @@ impl Coordinator {
         for (k, s) in self.shards.iter_mut().enumerate() {
             let before = s.leases().len();
             let mut charged = false;
+            let mut too_old = Vec::new();
             let emptied = s.drop_leases(|l| {
+                if max_life > 0 && now_ms.saturating_sub(l.started_ms) >= max_life {
+                    too_old.push(format!(
+                        "attempt {} on {} held the lease for its maximum lifetime of {} s \
+                         without completing it",
+                        l.attempt,
+                        l.worker,
+                        max_life.div_ceil(1000)
+                    ));
+                    charged = true;
+                    return true;
+                }
                 let expired = l.deadline_ms <= now_ms;
                 if expired && reachable_before(l.deadline_ms) {
                     charged = true;
@@ -86,11 +106,18 @@ impl Coordinator {
             if s.leases().len() == before {
                 continue;
             }
+            let lived_too_long = !too_old.is_empty();
+            for e in too_old {
+                tracing::warn!(shard = k, "{e}");
+                s.push_error(e);
+            }
             if emptied {
                 if charged {
                     s.failed += 1;
-                    s.errors
-                        .push(format!("lease expired at attempt {}", s.attempts));
+                    if !lived_too_long {
+                        s.errors
+                            .push(format!("lease expired at attempt {}", s.attempts));
+                    }
                     if s.failed >= self.spec.max_attempts {
                         s.state = ShardState::Quarantined;
                         tracing::warn!(shard = k, "quarantined after {} failed attempts", s.failed);
@@ -111,11 +138,11 @@ impl Coordinator {
     /// Lets time pass with no call: expired leases are dropped (and counted, as in every call)
     /// and stored, so a run whose last shards end by expiry ends even when no worker calls
     /// again.
+    ///
+    /// Stored even when nothing expired: the heartbeat is what the next coordinator measures
+    /// this one's downtime from.
     pub fn tick(&mut self, now_ms: u64) -> Result<(), CoordinatorError> {
         let touched = self.expire(now_ms);
-        if touched.is_empty() {
-            return Ok(());
-        }
         self.persist(&touched, None)
     }
 
@@ -257,12 +284,28 @@ impl Coordinator {
         now_ms: u64,
     ) -> Result<u64, CoordinatorError> {
         self.touch(worker, now_ms)?;
+        // Asked before `expire` ends it, so the refusal says why rather than "expired".
+        let max_life = self.spec.max_lease_ms;
+        let too_old = max_life > 0
+            && self
+                .active_mut(shard, attempt, worker)
+                .is_ok_and(|l| now_ms.saturating_sub(l.started_ms) >= max_life);
         let touched = self.expire(now_ms);
         let deadline = now_ms + self.spec.lease_ms;
-        let result = self.active_mut(shard, attempt, worker).map(|l| {
-            l.deadline_ms = deadline;
-            deadline
-        });
+        let result = if too_old {
+            Err(CoordinatorError::StaleLease {
+                shard,
+                attempt,
+                reason: crate::error::StaleReason::LifetimeReached {
+                    max_secs: max_life.div_ceil(1000),
+                },
+            })
+        } else {
+            self.active_mut(shard, attempt, worker).map(|l| {
+                l.deadline_ms = deadline;
+                deadline
+            })
+        };
         let mut all = touched;
         all.push(shard);
         if (shard as usize) < self.shards.len() {

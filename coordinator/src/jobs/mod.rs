@@ -1,7 +1,8 @@
 //! The job: shards handed out under leases, completions, retries, quarantine, status.
 //!
-//! All times are milliseconds since the Unix epoch, passed in by the caller, so the state
-//! machine is testable and a restarted coordinator keeps the deadlines it promised.
+//! All times are milliseconds on the Unix epoch's scale, passed in by the caller (the service
+//! passes [`crate::clock::now_ms`], monotonic while the process runs), so the state machine is
+//! testable and a restarted coordinator keeps the deadlines it promised.
 //!
 //! One concept per file, the modules private and what users need re-exported here:
 //! - `spec`: what every worker needs to label a shard the same way ([`JobSpec`]);
@@ -26,7 +27,7 @@ mod workers;
 mod tests;
 
 pub use commits::ObjectFailure;
-pub use coordinator::{Coordinator, RESTART_GRACE_MS};
+pub use coordinator::{resumed_deadline, Coordinator};
 pub use lease::{Lease, LeaseOutcome, SPECULATE_AFTER_MEDIAN};
 pub use spec::JobSpec;
 pub use status::{Status, DEFAULT_FAILURES_LISTED};

@@ -28,6 +28,29 @@ pub struct JobSpec {
     /// Time one object may take to label before it fails as "timeout"; 0: no budget.
     #[serde(default)]
     pub object_timeout_ms: u64,
+    /// How long one lease may be held, renewed or not, before it ends as a failed attempt (a
+    /// worker that keeps renewing but never finishes); 0: no maximum. An operational setting:
+    /// a resumed job may change it. [`JobSpec::default_max_lease_ms`] is the CLI's default.
+    #[serde(default)]
+    pub max_lease_ms: u64,
+}
+
+/// Leases' worth of slack in [`JobSpec::default_max_lease_ms`], for what the object budget
+/// does not cover: fetching the meshes, writing, publishing and committing the shard.
+pub const MAX_LEASE_SLACK_LEASES: u64 = 10;
+
+impl JobSpec {
+    /// The longest a shard can take when every object uses its whole time budget, plus
+    /// [`MAX_LEASE_SLACK_LEASES`] lease times: past that, the holder is stuck rather than slow.
+    /// Without an object budget (0) no bound follows from the job, and there is none (0).
+    pub fn default_max_lease_ms(shard_size: usize, object_timeout_ms: u64, lease_ms: u64) -> u64 {
+        if object_timeout_ms == 0 {
+            return 0;
+        }
+        (shard_size as u64)
+            .saturating_mul(object_timeout_ms)
+            .saturating_add(lease_ms.saturating_mul(MAX_LEASE_SLACK_LEASES))
+    }
 }
 
 /// The job a state file holds: a resumed coordinator must bring the same catalog and spec.

@@ -29,6 +29,7 @@ fn spec() -> JobSpec {
         output: "/out".into(),
         max_mesh_bytes: 0,
         object_timeout_ms: 0,
+        max_lease_ms: 0,
     }
 }
 
@@ -271,18 +272,187 @@ fn a_coordinator_down_for_several_leases_counts_no_attempt() {
         let a = c.register("a", 1, 0).unwrap();
         (a.clone(), lease(&mut c, &a, 0))
     };
-    // Down from 0 to 3.5 leases: the live lease gets a fresh deadline, nothing expires.
+    // Down from 0 to 3.5 leases: the lease's grace is capped at one lease, so it ends (its
+    // holder saw its own deadline pass long ago), without an attempt counted.
     let mut c = Coordinator::open(&path, one_try, catalog(4), 3500).unwrap();
     let b = c.register("b", 1, 3500).unwrap();
-    assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
-    c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
-    c.renew(&a, l.shard, l.attempt, 4000).unwrap();
-    c.complete(report(&c, &a, l.shard, l.attempt, done()), 4100)
+    let again = lease(&mut c, &b, 3600);
+    assert_eq!((again.shard, again.attempt), (l.shard, 2));
+    assert_eq!(c.shards[l.shard as usize].failed, 0);
+    // The lapsed holder's release is refused as stale; the new holder commits.
+    assert!(c.release(&a, l.shard, l.attempt, 3700).is_err());
+    c.complete(report(&c, &b, again.shard, again.attempt, done()), 4100)
         .unwrap();
     let s = c.status(4100);
     assert_eq!((s.done, s.quarantined), (1, 0));
     // A committed shard's attempt is no longer current.
-    assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
+    assert!(c
+        .check_current(&b, again.shard, again.attempt, 4200)
+        .is_err());
+}
+
+/// The deadline of `worker`'s lease on `shard` as stored (what a restart reads back).
+fn deadline(c: &Coordinator, shard: u32, worker: &str) -> Option<u64> {
+    c.shards[shard as usize]
+        .leases()
+        .iter()
+        .find(|l| l.worker == worker)
+        .map(|l| l.deadline_ms)
+}
+
+#[test]
+fn a_restart_extends_live_leases_by_the_measured_downtime_capped_at_a_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (a, l) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        // The ticker's heartbeat: alive at 500, then killed.
+        c.tick(500).unwrap();
+        (a, l)
+    };
+    // Back at 800: down 300 ms, so the lease (deadline 1000) runs to 1300, not a fresh lease
+    // and a fixed grace from the restart.
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 800).unwrap();
+    assert_eq!(deadline(&c, l.shard, &a), Some(1300));
+    c.check_current(&a, l.shard, l.attempt, 1299).unwrap();
+    assert!(c.check_current(&a, l.shard, l.attempt, 1300).is_err());
+    c.tick(1000).unwrap();
+    drop(c);
+    // Down 5 s, five leases: the grace is one lease at most (1300 + 1000), and the lease
+    // ends at the first call, uncounted (nobody got through before its deadline).
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 6000).unwrap();
+    assert_eq!(deadline(&c, l.shard, &a), Some(2300));
+    let b = c.register("b", 1, 6000).unwrap();
+    let again = lease(&mut c, &b, 6000);
+    assert_eq!((again.shard, again.attempt), (l.shard, 2));
+    assert_eq!(c.shards[l.shard as usize].failed, 0);
+    drop(c);
+    // A wall clock set back between two coordinators leaves no lease more than a lease away.
+    let c = Coordinator::open(&path, spec(), catalog(8), 100).unwrap();
+    assert_eq!(deadline(&c, again.shard, &b), Some(1100));
+}
+
+#[test]
+fn a_crash_looping_coordinator_still_reclaims_a_dead_workers_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (dead, alive, ld, la) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let (d, a) = (
+            c.register("dead", 1, 0).unwrap(),
+            c.register("alive", 1, 0).unwrap(),
+        );
+        let (ld, la) = (lease(&mut c, &d, 0), lease(&mut c, &a, 0));
+        (d, a, ld, la)
+    };
+    // Up 300 ms, down 100 ms, over and over (each restart well within a lease, and within
+    // the fixed 15 s grace a restart once added). `dead` never calls again; `alive` renews.
+    let mut t = 0;
+    let reclaimed = (1..=20).find(|_| {
+        t += 400;
+        let mut c = Coordinator::open(&path, spec(), catalog(8), t).unwrap();
+        for dt in [50, 150, 250] {
+            c.renew(&alive, la.shard, la.attempt, t + dt).unwrap();
+        }
+        c.tick(t + 300).unwrap();
+        deadline(&c, ld.shard, &dead).is_none()
+    });
+    assert!(
+        reclaimed.is_some(),
+        "the dead worker's lease outlived 20 restarts"
+    );
+    let c = Coordinator::open(&path, spec(), catalog(8), t + 400).unwrap();
+    // Counted against the shard: the coordinator was reachable (alive got through) while the
+    // dead worker's lease ran out.
+    assert_eq!(c.shards[ld.shard as usize].failed, 1);
+    assert!(deadline(&c, la.shard, &alive).is_some());
+}
+
+#[test]
+fn a_lease_held_past_its_maximum_lifetime_is_refused_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let capped = JobSpec {
+        max_lease_ms: 2500,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), capped, catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    let (la, lb) = (lease(&mut c, &a, 0), lease(&mut c, &b, 500));
+    for t in [900, 1800] {
+        c.renew(&a, la.shard, la.attempt, t).unwrap();
+        c.renew(&b, lb.shard, lb.attempt, t).unwrap();
+    }
+    // Renewed in time, but held too long: the renewal is refused and says why.
+    let e = c.renew(&a, la.shard, la.attempt, 2500).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CoordinatorError::StaleLease {
+                reason: StaleReason::LifetimeReached { max_secs: 3 },
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("maximum lifetime"), "{e}");
+    c.renew(&b, lb.shard, lb.attempt, 2700).unwrap();
+    // b's ends by time alone too (the ticker), though renewed until 3700.
+    c.tick(3000).unwrap();
+    for (l, w) in [(&la, &a), (&lb, &b)] {
+        let s = &c.shards[l.shard as usize];
+        assert_eq!(s.failed, 1, "{:?}", s.errors);
+        assert!(s.leases().is_empty());
+        let said = s.errors.iter().any(|e| {
+            e.contains(&format!("attempt {} on {w}", l.attempt)) && e.contains("maximum lifetime")
+        });
+        assert!(said, "{:?}", s.errors);
+    }
+    // The shard goes out again, to a fresh lifetime.
+    let again = lease(&mut c, &b, 3100);
+    assert!(again.attempt > 1);
+    c.renew(&b, again.shard, again.attempt, 4000).unwrap();
+    // Without a maximum (0), a renewed lease lives on.
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    for t in (1..100).map(|i| i * 900) {
+        c.renew(&a, l.shard, l.attempt, t).unwrap();
+    }
+}
+
+#[test]
+fn a_refused_completion_still_stores_the_expiries_it_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (lb, shard_b) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let (a, b) = (
+            c.register("a", 1, 0).unwrap(),
+            c.register("b", 1, 0).unwrap(),
+        );
+        let (la, lb) = (lease(&mut c, &a, 0), lease(&mut c, &b, 0));
+        c.renew(&a, la.shard, la.attempt, 600).unwrap();
+        // b went silent while a got through: at 1100 b's lease has expired, counted. a's
+        // completion names an attempt it does not hold and is refused, after the expiry.
+        let wrong = report(&c, &a, la.shard, la.attempt + 7, done());
+        assert!(matches!(
+            c.complete(wrong, 1100),
+            Err(CoordinatorError::StaleLease { .. })
+        ));
+        assert_eq!(c.shards[lb.shard as usize].failed, 1);
+        (lb.clone(), lb.shard)
+    };
+    // What a restart reads back is what the refused call decided.
+    let c = Coordinator::open(&path, spec(), catalog(8), 1200).unwrap();
+    let s = &c.shards[shard_b as usize];
+    assert!(s.leases().is_empty(), "{:?}", s.leases());
+    assert_eq!(s.failed, 1, "attempt {}", lb.attempt);
 }
 
 #[test]
