@@ -44,8 +44,9 @@ fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
 }
 
 /// Refuses a catalog path that resolves (through symlinks or `..`) outside `root`, which must
-/// already be resolved; a path that does not exist is left to fail when it is read.
-fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<(), CoordinatorError> {
+/// already be resolved; returns what it resolves to. A path that does not exist is left to fail
+/// when it is read.
+fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<Option<PathBuf>, CoordinatorError> {
     match path.canonicalize() {
         Ok(real) if !real.starts_with(root) => Err(CoordinatorError::Catalog {
             path: shown.to_string(),
@@ -55,8 +56,64 @@ fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<(), CoordinatorEr
                 root.display()
             ),
         }),
-        _ => Ok(()),
+        Ok(real) => Ok(Some(real)),
+        Err(_) => Ok(None),
     }
+}
+
+/// A relative path as the catalog writes it: `/`-separated, without `.` components or doubled
+/// separators, so `a.obj`, `./a.obj` and `.//a.obj` are one entry with one object id (`..` is
+/// refused before this).
+fn rel_string(rel: &Path) -> String {
+    rel.components()
+        .filter(|c| matches!(c, std::path::Component::Normal(_)))
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+/// A mesh path a scan or a list found, before the names of one file are merged.
+struct Found {
+    rel: String,
+    bytes: u64,
+    /// The file it resolves to, when it exists.
+    real: Option<PathBuf>,
+}
+
+/// One entry per file: a symlink inside the root to a mesh that is also listed (or two list
+/// lines naming one file) is the same mesh, and two entries would label it twice under two
+/// object ids. The name kept is the file's own path under `real_root` where it is listed,
+/// else the first by path; the others are logged.
+fn merge_aliases(real_root: &Path, mut found: Vec<Found>) -> Vec<(String, u64)> {
+    let own = |f: &Found| {
+        f.real
+            .as_deref()
+            .and_then(|r| r.strip_prefix(real_root).ok())
+            .is_some_and(|r| rel_string(r) == f.rel)
+    };
+    found.sort_by(|a, b| own(b).cmp(&own(a)).then_with(|| a.rel.cmp(&b.rel)));
+    let mut kept: Vec<(String, u64)> = Vec::with_capacity(found.len());
+    let mut by_real: std::collections::HashMap<PathBuf, usize> = Default::default();
+    for f in found {
+        if let Some(real) = f.real {
+            if let Some(&i) = by_real.get(&real) {
+                if kept[i].0 != f.rel {
+                    tracing::info!(
+                        alias = %f.rel,
+                        mesh = %kept[i].0,
+                        "catalog: {} names the same file as {}: listed once, as {}",
+                        f.rel,
+                        kept[i].0,
+                        kept[i].0
+                    );
+                }
+                continue;
+            }
+            by_real.insert(real, kept.len());
+        }
+        kept.push((f.rel, f.bytes));
+    }
+    kept
 }
 
 impl Catalog {
@@ -85,9 +142,6 @@ impl Catalog {
                 if ft.is_dir() {
                     stack.push(path);
                 } else if (ft.is_file() || ft.is_symlink()) && is_mesh(&path) {
-                    if ft.is_symlink() {
-                        keep_under(&real_root, &path, &path.display().to_string())?;
-                    }
                     // The size of what is read (a link's target), which the mesh size cap checks.
                     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
                     let rel = path
@@ -95,15 +149,23 @@ impl Catalog {
                         .map_err(|_| CoordinatorError::Catalog {
                             path: path.display().to_string(),
                             reason: "outside the catalog root".into(),
-                        })?
-                        .components()
-                        .map(|c| c.as_os_str().to_string_lossy().into_owned())
-                        .collect::<Vec<_>>()
-                        .join("/");
-                    rels.push((rel, bytes));
+                        })?;
+                    // A file met in a folder the scan entered (never through a symlinked one)
+                    // is where it is found.
+                    let real = if ft.is_symlink() {
+                        keep_under(&real_root, &path, &path.display().to_string())?
+                    } else {
+                        Some(real_root.join(rel))
+                    };
+                    rels.push(Found {
+                        rel: rel_string(rel),
+                        bytes,
+                        real,
+                    });
                 }
             }
         }
+        let rels = merge_aliases(&real_root, rels);
         Ok(Self::from_rel_paths(root, &root_name, rels))
     }
 
@@ -143,7 +205,7 @@ impl Catalog {
                     ),
                 });
             }
-            keep_under(
+            let real = keep_under(
                 &real_base,
                 &base.join(rel),
                 &format!("{} line {}", list.display(), n + 1),
@@ -151,8 +213,13 @@ impl Catalog {
             let bytes = std::fs::metadata(base.join(line))
                 .map(|m| m.len())
                 .unwrap_or(0);
-            rels.push((line.to_string(), bytes));
+            rels.push(Found {
+                rel: rel_string(rel),
+                bytes,
+                real,
+            });
         }
+        let rels = merge_aliases(&real_base, rels);
         let name = real_base
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -262,6 +329,35 @@ mod tests {
     }
 
     #[test]
+    fn one_mesh_named_several_ways_is_one_entry_with_one_id() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(dir.path().join("sub")).unwrap();
+        std::fs::write(dir.path().join("a.obj"), "v 0 0 0").unwrap();
+        std::fs::write(dir.path().join("sub/b.obj"), "v 1 1 1").unwrap();
+        // A symlink in another folder, to a mesh whose own name is not listed: kept once, under
+        // the name the list gives it.
+        std::os::unix::fs::symlink(dir.path().join("sub/b.obj"), dir.path().join("link.obj"))
+            .unwrap();
+        let list = dir.path().join("list.txt");
+        std::fs::write(&list, "a.obj\n./a.obj\n.//a.obj\nlink.obj\nsub/./b.obj\n").unwrap();
+        let c = Catalog::from_list(&list).unwrap();
+        let paths: Vec<&str> = c.entries.iter().map(|e| e.rel_path.as_str()).collect();
+        let mut sorted = paths.clone();
+        sorted.sort();
+        assert_eq!(sorted, ["a.obj", "sub/b.obj"], "{c:?}");
+        let a = c.entries.iter().find(|e| e.rel_path == "a.obj").unwrap();
+        assert_eq!(a.object_id, object_id("a.obj"));
+        // The scan agrees: the same ids, the link merged into its target.
+        std::fs::remove_file(&list).unwrap();
+        let scanned = Catalog::scan(dir.path()).unwrap();
+        assert_eq!(scanned.entries, c.entries);
+        // A link to a file that is itself no mesh by name is its only entry, and stays.
+        std::fs::write(dir.path().join("data.bin"), "v 2 2 2").unwrap();
+        std::os::unix::fs::symlink(dir.path().join("data.bin"), dir.path().join("d.obj")).unwrap();
+        assert_eq!(Catalog::scan(dir.path()).unwrap().entries.len(), 3);
+    }
+
+    #[test]
     fn symlinks_out_of_the_root_are_refused_and_inside_kept() {
         let outside = tempfile::tempdir().unwrap();
         std::fs::write(outside.path().join("secret.obj"), "v 0 0 0").unwrap();
@@ -270,8 +366,10 @@ mod tests {
         std::os::unix::fs::symlink(dir.path().join("real.obj"), dir.path().join("alias.obj"))
             .unwrap();
         let c = Catalog::scan(dir.path()).unwrap();
-        assert_eq!(c.entries.len(), 2);
-        assert!(c.entries.iter().all(|e| e.bytes == 7), "{c:?}");
+        // A symlink to a mesh of the root is that mesh: one entry, under the file's own name.
+        assert_eq!(c.entries.len(), 1, "{c:?}");
+        assert_eq!(c.entries[0].rel_path, "real.obj");
+        assert_eq!(c.entries[0].bytes, 7);
         std::os::unix::fs::symlink(
             outside.path().join("secret.obj"),
             dir.path().join("leak.obj"),
@@ -283,6 +381,10 @@ mod tests {
             "{e}"
         );
         let list = dir.path().join("list.txt");
+        std::fs::write(&list, "alias.obj\nreal.obj\n").unwrap();
+        let c = Catalog::from_list(&list).unwrap();
+        assert_eq!(c.entries.len(), 1, "{c:?}");
+        assert_eq!(c.entries[0].rel_path, "real.obj");
         std::fs::write(&list, "real.obj\nleak.obj\n").unwrap();
         let e = Catalog::from_list(&list).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("outside"), "{e}");
