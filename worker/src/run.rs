@@ -4,7 +4,7 @@ use crate::error::WorkerError;
 use crate::lease::LeaseClock;
 use crate::output::Output;
 use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
-use crate::transport::{client, with_retry, Client, Link};
+use crate::transport::{client, with_retry, Client, Link, STREAM_STALL};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -402,7 +402,8 @@ enum Acquired {
     Lost,
 }
 
-/// The mesh of `o`, from `--mesh-root` or from the coordinator, within the job's size cap.
+/// The mesh of `o`, from `--mesh-root` or from the coordinator, within the job's size cap;
+/// [`Acquired::Lost`] as soon as `cancel` is set while it is fetched.
 async fn acquire(
     cfg: &WorkerConfig,
     link: &Link,
@@ -410,6 +411,7 @@ async fn acquire(
     worker_id: &str,
     job: &pb::Job,
     o: &pb::CatalogObject,
+    cancel: &AtomicBool,
 ) -> Result<Acquired, WorkerError> {
     let max = job.max_mesh_bytes;
     let too_large = |bytes: u64| {
@@ -426,7 +428,7 @@ async fn acquire(
         return Ok(too_large(o.bytes));
     }
     let Some(root) = &cfg.mesh_root else {
-        return fetch(link, c, worker_id, o, max).await;
+        return fetch(link, c, worker_id, o, max, cancel, STREAM_STALL).await;
     };
     let rel = Path::new(&o.rel_path);
     if rel.is_absolute()
@@ -446,7 +448,7 @@ async fn acquire(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             // Missing here: the object's fault only if the coordinator has no such file either;
             // otherwise this worker's mesh root is wrong.
-            return match fetch(link, c, worker_id, o, max).await? {
+            return match fetch(link, c, worker_id, o, max, cancel, STREAM_STALL).await? {
                 Acquired::Mesh(MeshSource::Bytes(_)) => Err(WorkerError::MeshRoot {
                     root: root.display().to_string(),
                     rel_path: o.rel_path.clone(),
@@ -534,7 +536,7 @@ async fn work_on(
         if cancel.load(Ordering::Relaxed) {
             break;
         }
-        let mesh = match acquire(cfg, link, c, worker_id, job, o).await {
+        let mesh = match acquire(cfg, link, c, worker_id, job, o, cancel).await {
             Ok(Acquired::Mesh(m)) => m,
             Ok(Acquired::Fault(f)) => {
                 stop = Some(Ok(ShardEnd::Fault(f)));
@@ -626,12 +628,46 @@ async fn work_on(
 /// out of its root (PERMISSION_DENIED) are the object's failures, so the rest of the shard is
 /// labelled; none of them is this worker's fault, since no other worker could do better.
 /// FAILED_PRECONDITION means the lease is gone.
+///
+/// A stream that goes `stall` without its next message is fetched again (as an unreachable
+/// coordinator is), and the fetch, its retries included, ends as [`Acquired::Lost`] as soon as
+/// `cancel` is set (the lease lapsed or was refused, or a shutdown): a coordinator that stops
+/// answering mid-stream must not hold the worker past its lease.
 async fn fetch(
     link: &Link,
     c: &mut Client,
     worker_id: &str,
     o: &pb::CatalogObject,
     max_bytes: u64,
+    cancel: &AtomicBool,
+    stall: Duration,
+) -> Result<Acquired, WorkerError> {
+    tokio::select! {
+        biased;
+        () = cancelled(cancel) => Ok(Acquired::Lost),
+        r = fetch_stream(link, c, worker_id, o, max_bytes, stall) => r,
+    }
+}
+
+/// How often a wait checks the cancel flag (shared with the labelling threads, so a plain flag
+/// rather than something to await).
+const CANCEL_POLL: Duration = Duration::from_millis(100);
+
+/// Resolves once `cancel` is set.
+async fn cancelled(cancel: &AtomicBool) {
+    while !cancel.load(Ordering::Relaxed) {
+        tokio::time::sleep(CANCEL_POLL).await;
+    }
+}
+
+/// [`fetch`] without the cancellation.
+async fn fetch_stream(
+    link: &Link,
+    c: &mut Client,
+    worker_id: &str,
+    o: &pb::CatalogObject,
+    max_bytes: u64,
+    stall: Duration,
 ) -> Result<Acquired, WorkerError> {
     let unavailable = |kind: FailureKind, reason: String| {
         Acquired::Mesh(MeshSource::Unavailable {
@@ -663,7 +699,15 @@ async fn fetch(
             };
             let mut out = Vec::new();
             loop {
-                match stream.message().await {
+                let Ok(next) = tokio::time::timeout(stall, stream.message()).await else {
+                    return Err(tonic::Status::deadline_exceeded(format!(
+                        "{}: the mesh stream stalled (no data for {} s after {} bytes)",
+                        o.rel_path,
+                        stall.as_secs_f64(),
+                        out.len()
+                    )));
+                };
+                match next {
                     Ok(Some(chunk)) => {
                         if out.is_empty() && chunk.total_bytes > 0 {
                             out.reserve(chunk.total_bytes.min(max_bytes.max(1 << 20)) as usize);
@@ -687,4 +731,137 @@ async fn fetch(
         }
     })
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::codegen::tokio_stream::{self, Stream, StreamExt};
+    use uop_proto::farm::v1::farm_server::{Farm, FarmServer};
+
+    /// A coordinator whose mesh stream sends its first chunk and then nothing, forever, with
+    /// the connection open: a frozen or wedged coordinator as the worker meets it mid-fetch.
+    struct Stalling;
+
+    type Reply<T> = Result<tonic::Response<T>, tonic::Status>;
+    type Req<T> = tonic::Request<T>;
+
+    #[tonic::async_trait]
+    impl Farm for Stalling {
+        async fn register(&self, _: Req<pb::RegisterRequest>) -> Reply<pb::RegisterResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn lease(&self, _: Req<pb::LeaseRequest>) -> Reply<pb::LeaseResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn renew(&self, _: Req<pb::RenewRequest>) -> Reply<pb::RenewResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn complete(&self, _: Req<pb::CompleteRequest>) -> Reply<pb::CompleteResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn release(&self, _: Req<pb::ReleaseRequest>) -> Reply<pb::ReleaseResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn fail(&self, _: Req<pb::FailRequest>) -> Reply<pb::FailResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        type FetchMeshStream =
+            std::pin::Pin<Box<dyn Stream<Item = Result<pb::MeshChunk, tonic::Status>> + Send>>;
+        async fn fetch_mesh(&self, _: Req<pb::FetchMeshRequest>) -> Reply<Self::FetchMeshStream> {
+            let first = pb::MeshChunk {
+                data: vec![b'v'; 16],
+                total_bytes: 1 << 20,
+            };
+            let stream = tokio_stream::once(Ok(first)).chain(tokio_stream::pending());
+            Ok(tonic::Response::new(Box::pin(stream)))
+        }
+        async fn status(&self, _: Req<pb::StatusRequest>) -> Reply<pb::StatusResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+    }
+
+    /// A link to a [`Stalling`] coordinator on a free loopback port, and its client.
+    async fn stalling(retry_for: Duration) -> (Link, Client) {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("a free port")
+            .port();
+        let addr: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
+        tokio::spawn(
+            tonic::transport::Server::builder()
+                .add_service(FarmServer::new(Stalling))
+                .serve(addr),
+        );
+        let link = Link {
+            url: format!("http://{addr}"),
+            token: None,
+            tls: None,
+            retry_for,
+        };
+        let c = client(&link).expect("a client");
+        (link, c)
+    }
+
+    fn object() -> pb::CatalogObject {
+        pb::CatalogObject {
+            object_id: "0123456789abcdef".into(),
+            rel_path: "big.obj".into(),
+            ..Default::default()
+        }
+    }
+
+    /// Generous: the fetches below end in a second or a few; before, they never did.
+    const LIMIT: Duration = Duration::from_secs(60);
+
+    #[tokio::test]
+    async fn a_stream_that_stalls_mid_mesh_is_given_up_not_waited_on_forever() {
+        let (link, mut c) = stalling(Duration::from_secs(2)).await;
+        let cancel = AtomicBool::new(false);
+        let stall = Duration::from_millis(300);
+        let r = tokio::time::timeout(
+            LIMIT,
+            fetch(&link, &mut c, "w", &object(), 0, &cancel, stall),
+        )
+        .await
+        .expect("the stalled fetch returned");
+        // Retried like an unreachable coordinator, then reported as one, with the stall.
+        match r {
+            Err(WorkerError::Unreachable { last, .. }) => {
+                assert!(
+                    last.contains("stalled") && last.contains("big.obj"),
+                    "{last}"
+                )
+            }
+            Err(e) => panic!("unexpected error: {e}"),
+            Ok(_) => panic!("a stalled stream gave a mesh"),
+        }
+    }
+
+    #[tokio::test]
+    async fn a_cancelled_lease_ends_its_fetch_at_once() {
+        // Neither the stall nor the retries would end this fetch within the test's limit.
+        let (link, mut c) = stalling(Duration::from_secs(3600)).await;
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            flag.store(true, Ordering::Relaxed);
+        });
+        let r = tokio::time::timeout(
+            LIMIT,
+            fetch(
+                &link,
+                &mut c,
+                "w",
+                &object(),
+                0,
+                &cancel,
+                Duration::from_secs(3600),
+            ),
+        )
+        .await
+        .expect("the cancelled fetch returned");
+        assert!(matches!(r, Ok(Acquired::Lost)));
+    }
 }

@@ -14,6 +14,18 @@ use uop_proto::rpc::{status_chain, MAX_MESSAGE_BYTES};
 /// retried like an unreachable coordinator).
 pub const RPC_TIMEOUT: Duration = Duration::from_secs(30);
 
+/// How long a streamed reply (a mesh) may go without its next message before the stream counts
+/// as stalled and is fetched again: the call's deadline bounds only its first message.
+pub const STREAM_STALL: Duration = RPC_TIMEOUT;
+
+/// How often an HTTP/2 ping checks the connection when nothing else arrives, and how long its
+/// answer may take: a coordinator that vanished without closing the connection (a host gone,
+/// a partition, a frozen process) is noticed in under a minute rather than when the kernel's
+/// TCP timeouts give up (many minutes), on idle connections too.
+pub const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(20);
+/// See [`KEEPALIVE_INTERVAL`].
+pub const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
+
 /// Where the coordinator is and how to reach it.
 #[derive(Debug, Clone)]
 pub struct Link {
@@ -170,7 +182,10 @@ pub fn endpoint(url: &str, tls: Option<&ClientTlsConfig>) -> Result<Endpoint, Wo
         // (a streamed reply is bounded up to its first message; renewals have a shorter one).
         .timeout(RPC_TIMEOUT)
         .tcp_nodelay(true)
-        .tcp_keepalive(Some(Duration::from_secs(30)));
+        .tcp_keepalive(Some(Duration::from_secs(30)))
+        .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
+        .keep_alive_timeout(KEEPALIVE_TIMEOUT)
+        .keep_alive_while_idle(true);
     let https = endpoint.uri().scheme_str() == Some("https");
     match (https, tls) {
         (true, Some(tls)) => {
