@@ -145,7 +145,11 @@ pub async fn serve(
     metrics.update(&coordinator.status(now_ms()));
     let inner = Arc::new(Mutex::new(coordinator));
 
-    let mut builder = tonic::transport::Server::builder();
+    // Pings on every connection: a worker that vanished without closing its connection (a
+    // host gone, a partition) frees the connection and its streams within a minute.
+    let mut builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(KEEPALIVE_INTERVAL))
+        .http2_keepalive_timeout(Some(KEEPALIVE_TIMEOUT));
     if let Some(tls) = cfg.tls {
         builder = builder
             .tls_config(tls)
@@ -272,6 +276,11 @@ pub async fn serve(
     served?;
     Ok(())
 }
+
+/// How often the server pings an HTTP/2 connection that is otherwise quiet, and how long the
+/// answer may take before the connection is closed.
+const KEEPALIVE_INTERVAL: std::time::Duration = std::time::Duration::from_secs(20);
+const KEEPALIVE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
 
 /// How often time is let pass on the job with no call (expiries, the run's end).
 const TICK: std::time::Duration = std::time::Duration::from_secs(1);
