@@ -793,6 +793,134 @@ fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
         "{}",
         String::from_utf8_lossy(&health.stderr)
     );
+    let (health, reflected) = rt.block_on(unauthenticated_health_and_reflection(&url));
+    // grpc.health.v1 without the token: a serving status per service, and nothing else.
+    use tonic_health::pb::health_check_response::ServingStatus;
+    assert_eq!(health[0], Ok(ServingStatus::Serving as i32), "the server");
+    assert_eq!(health[1], Ok(ServingStatus::Serving as i32), "the farm");
+    assert_eq!(health[2], Err(tonic::Code::NotFound), "an unknown service");
+    // Reflection without the token: the services and the schemas `proto/` publishes anyway
+    // (the farm's own messages among them), no job data: neither the catalog, the output
+    // nor the token is in any answer.
+    let (services, answers) = reflected;
+    for name in [
+        "uop.farm.v1.Farm",
+        "grpc.health.v1.Health",
+        "grpc.reflection.v1.ServerReflection",
+    ] {
+        assert!(services.iter().any(|s| s == name), "{services:?}");
+    }
+    let text = String::from_utf8_lossy(&answers);
+    assert!(
+        text.contains("FetchMeshRequest"),
+        "the farm's schema is reflected"
+    );
+    let mesh = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .find(|n| n.ends_with(".obj"))
+        .unwrap();
+    for secret in [mesh.as_str(), o, "s3cret"] {
+        assert!(!text.contains(secret), "reflection shows {secret:?}");
+    }
+}
+
+/// Without a token: the health of the server, of the farm and of an unknown service, then
+/// reflection's list of services and its encoded answers (the list, and the file descriptors
+/// of the farm service).
+async fn unauthenticated_health_and_reflection(
+    url: &str,
+) -> (Vec<Result<i32, tonic::Code>>, (Vec<String>, Vec<u8>)) {
+    use tonic::codegen::tokio_stream;
+    use tonic_health::pb::{health_client::HealthClient, HealthCheckRequest};
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    let channel = tonic::transport::Endpoint::from_shared(url.to_string())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut h = HealthClient::new(channel.clone());
+    let mut health = Vec::new();
+    for service in ["", "uop.farm.v1.Farm", "no.such.Service"] {
+        let r = h
+            .check(HealthCheckRequest {
+                service: service.into(),
+            })
+            .await;
+        health.push(r.map(|r| r.into_inner().status).map_err(|s| s.code()));
+    }
+    let mut r = ServerReflectionClient::new(channel);
+    let asks = [
+        MessageRequest::ListServices(String::new()),
+        MessageRequest::FileContainingSymbol("uop.farm.v1.Farm".into()),
+    ];
+    let requests = asks.map(|m| ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(m),
+    });
+    let mut answers = r
+        .server_reflection_info(tokio_stream::iter(requests))
+        .await
+        .expect("reflection answers without the token")
+        .into_inner();
+    let (mut services, mut bytes) = (Vec::new(), Vec::new());
+    while let Some(a) = answers.message().await.unwrap() {
+        match a.message_response {
+            Some(MessageResponse::ListServicesResponse(l)) => {
+                services.extend(l.service.into_iter().map(|s| s.name))
+            }
+            Some(MessageResponse::FileDescriptorResponse(f)) => {
+                bytes.extend(f.file_descriptor_proto.into_iter().flatten())
+            }
+            other => panic!("unexpected reflection answer {other:?}"),
+        }
+    }
+    bytes.extend(services.join("\n").into_bytes());
+    (health, (services, bytes))
+}
+
+#[test]
+fn metrics_listen_by_default_on_the_grpc_listeners_loopback_ip() {
+    let (work, meshes, out) = setup(1);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    // No --metrics-listen: the default port (9090) on --listen's IP. Another program may hold
+    // 127.0.0.1:9090 here; then the coordinator's refusal names the address it tried.
+    let mut child = uop()
+        .args(["coordinator", "--meshes", m, "--out", o])
+        .args(["--listen", "127.0.0.1:0"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::fs::File::create(work.path().join("c.log")).unwrap())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let served = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("metrics="))
+        .map(String::from);
+    // Served there, while it runs.
+    let scraped = served.as_ref().map(|_| scrape("127.0.0.1:9090"));
+    let _ = child.kill();
+    let _ = child.wait();
+    let log = std::fs::read_to_string(work.path().join("c.log")).unwrap();
+    match served {
+        Some(addr) => {
+            assert_eq!(addr, "127.0.0.1:9090", "{line}");
+            let body = scraped.unwrap_or_default();
+            assert!(body.contains("uop_"), "{body}");
+        }
+        None => assert!(
+            log.contains("cannot listen on 127.0.0.1:9090"),
+            "neither served nor refused on 127.0.0.1:9090: {line:?}\n{log}"
+        ),
+    }
 }
 
 #[test]
@@ -1328,4 +1456,93 @@ fn a_coordinator_cut_off_from_every_worker_for_two_leases_counts_no_attempt() {
     for (id, shards) in &held {
         assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
     }
+}
+
+#[test]
+fn a_lease_held_past_its_maximum_lifetime_is_taken_back_as_a_failed_attempt() {
+    // One shard that takes its worker several seconds (96 meshes), which may hold a lease
+    // for one second: renewed in time, it is still taken back.
+    let (work, meshes, out) = setup(96);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &[
+            "--no-speculate",
+            "--shard-size",
+            "96",
+            "--lease-secs",
+            "1",
+            "--max-lease-secs",
+            "1",
+            "--max-attempts",
+            "2",
+        ],
+    );
+    let (_c, url) = coordinator(work.path(), "c", &args);
+    let mut w = worker(work.path(), "w", &url, &[]);
+    let s = wait_for(&url, Duration::from_secs(180), "the run to end", |s| {
+        s["finished"] == true
+    });
+    let log = w.log_text();
+    assert_eq!(s["shards"]["quarantined"], 1, "{s}\n{log}");
+    let errors = s["quarantine"][0]["errors"].as_array().unwrap();
+    let said = errors
+        .iter()
+        .filter(|e| e.as_str().unwrap().contains("maximum lifetime of 1 s"))
+        .count();
+    assert_eq!(said, 2, "each attempt says why it ended: {errors:?}");
+    // The worker was told no and dropped the shard unpublished; the run still ends for it.
+    assert!(log.contains("lease lost"), "{log}");
+    assert!(!log.contains("committed"), "{log}");
+    assert!(w.wait(Duration::from_secs(60)).unwrap().success(), "{log}");
+    assert!(out.join("manifest.json").exists());
+}
+
+#[test]
+fn a_worker_fetching_from_a_frozen_coordinator_drops_the_shard_when_its_lease_lapses() {
+    // Long enough a shard that the worker is still fetching meshes when the coordinator
+    // freezes; the connection stays open, so only the worker's own lease clock can end it.
+    let (work, meshes, out) = setup(96);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &[
+            "--no-speculate",
+            "--shard-size",
+            "96",
+            "--lease-secs",
+            "2",
+            "--max-attempts",
+            "1",
+        ],
+    );
+    let (c, url) = coordinator(work.path(), "c", &args);
+    // Its retries alone would keep it waiting on the frozen coordinator for ten minutes.
+    let w = worker(work.path(), "w", &url, &["--retry-secs", "600"]);
+    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+        s["shards"]["leased"] == 1
+    });
+    c.signal("-STOP");
+    let start = std::time::Instant::now();
+    while !w
+        .log_text()
+        .contains("dropped, not published: the lease lapsed")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the worker still waits on the frozen coordinator:\n{}",
+            w.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    c.signal("-CONT");
+    let s = wait_for(&url, Duration::from_secs(180), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}\n{}", w.log_text());
+    assert_eq!(s["shards"]["done"], 1, "{s}");
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 96);
 }
