@@ -59,9 +59,9 @@ mod stage_tests {
 
     #[test]
     fn the_budget_covers_the_stages_before_the_physics() {
-        // One triangle: it parses, then has no hull volume. Past its budget it must end as a
+        // One tilted triangle: it parses, then has no hull volume. Past its budget it must end as a
         // timeout as soon as parsing is over, not run on to the hull.
-        let flat = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n";
+        let flat = b"v 0 0 0\nv 1 0 0\nv 0 1 1\nf 1 2 3\n";
         let params = crate::Params::default();
         let late = with_budget(Some(Duration::ZERO), || {
             crate::label_bytes("flat.obj", flat, &params)
