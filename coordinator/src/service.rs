@@ -166,11 +166,9 @@ impl FarmService {
                 let reason = format!("nothing at {location} ({e})");
                 return Err(self.not_in_output(worker, shard, attempt, reason));
             }
-            Err(StatError::Unreadable(e)) => {
-                return Err(not_committed(format!(
-                    "the stored shard cannot be read: {e}"
-                )))
-            }
+            // The coordinator's own read failed: that says nothing about the shard, which may
+            // well be the one described, so the worker is told to retry rather than to drop it.
+            Err(StatError::Unreadable(e)) => return Err(cannot_read(&location, &e)),
         };
         let expected = commit::Expected {
             shard,
@@ -224,6 +222,17 @@ impl FarmService {
         // under the lock per RPC. The ticker refreshes the metrics once a second instead.
         f(&mut c).map_err(to_status)
     }
+}
+
+/// The coordinator could not read what its output holds under a shard's name (an I/O error,
+/// a store that did not answer): UNAVAILABLE, which a worker retries (renewing its lease
+/// meanwhile), unlike FAILED_PRECONDITION ("the shard is not what you say"), on which it
+/// drops the shard.
+fn cannot_read(location: &str, e: &str) -> Status {
+    Status::unavailable(cap(
+        &format!("the coordinator cannot read {location} now: {e}; retry the call"),
+        MAX_REASON_BYTES,
+    ))
 }
 
 fn to_status(e: CoordinatorError) -> Status {

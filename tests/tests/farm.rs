@@ -1329,3 +1329,83 @@ fn a_coordinator_cut_off_from_every_worker_for_two_leases_counts_no_attempt() {
         assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
     }
 }
+
+#[test]
+fn a_coordinator_that_cannot_read_a_stored_shard_says_retry_and_takes_the_completion_later() {
+    use uop_proto::farm::v1 as pb;
+    let (work, meshes, out) = setup(2);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate", "--lease-secs", "60"]),
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut c = raw_client(&rt, &url);
+    let reg = rt
+        .block_on(c.register(pb::RegisterRequest {
+            name: "w".into(),
+            threads: 1,
+            version: String::new(),
+        }))
+        .unwrap()
+        .into_inner();
+    let job = reg.job.unwrap();
+    let lease = rt
+        .block_on(c.lease(pb::LeaseRequest {
+            worker_id: reg.worker_id.clone(),
+        }))
+        .unwrap()
+        .into_inner();
+    // The coordinator checks the stored object's size and checksum against the summary, and
+    // the summary against the lease: these bytes need not be a shard.
+    let bytes = work.path().join("bytes");
+    std::fs::write(&bytes, b"the shard as published").unwrap();
+    let (sha256, size) = uop_dataset::sha256_file(&bytes).unwrap();
+    let name = format!("shard-{:05}.mcap", lease.shard);
+    let file = out.join(&name);
+    let ids: Vec<String> = lease.objects.iter().map(|o| o.object_id.clone()).collect();
+    let complete = pb::CompleteRequest {
+        worker_id: reg.worker_id.clone(),
+        shard: lease.shard,
+        attempt: lease.attempt,
+        location: file.display().to_string(),
+        summary: Some(pb::ShardSummary {
+            file: name,
+            shard_index: lease.shard as u64,
+            sha256,
+            bytes: size,
+            objects: ids.len() as u64,
+            object_ids: ids,
+            params_sha256: job.params_sha256,
+            ..Default::default()
+        }),
+        ..Default::default()
+    };
+    // A directory under the shard's name: the coordinator's own read fails with an I/O error
+    // (EISDIR), as on a volume that fails reads for a while.
+    std::fs::create_dir_all(&file).unwrap();
+    let e = rt.block_on(c.complete(complete.clone())).unwrap_err();
+    // Before: FAILED_PRECONDITION ("not committed"), on which a worker drops a valid shard.
+    assert_eq!(e.code(), tonic::Code::Unavailable, "{e}");
+    assert!(
+        e.message().contains("cannot read") && e.message().contains(o),
+        "{e}"
+    );
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(
+        (&s["shards"]["leased"], &s["shards"]["done"]),
+        (&1.into(), &0.into()),
+        "the lease is kept: {s}"
+    );
+    assert_eq!(worker_status(&s, "w")["last_fault"], "", "{s}");
+    // Readable again: the same completion, retried, commits.
+    std::fs::remove_dir(&file).unwrap();
+    std::fs::copy(&bytes, &file).unwrap();
+    rt.block_on(c.complete(complete)).unwrap();
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["done"], 1, "{s}");
+    assert!(out.join("manifest.json").is_file());
+}
