@@ -183,6 +183,33 @@ impl FarmService {
         })
     }
 
+    /// A worker labelled the shard but found its name in the output holding a file that is
+    /// not the shard (`FailRequest.name_taken`). The coordinator looks for itself before it
+    /// quarantines the shard: nothing stored there means the worker's output is not this
+    /// coordinator's (refused as [`Refusal::NotInOutput`], the worker's fault, the shard
+    /// untouched); a store it cannot read now is UNAVAILABLE, to be retried. Otherwise the
+    /// shard is quarantined once with the worker's message, which names the file and the way
+    /// out (`Coordinator::name_taken`).
+    async fn name_taken(&self, r: &pb::FailRequest) -> Result<(), Status> {
+        let (worker, shard, attempt) = (r.worker_id.as_str(), r.shard, r.attempt);
+        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        let name = self.commits.shard_name(shard);
+        let location = self.commits.location(&name);
+        match self.commits.stat(&name).await {
+            Ok(_) => {}
+            Err(StatError::Missing(e)) => {
+                let reason =
+                    format!("the worker reports {location} taken, but nothing is there ({e})");
+                return Err(self.not_in_output(worker, shard, attempt, reason));
+            }
+            Err(StatError::Unreadable(e)) => return Err(cannot_read(&location, &e)),
+        }
+        let error = cap(&r.error, MAX_REASON_BYTES);
+        self.with(|c| c.name_taken(worker, shard, attempt, &error, now_ms()))?;
+        tracing::warn!(worker, shard, attempt, "shard quarantined: {error}");
+        Ok(())
+    }
+
     /// A completion of a shard that is not where the job's output keeps it: the worker
     /// published into an output that is not this coordinator's (a volume it does not share,
     /// another bucket or endpoint). That is the worker's fault, not the shard's: the lease goes
@@ -418,6 +445,11 @@ impl Farm for FarmService {
         req: Request<pb::FailRequest>,
     ) -> Result<Response<pb::FailResponse>, Status> {
         let r = req.into_inner();
+        if r.name_taken {
+            self.name_taken(&r).await?;
+            self.record_if_finished(true).await;
+            return Ok(Response::new(pb::FailResponse {}));
+        }
         let error = cap(&r.error, MAX_REASON_BYTES);
         self.with(|c| c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms()))?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");

@@ -3,7 +3,7 @@
 //! completion wins), a shard-level failure, and what the committed shards hold.
 
 use super::coordinator::Coordinator;
-use super::shard::{Commit, ShardState};
+use super::shard::{Commit, ShardRecord, ShardState};
 use crate::error::CoordinatorError;
 use uop_proto::farm::v1::{CompleteRequest, LabelAudit, ShardSummary};
 
@@ -140,6 +140,38 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
+    /// A shard whose name in the output holds a file that is not the shard (the worker
+    /// labelled it, found the name taken and the file there no shard of this one's, and the
+    /// service saw that something is stored there): since nothing is ever replaced, no attempt
+    /// can publish it until an operator clears the name, so it is quarantined at once rather
+    /// than handed to worker after worker. It is no fault of the worker (no fault is counted,
+    /// nothing fences it) nor a failed attempt: `error`, which names the file and the way out,
+    /// is the shard's last error, what the status and `failures.json` show. A speculative
+    /// duplicate still holding a lease keeps the shard: its writer may be the one whose file
+    /// is there (an exclusive copy under way), and its own publish decides. A resumed job puts
+    /// the shard back in the queue (`reopen_taken`).
+    pub fn name_taken(
+        &mut self,
+        worker: &str,
+        shard: u32,
+        attempt: u32,
+        error: &str,
+        now_ms: u64,
+    ) -> Result<(), CoordinatorError> {
+        self.touch(worker, now_ms)?;
+        self.active_mut(shard, attempt, worker)?;
+        let s = &mut self.shards[shard as usize];
+        let emptied = s.drop_lease(attempt, worker);
+        s.push_error(format!(
+            "{NAME_TAKEN}attempt {attempt} on {worker}: {error}"
+        ));
+        if emptied {
+            tracing::warn!(shard, "quarantined: {error}");
+            s.state = ShardState::Quarantined;
+        }
+        self.persist(&[shard], Some(worker))
+    }
+
     /// The label audit of every committed shard whose worker reported one, without copying the
     /// commits' failure lists or object ids (status asks for it on every poll).
     pub fn audits(&self) -> Vec<(u32, LabelAudit)> {
@@ -189,4 +221,31 @@ impl Coordinator {
             ..c.summary.clone()
         }
     }
+}
+
+/// How the error of a shard quarantined by [`Coordinator::name_taken`] starts, so that a
+/// resumed job knows the shard (the stored record has no field of its own for it).
+const NAME_TAKEN: &str = "name taken in the output: ";
+
+/// Puts back in the queue every shard quarantined because its name in the output was taken
+/// (its last error is [`Coordinator::name_taken`]'s; nothing is recorded on a quarantined
+/// shard after that), and returns them. Called when a job is resumed: the way out an operator
+/// was given is to clear the name and resume. A name still taken costs the shard one more
+/// labelling and the same quarantine, once per resume.
+pub(super) fn reopen_taken(shards: &mut [ShardRecord]) -> Vec<u32> {
+    let mut reopened = Vec::new();
+    for (k, s) in shards.iter_mut().enumerate() {
+        let taken = s.errors.last().is_some_and(|e| e.starts_with(NAME_TAKEN));
+        if matches!(s.state, ShardState::Quarantined) && taken {
+            s.state = ShardState::Pending;
+            reopened.push(k as u32);
+        }
+    }
+    if !reopened.is_empty() {
+        tracing::info!(
+            ?reopened,
+            "shards quarantined because their names in the output were taken are queued again"
+        );
+    }
+    reopened
 }

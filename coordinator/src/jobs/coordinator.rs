@@ -133,6 +133,9 @@ impl Coordinator {
                     }
                     b.shard(k as u32, &*s);
                 }
+                for k in super::commits::reopen_taken(&mut shards) {
+                    b.shard(k, &shards[k as usize]);
+                }
                 store.commit(b)?;
                 let workers = store.all_workers::<WorkerInfo>()?.into_iter().collect();
                 tracing::info!(

@@ -643,3 +643,90 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
     assert_eq!(counts.get("mesh"), Some(&6));
     assert_eq!(c.failures(None).0.len(), 8);
 }
+
+#[test]
+fn a_taken_name_quarantines_its_shard_once_faults_no_one_and_a_resume_queues_it_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    let la = lease(&mut c, &a, 1);
+    let lb = lease(&mut c, &b, 1);
+    let why =
+        "/out/shard-00000.mcap already holds a file that is not this shard; move or delete it";
+    c.name_taken(&a, la.shard, la.attempt, why, 2).unwrap();
+    c.complete(report(&c, &b, lb.shard, lb.attempt, done()), 3)
+        .unwrap();
+    // Out of the run at once, with the way out as its last error, and the run is over.
+    assert!(c.finished());
+    let s = c.status(4);
+    assert_eq!((s.quarantined, s.done), (1, 1));
+    let errors = &s.quarantine[0].1;
+    assert!(errors.last().unwrap().contains(why), "{errors:?}");
+    assert_eq!(c.quarantined_shards()[0].objects.len(), 4);
+    // Not a fault of the worker: nothing counted, nothing fenced.
+    let wa = s.workers.iter().find(|w| w.id == a).unwrap();
+    assert_eq!((wa.faults, wa.fenced_until_ms), (0, 0), "{wa:?}");
+    assert!(wa.last_fault.is_empty(), "{wa:?}");
+    drop(c);
+
+    // Resumed (the operator cleared the name): the shard is queued again and commits.
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 10).unwrap();
+    assert!(!c.finished());
+    let s = c.status(10);
+    assert_eq!((s.pending, s.quarantined, s.done), (1, 0, 1), "{s:?}");
+    let l = lease(&mut c, &a, 11);
+    assert_eq!(l.shard, la.shard);
+    c.complete(report(&c, &a, l.shard, l.attempt, done()), 12)
+        .unwrap();
+    assert!(c.finished());
+    drop(c);
+    // A shard quarantined for another reason stays out on resume.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let one = JobSpec {
+        max_attempts: 1,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&path, one.clone(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 1);
+    c.fail(&a, l.shard, l.attempt, "disk full", 2).unwrap();
+    assert!(c.finished());
+    drop(c);
+    let c = Coordinator::open(&path, one, catalog(4), 10).unwrap();
+    assert!(c.finished());
+}
+
+#[test]
+fn a_taken_name_leaves_a_shard_a_duplicate_still_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let speculate = JobSpec {
+        speculate: true,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), speculate, catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    // Shard 0 takes 100 ms, the median; b's shard is duplicated to a at 161 ms.
+    let l0 = lease(&mut c, &a, 0);
+    let l1 = lease(&mut c, &b, 0);
+    c.complete(report(&c, &a, l0.shard, l0.attempt, done()), 100)
+        .unwrap();
+    let dup = lease(&mut c, &a, 161);
+    assert!(dup.duplicate && dup.shard == l1.shard);
+    // a meets b's file half copied at the name (an exclusive copy under way) and reports it:
+    // b still holds its lease, so the shard stays in the run, and b commits it.
+    c.name_taken(&a, dup.shard, dup.attempt, "not a whole shard", 170)
+        .unwrap();
+    let s = c.status(171);
+    assert_eq!((s.quarantined, s.leased), (0, 1), "{s:?}");
+    c.complete(report(&c, &b, l1.shard, l1.attempt, done()), 180)
+        .unwrap();
+    assert!(c.finished());
+}
