@@ -4,6 +4,7 @@ use object_store::aws::AmazonS3Builder;
 use object_store::path::Path as StorePath;
 use object_store::{ObjectStore, ObjectStoreExt, PutMode, PutPayload};
 use sha2::{Digest, Sha256};
+use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use thiserror::Error;
@@ -112,7 +113,8 @@ fn unique() -> String {
 /// Where a run's shards are published.
 #[derive(Clone)]
 pub enum Output {
-    /// A local (or mounted) directory: shards are hard-linked (or copied and linked) into place.
+    /// A local (or mounted) directory: shards are put into place without replacing anything
+    /// (a hard link, a no-replace rename or an exclusive create; see [`Output::publish`]).
     Dir(PathBuf),
     /// An object store: one conditional put per shard, so a shard is whole or absent.
     Store {
@@ -219,9 +221,14 @@ impl Output {
     /// holds the very same bytes (an earlier attempt published them and then lost its lease),
     /// that object stands for this one; different bytes are [`OutputError::Exists`].
     ///
-    /// A directory output hard-links the file into place (atomic and no-replace; across
-    /// filesystems it is first copied and fsynced under the temporary name); an object store
-    /// gets one conditional put (`If-None-Match: *`).
+    /// A directory output puts the file in place by the first of these its filesystem
+    /// supports, each of which fails rather than replace a name: a hard link of the local file
+    /// itself (the same filesystem); otherwise a copy fsynced under a temporary name of this
+    /// attempt's in the output, then a hard link of it, a no-replace rename of it
+    /// (`renameat2(RENAME_NOREPLACE)`, Linux: vfat, SMB and most FUSE mounts refuse links but
+    /// support this), or an exclusive create of the name (`O_EXCL`) written and fsynced from
+    /// it. The directory is fsynced afterwards, and a failure of that is an error. An object
+    /// store gets one conditional put (`If-None-Match: *`).
     pub async fn publish(
         &self,
         local: &Path,
@@ -236,36 +243,22 @@ impl Output {
         };
         match self {
             Output::Dir(dir) => {
-                tokio::fs::create_dir_all(dir).await.map_err(io)?;
                 let dest = dir.join(name);
-                match tokio::fs::hard_link(local, &dest).await {
-                    Ok(()) => {}
-                    Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                        self.same_as_published(name, sha256).await?;
-                    }
-                    // Another filesystem (or one without links from there): copy it over first.
-                    Err(_) => {
-                        let tmp = dir.join(format!(".{name}.{}.tmp", file_safe(attempt)));
-                        let linked = async {
-                            tokio::fs::copy(local, &tmp).await?;
-                            tokio::fs::File::open(&tmp).await?.sync_all().await?;
-                            tokio::fs::hard_link(&tmp, &dest).await
-                        }
-                        .await;
-                        let _ = tokio::fs::remove_file(&tmp).await;
-                        match linked {
-                            Ok(()) => {}
-                            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                                self.same_as_published(name, sha256).await?;
-                            }
-                            Err(e) => return Err(io(e)),
-                        }
-                    }
+                let placed = {
+                    let (dir, local, dest) = (dir.clone(), local.to_path_buf(), dest.clone());
+                    let tmp = dir.join(format!(".{name}.{}.tmp", file_safe(attempt)));
+                    blocking(move || place_in_dir(&dir, &local, &dest, &tmp, &PLACEMENTS))
+                        .await
+                        .map_err(io)?
+                };
+                match placed {
+                    Placed::New(how) => tracing::debug!("{location} published by {how:?}"),
+                    Placed::Taken => self.same_as_published(name, sha256).await?,
                 }
+                // The new name must survive a power cut before the coordinator is told of it.
+                let d = dir.clone();
+                blocking(move || sync_dir(&d)).await.map_err(io)?;
                 let _ = tokio::fs::remove_file(local).await;
-                if let Ok(d) = tokio::fs::File::open(dir).await {
-                    let _ = d.sync_all().await;
-                }
                 Ok(Published {
                     location,
                     etag: None,
@@ -359,18 +352,19 @@ impl Output {
         match self {
             Output::Dir(dir) => {
                 let (dir, name) = (dir.clone(), name.to_string());
-                let written = tokio::task::spawn_blocking(move || {
+                let written = blocking(move || {
                     std::fs::create_dir_all(&dir)?;
                     let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
                     std::fs::write(&tmp, &bytes)?;
                     std::fs::File::open(&tmp)?.sync_all()?;
                     std::fs::rename(&tmp, dir.join(&name)).inspect_err(|_| {
                         let _ = std::fs::remove_file(&tmp);
-                    })
+                    })?;
+                    // The rename is durable only once the directory is: without this a power
+                    // cut can leave the previous manifest, or none, after a run said it ended.
+                    sync_dir(&dir)
                 })
-                .await
-                .map_err(std::io::Error::other)
-                .and_then(|r| r);
+                .await;
                 written.map_err(|source| OutputError::Io {
                     location: location.clone(),
                     source,
@@ -411,6 +405,205 @@ impl Output {
                 Ok(bytes.to_vec())
             }
         }
+    }
+}
+
+/// Runs blocking file work off the async threads.
+async fn blocking<T: Send + 'static>(
+    f: impl FnOnce() -> io::Result<T> + Send + 'static,
+) -> io::Result<T> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(io::Error::other)?
+}
+
+/// A way to put a finished file at a name without replacing what is there. Each fails with
+/// `AlreadyExists` when the name is taken, whatever is there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Placement {
+    /// `link(2)`: atomic; vfat, SMB and many FUSE mounts refuse it.
+    HardLink,
+    /// `renameat2(RENAME_NOREPLACE)` (Linux): atomic, and supported where links are not (vfat,
+    /// SMB, FUSE daemons that implement rename2); NFS and other systems refuse it.
+    RenameNoReplace,
+    /// `open(O_CREAT | O_EXCL)` of the name, then the bytes written into it and fsynced. Works
+    /// wherever files can be created, but unlike the others the name exists before its bytes
+    /// are whole. A write that fails is seen and the file (this attempt's own: it was created
+    /// exclusively) is removed. A crash mid-copy is not: it leaves a file cut short at the
+    /// name, which the next attempt finds taken by other bytes and refuses, never replaces.
+    ExclusiveCopy,
+}
+
+/// Every [`Placement`], in the order a directory output tries them: the atomic ones first.
+const PLACEMENTS: [Placement; 3] = [
+    Placement::HardLink,
+    Placement::RenameNoReplace,
+    Placement::ExclusiveCopy,
+];
+
+impl Placement {
+    /// Whether `e` says this filesystem does not offer this way (so the next one is tried),
+    /// rather than that the placement failed.
+    fn unsupported(self, e: &io::Error) -> bool {
+        let errno = e.raw_os_error();
+        match self {
+            // vfat: EPERM; FUSE without link: ENOSYS; SMB: EOPNOTSUPP.
+            Placement::HardLink => matches!(
+                errno,
+                Some(libc::EPERM | libc::EOPNOTSUPP | libc::ENOSYS | libc::EMLINK | libc::EXDEV)
+            ),
+            // Kernels and filesystems without the flag: EINVAL; no such call: ENOSYS.
+            Placement::RenameNoReplace => {
+                e.kind() == io::ErrorKind::Unsupported
+                    || matches!(errno, Some(libc::EINVAL | libc::ENOSYS | libc::EOPNOTSUPP))
+            }
+            Placement::ExclusiveCopy => false,
+        }
+    }
+
+    /// Puts `src` at `dest` this way.
+    fn apply(self, src: &Path, dest: &Path) -> io::Result<()> {
+        match self {
+            Placement::HardLink => std::fs::hard_link(src, dest),
+            Placement::RenameNoReplace => rename_noreplace(src, dest),
+            Placement::ExclusiveCopy => copy_exclusive(src, dest),
+        }
+    }
+}
+
+/// How a placement ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Placed {
+    /// The file is at the name, put there this way.
+    New(Placement),
+    /// The name was taken; nothing was changed there.
+    Taken,
+}
+
+/// Tries `order` until one way puts the file in place, one finds the name taken, or one fails
+/// in a way that is not "unsupported here". `apply` does one way (a parameter so the choice is
+/// tested without a filesystem that refuses any of them).
+fn place(
+    order: &[Placement],
+    mut apply: impl FnMut(Placement) -> io::Result<()>,
+) -> io::Result<Placed> {
+    let mut unsupported = None;
+    for &how in order {
+        match apply(how) {
+            Ok(()) => return Ok(Placed::New(how)),
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => return Ok(Placed::Taken),
+            Err(e) if how.unsupported(&e) => {
+                tracing::debug!("{how:?} unsupported here ({e}); trying the next way");
+                unsupported = Some(e);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Err(unsupported.unwrap_or_else(|| io::Error::other("no way to place the file was tried")))
+}
+
+/// Puts `local` at `dest` in the directory `dir`, never replacing anything: a hard link of
+/// `local` itself when the filesystem allows (no copy); otherwise a copy of it fsynced as
+/// `tmp` (this attempt's own name in `dir`) and then the first of `order` this filesystem
+/// offers. A crash before the copy is in place leaves only `tmp`, which no reader takes for a
+/// shard (`.…tmp`); `tmp` is removed afterwards whatever happened.
+fn place_in_dir(
+    dir: &Path,
+    local: &Path,
+    dest: &Path,
+    tmp: &Path,
+    order: &[Placement],
+) -> io::Result<Placed> {
+    std::fs::create_dir_all(dir)?;
+    match std::fs::hard_link(local, dest) {
+        Ok(()) => return Ok(Placed::New(Placement::HardLink)),
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => return Ok(Placed::Taken),
+        // Another filesystem than the scratch directory's, or one without links.
+        Err(_) => {}
+    }
+    let placed = std::fs::copy(local, tmp)
+        .and_then(|_| std::fs::File::open(tmp)?.sync_all())
+        .and_then(|()| place(order, |how| how.apply(tmp, dest)));
+    // Still there unless a rename took it; a failure to remove it leaves a temporary name only.
+    let _ = std::fs::remove_file(tmp);
+    placed
+}
+
+/// `rename(from, to)` that fails with `AlreadyExists` rather than replace `to`.
+#[cfg(target_os = "linux")]
+fn rename_noreplace(from: &Path, to: &Path) -> io::Result<()> {
+    use std::ffi::CString;
+    use std::os::unix::ffi::OsStrExt;
+    let c = |p: &Path| {
+        CString::new(p.as_os_str().as_bytes())
+            .map_err(|_| io::Error::new(io::ErrorKind::InvalidInput, "a path with a NUL byte"))
+    };
+    let (from, to) = (c(from)?, c(to)?);
+    // The raw system call rather than glibc's wrapper, which older C libraries lack (ENOSYS
+    // from an older kernel is handled as "unsupported").
+    // SAFETY: both paths are NUL-terminated strings that outlive the call, which reads nothing
+    // else and writes no memory.
+    let r = unsafe {
+        libc::syscall(
+            libc::SYS_renameat2,
+            libc::AT_FDCWD,
+            from.as_ptr(),
+            libc::AT_FDCWD,
+            to.as_ptr(),
+            libc::RENAME_NOREPLACE,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// No no-replace rename off Linux: the next way is taken.
+#[cfg(not(target_os = "linux"))]
+fn rename_noreplace(_: &Path, _: &Path) -> io::Result<()> {
+    Err(io::Error::from(io::ErrorKind::Unsupported))
+}
+
+/// Creates `dest` exclusively and writes `src` into it, fsynced ([`Placement::ExclusiveCopy`]
+/// says what a crash leaves).
+fn copy_exclusive(src: &Path, dest: &Path) -> io::Result<()> {
+    let mut out = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(dest)?;
+    let written = std::fs::File::open(src)
+        .and_then(|mut f| io::copy(&mut f, &mut out))
+        .and_then(|_| out.sync_all());
+    if let Err(e) = written {
+        drop(out);
+        let _ = std::fs::remove_file(dest);
+        return Err(e);
+    }
+    Ok(())
+}
+
+/// Fsyncs the directory `dir`, making the names just made in it durable. A filesystem that
+/// cannot sync a directory at all answers EINVAL or ENOTSUP (some FUSE and network mounts):
+/// it has nothing more to offer, so that is let be; any other failure is an error, since the
+/// name may not survive a power cut. (Off Unix a directory cannot be opened to sync it.)
+fn sync_dir(dir: &Path) -> io::Result<()> {
+    if cfg!(unix) {
+        dir_synced(std::fs::File::open(dir).and_then(|d| d.sync_all()))
+    } else {
+        Ok(())
+    }
+}
+
+/// What a directory fsync's outcome `r` means ([`sync_dir`]).
+fn dir_synced(r: io::Result<()>) -> io::Result<()> {
+    match r {
+        Err(e) if matches!(e.raw_os_error(), Some(libc::EINVAL | libc::EOPNOTSUPP)) => {
+            tracing::debug!("this filesystem does not sync directories ({e})");
+            Ok(())
+        }
+        other => other,
     }
 }
 
@@ -478,6 +671,94 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, ["shard-00000.mcap"]);
+    }
+
+    /// Each way of placing a file, on the test's own filesystem (no special mount): it puts
+    /// the bytes at the name, and on a taken name it changes nothing and says so.
+    #[test]
+    fn every_placement_places_a_file_and_none_replaces_one() {
+        let d = tempfile::tempdir().unwrap();
+        for how in PLACEMENTS {
+            let (src, dest) = (d.path().join("src"), d.path().join(format!("{how:?}")));
+            std::fs::write(&src, b"new bytes").unwrap();
+            let placed = place(&[how], |h| h.apply(&src, &dest)).unwrap_or_else(|e| {
+                panic!("{how:?} on the test's filesystem: {e}");
+            });
+            assert_eq!(placed, Placed::New(how));
+            assert_eq!(std::fs::read(&dest).unwrap(), b"new bytes", "{how:?}");
+            // A rename takes the source; the others leave it.
+            assert_eq!(src.exists(), how != Placement::RenameNoReplace, "{how:?}");
+
+            // A new file (a link shares the first one's bytes).
+            let _ = std::fs::remove_file(&src);
+            std::fs::write(&src, b"late bytes").unwrap();
+            let placed = place(&[how], |h| h.apply(&src, &dest)).unwrap();
+            assert_eq!(placed, Placed::Taken, "{how:?}");
+            assert_eq!(std::fs::read(&dest).unwrap(), b"new bytes", "{how:?}");
+            assert_eq!(std::fs::read(&src).unwrap(), b"late bytes", "{how:?}");
+        }
+    }
+
+    /// The choice among the ways, with answers a filesystem without links gives (vfat: EPERM;
+    /// without rename2: EINVAL), which the test's own filesystem would not.
+    #[test]
+    fn an_unsupported_placement_hands_over_to_the_next_and_a_real_failure_stops() {
+        let errno = io::Error::from_raw_os_error;
+        let run = |answers: &[(Placement, i32)]| {
+            let mut tried = Vec::new();
+            let r = place(&PLACEMENTS, |how| {
+                tried.push(how);
+                match answers.iter().find(|(h, _)| *h == how) {
+                    Some((_, 0)) | None => Ok(()),
+                    Some((_, e)) => Err(errno(*e)),
+                }
+            });
+            (r.map_err(|e| e.raw_os_error()), tried)
+        };
+        use Placement::*;
+        // vfat: no links, but a no-replace rename.
+        assert_eq!(
+            run(&[(HardLink, libc::EPERM)]),
+            (
+                Ok(Placed::New(RenameNoReplace)),
+                vec![HardLink, RenameNoReplace]
+            )
+        );
+        // A FUSE mount with neither: the exclusive copy.
+        assert_eq!(
+            run(&[(HardLink, libc::ENOSYS), (RenameNoReplace, libc::EINVAL)]),
+            (Ok(Placed::New(ExclusiveCopy)), PLACEMENTS.to_vec())
+        );
+        // A taken name is the end, whichever way found it.
+        assert_eq!(
+            run(&[(HardLink, libc::EPERM), (RenameNoReplace, libc::EEXIST)]),
+            (Ok(Placed::Taken), vec![HardLink, RenameNoReplace])
+        );
+        // A failure that is not "unsupported" is reported, not worked around.
+        assert_eq!(
+            run(&[(HardLink, libc::EIO)]),
+            (Err(Some(libc::EIO)), vec![HardLink])
+        );
+        assert_eq!(
+            run(&[(HardLink, libc::EPERM), (RenameNoReplace, libc::ENOSPC)]),
+            (Err(Some(libc::ENOSPC)), vec![HardLink, RenameNoReplace])
+        );
+    }
+
+    #[test]
+    fn a_failed_directory_sync_is_an_error_unless_the_filesystem_has_none() {
+        let d = tempfile::tempdir().unwrap();
+        sync_dir(d.path()).unwrap();
+        // Before, a directory that could not be opened or synced was passed over in silence.
+        assert!(sync_dir(&d.path().join("gone")).is_err());
+        let errno = io::Error::from_raw_os_error;
+        assert_eq!(
+            dir_synced(Err(errno(libc::EIO)))
+                .unwrap_err()
+                .raw_os_error(),
+            Some(libc::EIO)
+        );
+        dir_synced(Err(errno(libc::EINVAL))).unwrap();
     }
 
     #[tokio::test]
