@@ -1330,6 +1330,154 @@ fn a_coordinator_cut_off_from_every_worker_for_two_leases_counts_no_attempt() {
     }
 }
 
+/// `src` written again into `dir` under its own name by the shard writer, stamped with another
+/// generator version and with its objects in reverse order: a whole shard of the same objects,
+/// parameters and seed in other bytes, as a worker of another version leaves it when it is
+/// killed between publishing a shard and completing it.
+fn written_by_another_version(src: &std::path::Path, dir: &std::path::Path) -> Vec<u8> {
+    let r = uop_dataset::ShardReader::open(src).unwrap();
+    let m = r.metadata().unwrap().clone();
+    let mut records = r.read_objects().into_result().unwrap();
+    records.reverse();
+    let meta = uop_dataset::ShardProvenance {
+        shard_index: m.shard_index,
+        generator_version: "uop-labeler 0.0.1".into(),
+        params_json: m.params_json,
+        params_sha256: m.params_sha256,
+        seed: m.seed,
+    };
+    let name = src.file_name().unwrap().to_str().unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    let mut w = uop_dataset::ShardWriter::create(dir, name, meta).unwrap();
+    for rec in &records {
+        w.write(rec).unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::read(dir.join(name)).unwrap()
+}
+
+#[test]
+fn a_shard_left_at_its_name_by_another_version_is_adopted_and_committed_as_it_is() {
+    // Before, a file at a shard's name with other bytes than the new attempt's was refused on
+    // every attempt: the workers faulted on it until they gave up, and the run ended without
+    // the shard or a manifest.
+    let (work, meshes, out) = setup(4);
+    let first = work.path().join("first");
+    run_local(&meshes, &first, "1");
+    let name = "shard-00000.mcap";
+    let orphan = written_by_another_version(&first.join(name), &out);
+    assert_ne!(orphan, std::fs::read(first.join(name)).unwrap());
+    let before = identity(&out.join(name));
+    run_local(&meshes, &out, "1");
+
+    // The file there stands for the shard: kept as it was, and the record lists it as it is.
+    assert!(
+        identity(&out.join(name)) == before,
+        "the orphan is untouched"
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let entry = manifest["shards"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["file"] == name)
+        .unwrap_or_else(|| panic!("{name} in {manifest}"))
+        .clone();
+    let (sha, bytes) = uop_dataset::sha256_file(&out.join(name)).unwrap();
+    assert_eq!(entry["sha256"], sha, "{entry}");
+    assert_eq!(entry["bytes"], bytes, "{entry}");
+    assert_eq!(entry["generator_version"], "uop-labeler 0.0.1", "{entry}");
+    assert_eq!(manifest["total_shards"], 2, "{manifest}");
+    assert!(verify(&out), "the manifest agrees with the files");
+    assert_eq!(
+        holders(&out),
+        holders(&first),
+        "every object once, where it was"
+    );
+    let failures = std::fs::read_to_string(out.join("failures.json")).unwrap();
+    assert_eq!(failures.trim(), "[]", "{failures}");
+}
+
+#[test]
+fn a_stray_file_at_a_shards_name_quarantines_it_once_with_the_way_out_and_a_resume_labels_it() {
+    // Before, every worker faulted on the stray file, was fenced and gave up: the run never
+    // ended, and the message named no way out.
+    let (work, meshes, out) = setup(4);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let state = work.path().join("job.redb");
+    let args = coordinator_args(
+        m,
+        o,
+        &["--state", state.to_str().unwrap(), "--no-speculate"],
+    );
+    std::fs::create_dir_all(&out).unwrap();
+    let stray = out.join("shard-00001.mcap");
+    let text = b"notes saved under the wrong name".to_vec();
+    std::fs::write(&stray, &text).unwrap();
+    let (c1, url) = coordinator(work.path(), "c1", &args);
+    let mut a = worker(work.path(), "a", &url, &[]);
+    assert!(
+        a.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        a.log_text()
+    );
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(
+        (&s["shards"]["done"], &s["shards"]["quarantined"]),
+        (&1.into(), &1.into()),
+        "{s}"
+    );
+    // No fault of the worker's: it was not fenced, and it labelled the shard once.
+    let wa = worker_status(&s, "a");
+    assert_eq!(wa["faults"], 0, "{wa}");
+    assert_eq!(wa["last_fault"], "", "{wa}");
+    assert_eq!(
+        a.log_text()
+            .matches("reported: the shard's name is taken")
+            .count(),
+        1
+    );
+    assert_eq!(std::fs::read(&stray).unwrap(), text, "never replaced");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(report.len(), 2, "the shard's two objects: {report:?}");
+    let way_out = format!("move or delete {}, then resume", stray.display());
+    for f in report {
+        assert_eq!(f["kind"], "quarantined", "{f}");
+        assert!(f["reason"].as_str().unwrap().contains(&way_out), "{f}");
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["total_shards"], 1, "{manifest}");
+    drop(c1);
+
+    // The way out: the file moved away, the job resumed.
+    std::fs::rename(&stray, work.path().join("notes.txt")).unwrap();
+    let (_c2, url) = coordinator(work.path(), "c2", &args);
+    let mut b = worker(work.path(), "b", &url, &[]);
+    assert!(
+        b.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        b.log_text()
+    );
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["done"], 2, "{s}");
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["total_shards"], 2, "{manifest}");
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 4);
+    let failures = std::fs::read_to_string(out.join("failures.json")).unwrap();
+    assert_eq!(failures.trim(), "[]", "{failures}");
+}
+
 #[test]
 fn a_coordinator_that_cannot_read_a_stored_shard_says_retry_and_takes_the_completion_later() {
     use uop_proto::farm::v1 as pb;

@@ -13,6 +13,6 @@ pub mod shard;
 pub mod transport;
 
 pub use error::WorkerError;
-pub use output::{Output, OutputError};
+pub use output::{Claim, Output, OutputError, Published};
 pub use run::{run, Exit, WorkerConfig};
 pub use shard::{label_shard, Input, Labelled};

@@ -8,6 +8,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use thiserror::Error;
+use uop_dataset::ShardSummary;
 
 /// Why an output could not be set up or a shard not published.
 #[derive(Debug, Error)]
@@ -29,13 +30,29 @@ pub enum OutputError {
         #[source]
         source: std::io::Error,
     },
-    /// The shard's name already holds other bytes: a committed shard is never replaced.
-    #[error("{location} already holds a different shard (SHA-256 {sha256}); not replacing it")]
-    Exists {
-        /// The object concerned.
+    /// The shard's name already holds a file that does not verify as this shard (a stray file,
+    /// one cut short by a crash, an earlier attempt's shard with other objects or parameters):
+    /// nothing is ever replaced, so no attempt can publish the shard until someone clears the
+    /// name.
+    ///
+    /// What happens then, so that one such file costs one shard once and not every worker a
+    /// fault: the worker does not count it as a fault of its own (any other worker would meet
+    /// the same file) but reports it with `Fail` and `name_taken` set; the coordinator checks
+    /// that its output does hold something under the name and quarantines the shard at once,
+    /// this message among the shard's errors and in `failures.json` (each of its objects as
+    /// `quarantined`), so the run still ends with its manifest. A coordinator that resumes the
+    /// job puts a shard quarantined this way back in the queue: move or delete the file, then
+    /// resume, and the shard is labelled. A file there that does verify as the shard is never
+    /// this error: it is adopted ([`Published::adopted`]).
+    #[error(
+        "{location} already holds a file that is not this shard ({reason}); a shard is never \
+         replaced: move or delete {location}, then resume the job"
+    )]
+    Taken {
+        /// The name concerned.
         location: String,
-        /// The checksum of what is there.
-        sha256: String,
+        /// Why what is there is not this shard.
+        reason: String,
     },
     /// The object store refused or failed a request.
     #[error("output {location}: {source}")]
@@ -57,18 +74,36 @@ impl OutputError {
             OutputError::Store { source, .. } => {
                 matches!(source, object_store::Error::NotFound { .. })
             }
-            OutputError::Config { .. } | OutputError::Exists { .. } => false,
+            OutputError::Config { .. } | OutputError::Taken { .. } => false,
         }
     }
 }
 
 /// A shard in its final place.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Published {
     /// Where it is (a path or an object-store URL).
     pub location: String,
     /// The object store's ETag of it (`None` in a directory).
     pub etag: Option<String>,
+    /// The shard as it is stored under its name, what the completion must report: the
+    /// publisher's own summary, or that of the file found there and adopted (its checksum and
+    /// size, which the coordinator checks against the stored object, its writer's version).
+    pub summary: ShardSummary,
+    /// Whether the name already held the shard (an earlier attempt's file, the same bytes or
+    /// a file that verified as this shard) and that file stands for this attempt's.
+    pub adopted: bool,
+}
+
+/// What a shard being published is, and so what a file already under its name must be to
+/// stand for it.
+#[derive(Debug, Clone, Copy)]
+pub struct Claim<'a> {
+    /// The writer's summary of the local file: its checksum, shard index, parameter hash and
+    /// the object ids it holds (the lease's objects less the ones that failed).
+    pub summary: &'a ShardSummary,
+    /// The job's seed, which the summary does not carry and the shard's metadata does.
+    pub seed: u64,
 }
 
 /// What an output holds under a name, as far as can be told without reading it whole.
@@ -214,12 +249,17 @@ impl Output {
         }
     }
 
-    /// Publishes a finished local file under `name`, never replacing what is there: a late or
-    /// duplicate writer cannot overwrite a committed shard. `attempt` (unique per lease, e.g.
-    /// the worker id and attempt number) names the temporary file of a copy, so two writers of
-    /// one shard never share one. `sha256` is the local file's checksum: when `name` already
-    /// holds the very same bytes (an earlier attempt published them and then lost its lease),
-    /// that object stands for this one; different bytes are [`OutputError::Exists`].
+    /// Publishes a finished local shard file under `name`, never replacing what is there: a
+    /// late or duplicate writer cannot overwrite a committed shard. `attempt` (unique per lease,
+    /// e.g. the worker id and attempt number) names the temporary files of this attempt, so two
+    /// writers of one shard never share one.
+    ///
+    /// When `name` is already taken, what is there is adopted if it stands for this shard: the
+    /// very same bytes, or a whole shard (every checksum and record verified) with this shard's
+    /// index, parameter hash, seed and objects (those of `claim`: the lease's objects less the
+    /// failed ones, in any order). [`Published::summary`] is then that file's summary, which the
+    /// completion must report. Anything else there is [`OutputError::Taken`], naming the file
+    /// and the way out.
     ///
     /// A directory output puts the file in place by the first of these its filesystem
     /// supports, each of which fails rather than replace a name: a hard link of the local file
@@ -234,73 +274,111 @@ impl Output {
         local: &Path,
         name: &str,
         attempt: &str,
-        sha256: &str,
+        claim: Claim<'_>,
     ) -> Result<Published, OutputError> {
         let location = self.location(name);
         let io = |source| OutputError::Io {
             location: location.clone(),
             source,
         };
-        match self {
+        let tag = file_safe(attempt);
+        let (etag, summary, adopted) = match self {
             Output::Dir(dir) => {
                 let dest = dir.join(name);
                 let placed = {
                     let (dir, local, dest) = (dir.clone(), local.to_path_buf(), dest.clone());
-                    let tmp = dir.join(format!(".{name}.{}.tmp", file_safe(attempt)));
+                    let tmp = dir.join(format!(".{name}.{tag}.tmp"));
                     blocking(move || place_in_dir(&dir, &local, &dest, &tmp, &PLACEMENTS))
                         .await
                         .map_err(io)?
                 };
-                match placed {
-                    Placed::New(how) => tracing::debug!("{location} published by {how:?}"),
-                    Placed::Taken => self.same_as_published(name, sha256).await?,
-                }
-                // The new name must survive a power cut before the coordinator is told of it.
+                let (summary, adopted) = match placed {
+                    Placed::New(how) => {
+                        tracing::debug!("{location} published by {how:?}");
+                        (claim.summary.clone(), false)
+                    }
+                    Placed::Taken => (self.adopt(&dest, name, claim, &location).await?, true),
+                };
+                // The new name must survive a power cut before the coordinator is told of it;
+                // an adopted one too (its writer may have died before it synced).
                 let d = dir.clone();
                 blocking(move || sync_dir(&d)).await.map_err(io)?;
-                let _ = tokio::fs::remove_file(local).await;
-                Ok(Published {
-                    location,
-                    etag: None,
-                })
+                (None, summary, adopted)
             }
             Output::Store { store, prefix, .. } => {
                 let bytes = tokio::fs::read(local).await.map_err(io)?;
                 let key = Self::key(prefix, name);
+                let store_err = |source| OutputError::Store {
+                    location: location.clone(),
+                    source,
+                };
                 let put = store
                     .put_opts(&key, PutPayload::from(bytes), PutMode::Create.into())
                     .await;
-                let etag = match put {
-                    Ok(r) => r.e_tag,
+                match put {
+                    Ok(r) => (r.e_tag, claim.summary.clone(), false),
                     Err(object_store::Error::AlreadyExists { .. }) => {
-                        self.same_as_published(name, sha256).await?;
-                        self.stat(name).await?.etag
+                        // One GET: the bytes checked and the ETag reported are of one object.
+                        let got = store.get(&key).await.map_err(store_err)?;
+                        let etag = got.meta.e_tag.clone();
+                        let there = got.bytes().await.map_err(store_err)?;
+                        let summary = if sha256_hex(&there) == claim.summary.sha256 {
+                            claim.summary.clone()
+                        } else {
+                            // Verified as a file beside the local shard (the scratch directory).
+                            let found = local.with_file_name(format!(".{name}.{tag}.found"));
+                            tokio::fs::write(&found, &there).await.map_err(io)?;
+                            let verdict = self.adopt(&found, name, claim, &location).await;
+                            let _ = tokio::fs::remove_file(&found).await;
+                            verdict?
+                        };
+                        (etag, summary, true)
                     }
-                    Err(source) => {
-                        return Err(OutputError::Store {
-                            location: location.clone(),
-                            source,
-                        })
-                    }
-                };
-                let _ = tokio::fs::remove_file(local).await;
-                Ok(Published { location, etag })
+                    Err(source) => return Err(store_err(source)),
+                }
             }
+        };
+        if adopted {
+            tracing::info!(
+                "{location} already held this shard (SHA-256 {}); adopted it",
+                summary.sha256
+            );
         }
+        let _ = tokio::fs::remove_file(local).await;
+        Ok(Published {
+            location,
+            etag,
+            summary,
+            adopted,
+        })
     }
 
-    /// Ok when `name` already holds bytes with this checksum; [`OutputError::Exists`] otherwise.
-    async fn same_as_published(&self, name: &str, sha256: &str) -> Result<(), OutputError> {
-        let there = sha256_hex(&self.read(name).await?);
-        if there == sha256 {
-            tracing::info!("{} already holds these bytes", self.location(name));
-            Ok(())
-        } else {
-            Err(OutputError::Exists {
-                location: self.location(name),
-                sha256: there,
-            })
-        }
+    /// The summary of the file at `path`, found under the shard's name (`location`), when it
+    /// stands for the shard of `claim`; [`OutputError::Taken`] with the reason when it does not;
+    /// an I/O error when it cannot be read.
+    async fn adopt(
+        &self,
+        path: &Path,
+        name: &str,
+        claim: Claim<'_>,
+        location: &str,
+    ) -> Result<ShardSummary, OutputError> {
+        let (path, name, want, seed) = (
+            path.to_path_buf(),
+            name.to_string(),
+            claim.summary.clone(),
+            claim.seed,
+        );
+        let verdict = blocking(move || stands_for(&path, &name, &want, seed))
+            .await
+            .map_err(|source| OutputError::Io {
+                location: location.to_string(),
+                source,
+            })?;
+        verdict.map_err(|reason| OutputError::Taken {
+            location: location.to_string(),
+            reason,
+        })
     }
 
     /// What is stored under `name`: its size, and its SHA-256 (a directory) or its ETag (an
@@ -429,8 +507,13 @@ enum Placement {
     /// `open(O_CREAT | O_EXCL)` of the name, then the bytes written into it and fsynced. Works
     /// wherever files can be created, but unlike the others the name exists before its bytes
     /// are whole. A write that fails is seen and the file (this attempt's own: it was created
-    /// exclusively) is removed. A crash mid-copy is not: it leaves a file cut short at the
-    /// name, which the next attempt finds taken by other bytes and refuses, never replaces.
+    /// exclusively) is removed. A crash mid-copy is not: it leaves a file cut short at the name,
+    /// which verifies as no shard (its MCAP footer and summary are missing), so the next
+    /// attempt's publish refuses it as [`OutputError::Taken`], naming it; the coordinator then
+    /// quarantines the shard once, unless another lease on it is still live (a writer still
+    /// copying is one), and the operator's way out is the one the message gives. Another
+    /// writer meeting the name while the copy is under way refuses it the same way, and the
+    /// copying writer, still holding its lease, completes the shard.
     ExclusiveCopy,
 }
 
@@ -607,9 +690,110 @@ fn dir_synced(r: io::Result<()>) -> io::Result<()> {
     }
 }
 
+/// Whether the file at `path`, found under the shard's name `name`, stands for the shard
+/// `want` summarises (labelled with `seed`): `Ok(Ok(summary))` with the found file's summary
+/// when it does, `Ok(Err(reason))` when it does not, `Err` when it cannot be read.
+///
+/// It stands for it when it has the very same bytes, or when it is a whole shard (every CRC,
+/// record and label verified, as `uop dataset verify` checks) of the same format, shard
+/// index, parameter hash and seed, holding exactly the same objects (in any order): an
+/// earlier attempt's shard, written by another version or with its objects in another order.
+fn stands_for(
+    path: &Path,
+    name: &str,
+    want: &ShardSummary,
+    seed: u64,
+) -> io::Result<Result<ShardSummary, String>> {
+    let checksum = |path: &Path| {
+        uop_dataset::sha256_file(path).map_err(|e| match e {
+            uop_dataset::DatasetError::Io { source, .. } => source,
+            other => io::Error::other(other.to_string()),
+        })
+    };
+    let (sha256, bytes) = checksum(path)?;
+    if sha256 == want.sha256 && bytes == want.bytes {
+        return Ok(Ok(want.clone()));
+    }
+    let problems = uop_dataset::verify_shard(path);
+    if let Some(first) = problems.first() {
+        let object = first
+            .object_id
+            .as_deref()
+            .map(|id| format!("object {id}: "))
+            .unwrap_or_default();
+        let more = match problems.len() {
+            1 => String::new(),
+            n => format!(", and {} more problems", n - 1),
+        };
+        return Ok(Err(format!(
+            "it is not a whole shard: {object}{}{more}",
+            first.what
+        )));
+    }
+    let reader = match uop_dataset::ShardReader::open(path) {
+        Ok(r) => r,
+        Err(e) => return Ok(Err(format!("it cannot be read as a shard: {e}"))),
+    };
+    let Some(meta) = reader.metadata() else {
+        return Ok(Err("it has no uop.shard metadata record".into()));
+    };
+    let differs = |what: &str, there: &dyn std::fmt::Display, here: &dyn std::fmt::Display| {
+        Ok(Err(format!("its {what} is {there}, this shard's {here}")))
+    };
+    if meta.format != uop_dataset::SHARD_FORMAT {
+        return differs("format", &meta.format, &uop_dataset::SHARD_FORMAT);
+    }
+    if meta.shard_index != want.shard_index {
+        return differs("shard index", &meta.shard_index, &want.shard_index);
+    }
+    if meta.params_sha256 != want.params_sha256 {
+        return differs("parameter hash", &meta.params_sha256, &want.params_sha256);
+    }
+    if meta.seed != seed {
+        return differs("seed", &meta.seed, &seed);
+    }
+    let sorted = |ids: &[String]| {
+        let mut v = ids.to_vec();
+        v.sort();
+        v
+    };
+    let (there, here) = (sorted(&meta.object_ids), sorted(&want.object_ids));
+    if there != here {
+        let only = |a: &[String], b: &[String]| a.iter().find(|id| !b.contains(id)).cloned();
+        let example = match (only(&there, &here), only(&here, &there)) {
+            (Some(id), _) => format!("; it holds {id}, which this attempt did not write"),
+            (None, Some(id)) => format!("; it lacks {id}, which this attempt wrote"),
+            (None, None) => String::new(),
+        };
+        return Ok(Err(format!(
+            "it holds {} objects, this attempt wrote {} (the lease's objects less the failed \
+             ones){example}",
+            there.len(),
+            here.len()
+        )));
+    }
+    // Checked again: the summary must describe the bytes that were verified.
+    if checksum(path)?.0 != sha256 {
+        return Ok(Err("it changed while it was being checked".into()));
+    }
+    Ok(Ok(ShardSummary {
+        file: name.to_string(),
+        sha256,
+        bytes,
+        objects: meta.objects,
+        views: meta.views,
+        object_ids: meta.object_ids.clone(),
+        shard_index: meta.shard_index,
+        params_sha256: meta.params_sha256.clone(),
+        generator_version: meta.generator_version.clone(),
+        audit: meta.audit,
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use uop_dataset::{ObjectRecord, ShardProvenance, ShardReader, ShardWriter};
 
     #[test]
     fn parse_specs() {
@@ -623,25 +807,43 @@ mod tests {
         assert!(Output::parse("").is_err());
     }
 
+    /// A summary of `bytes` as shard 0, for tests whose files are not shards.
+    fn summary_of(bytes: &[u8]) -> ShardSummary {
+        ShardSummary {
+            file: "shard-00000.mcap".into(),
+            sha256: sha256_hex(bytes),
+            bytes: bytes.len() as u64,
+            ..Default::default()
+        }
+    }
+
+    fn claim(summary: &ShardSummary) -> Claim<'_> {
+        Claim { summary, seed: 0 }
+    }
+
     #[tokio::test]
     async fn dir_publish_links_and_never_replaces() {
         let d = tempfile::tempdir().unwrap();
         let shard = |bytes: &[u8]| {
             let local = d.path().join("work.tmp");
             std::fs::write(&local, bytes).unwrap();
-            (local, sha256_hex(bytes))
+            (local, summary_of(bytes))
         };
         let out = Output::parse(d.path().join("out").to_str().unwrap()).unwrap();
         let (local, sum) = shard(b"shard");
         let p = out
-            .publish(&local, "shard-00000.mcap", "w-1-a1", &sum)
+            .publish(&local, "shard-00000.mcap", "w-1-a1", claim(&sum))
             .await
             .unwrap();
         assert!(p.location.ends_with("shard-00000.mcap") && p.etag.is_none());
+        assert!(!p.adopted && p.summary == sum);
         assert_eq!(out.read("shard-00000.mcap").await.unwrap(), b"shard");
         assert!(!local.exists());
         let stored = out.stat("shard-00000.mcap").await.unwrap();
-        assert_eq!((stored.bytes, stored.sha256.as_deref()), (5, Some(&*sum)));
+        assert_eq!(
+            (stored.bytes, stored.sha256.as_deref()),
+            (5, Some(&*sum.sha256))
+        );
 
         use std::os::unix::fs::MetadataExt;
         let ino = || {
@@ -652,17 +854,27 @@ mod tests {
         let first = ino();
         // The same bytes again (a second attempt): accepted, and the first file stays.
         let (local, sum) = shard(b"shard");
-        out.publish(&local, "shard-00000.mcap", "w-2-a2", &sum)
+        let p = out
+            .publish(&local, "shard-00000.mcap", "w-2-a2", claim(&sum))
             .await
             .unwrap();
+        assert!(p.adopted && p.summary == sum);
         assert_eq!(ino(), first);
-        // Other bytes: refused, and the committed file is untouched.
+        // Other bytes, and what is there is no shard: refused, naming it and the way out, and
+        // the file there is untouched.
         let (local, sum) = shard(b"other");
         let e = out
-            .publish(&local, "shard-00000.mcap", "w-3-a3", &sum)
+            .publish(&local, "shard-00000.mcap", "w-3-a3", claim(&sum))
             .await
             .unwrap_err();
-        assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+        assert!(matches!(e, OutputError::Taken { .. }), "{e}");
+        let text = e.to_string();
+        let there = d.path().join("out/shard-00000.mcap");
+        assert!(
+            text.contains(&format!("move or delete {}", there.display()))
+                && text.contains("not a whole shard"),
+            "{text}"
+        );
         assert_eq!(ino(), first);
         assert_eq!(out.read("shard-00000.mcap").await.unwrap(), b"shard");
         // No temporary file is left behind.
@@ -759,6 +971,212 @@ mod tests {
             Some(libc::EIO)
         );
         dir_synced(Err(errno(libc::EINVAL))).unwrap();
+    }
+
+    /// A two-object shard (cubes `a` and `b`) labelled for real, as shard 3 of a job.
+    fn labelled_shard(dir: &Path) -> (PathBuf, ShardSummary) {
+        use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
+        const CUBE: &str = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\n\
+            v 0 1 1\nf 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\n\
+            f 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
+        let mut params = uop_labeler::Params {
+            orientation_sampling: uop_labeler::params::OrientationSampling::Sphere,
+            drops: 8,
+            surface_points: 300,
+            ..Default::default()
+        };
+        params.views.views = 1;
+        params.views.points = 64;
+        let json = serde_json::to_string(&params).unwrap();
+        let meta = shard_provenance(3, &json, &params.hash_hex(), params.seed);
+        std::fs::create_dir_all(dir).unwrap();
+        let writer = ShardWriter::create(dir, "shard-00003.mcap", meta).unwrap();
+        let inputs = ["a", "b"].map(|id| Input {
+            object_id: id.into(),
+            rel_path: format!("set/{id}.obj"),
+            source: "set".into(),
+            mesh: MeshSource::Bytes(CUBE.as_bytes().to_vec()),
+        });
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let done = label_shard(
+            inputs,
+            &params,
+            writer,
+            &pool,
+            &std::sync::atomic::AtomicBool::new(false),
+            None,
+            |_| {},
+        )
+        .unwrap()
+        .unwrap();
+        (done.path, done.summary)
+    }
+
+    /// `src` written again as `dir/name`, with its provenance and objects changed by `edit`:
+    /// what an earlier attempt (another version, another order, another job) left there.
+    fn rewritten(
+        src: &Path,
+        dir: &Path,
+        name: &str,
+        edit: impl FnOnce(&mut ShardProvenance, &mut Vec<ObjectRecord>),
+    ) -> Vec<u8> {
+        let r = ShardReader::open(src).unwrap();
+        let m = r.metadata().unwrap().clone();
+        let mut records = r.read_objects().into_result().unwrap();
+        let mut meta = ShardProvenance {
+            shard_index: m.shard_index,
+            generator_version: m.generator_version,
+            params_json: m.params_json,
+            params_sha256: m.params_sha256,
+            seed: m.seed,
+        };
+        edit(&mut meta, &mut records);
+        std::fs::create_dir_all(dir).unwrap();
+        let mut w = ShardWriter::create(dir, name, meta).unwrap();
+        for rec in &records {
+            w.write(rec).unwrap();
+        }
+        w.finish().unwrap();
+        std::fs::read(dir.join(name)).unwrap()
+    }
+
+    /// What an earlier attempt can have left under the shard's name, and whether it stands
+    /// for the shard: a directory output and an object store decide alike.
+    #[tokio::test]
+    async fn a_file_at_the_name_is_adopted_only_when_it_verifies_as_this_shard() {
+        let d = tempfile::tempdir().unwrap();
+        let (made, own) = labelled_shard(&d.path().join("made"));
+        let seed = uop_labeler::Params::default().seed;
+        let name = "shard-00003.mcap";
+        let orphans = d.path().join("orphans");
+        let older = rewritten(&made, &orphans, "older", |m, recs| {
+            m.generator_version = "uop-labeler 0.0.1".into();
+            recs.reverse();
+        });
+        assert_ne!(sha256_hex(&older), own.sha256, "other bytes");
+        let bytes = std::fs::read(&made).unwrap();
+        let refused: Vec<(&str, Vec<u8>)> = vec![
+            (
+                "shard index",
+                rewritten(&made, &orphans, "index", |m, _| m.shard_index = 4),
+            ),
+            (
+                "parameter hash",
+                rewritten(&made, &orphans, "params", |m, _| {
+                    m.params_sha256 = "0".repeat(64)
+                }),
+            ),
+            (
+                "seed",
+                rewritten(&made, &orphans, "seed", |m, _| m.seed += 1),
+            ),
+            (
+                "it holds 1 objects, this attempt wrote 2",
+                rewritten(&made, &orphans, "fewer", |_, recs| recs.truncate(1)),
+            ),
+            ("not a whole shard", bytes[..bytes.len() / 2].to_vec()),
+        ];
+        let store: Arc<dyn ObjectStore> = Arc::new(object_store::memory::InMemory::new());
+        let outputs = [
+            Output::Dir(d.path().join("out")),
+            Output::Store {
+                store: store.clone(),
+                prefix: "run".into(),
+                url: "s3://bucket/run".into(),
+            },
+        ];
+        for out in &outputs {
+            let put_there = |bytes: Vec<u8>| async move {
+                match out {
+                    Output::Dir(dir) => {
+                        std::fs::create_dir_all(dir).unwrap();
+                        std::fs::write(dir.join(name), bytes).unwrap()
+                    }
+                    Output::Store { store, prefix, .. } => {
+                        store
+                            .put(&Output::key(prefix, name), bytes.into())
+                            .await
+                            .unwrap();
+                    }
+                }
+            };
+            let publish = |tag: &'static str| {
+                let local = d.path().join(format!("local-{tag}"));
+                std::fs::copy(&made, &local).unwrap();
+                let own = own.clone();
+                async move {
+                    let r = out
+                        .publish(
+                            &local,
+                            name,
+                            tag,
+                            Claim {
+                                summary: &own,
+                                seed,
+                            },
+                        )
+                        .await;
+                    (r, local)
+                }
+            };
+            for (why, file) in &refused {
+                put_there(file.clone()).await;
+                let (r, local) = publish("w-a2").await;
+                let e = r.unwrap_err();
+                let text = e.to_string();
+                assert!(
+                    matches!(e, OutputError::Taken { .. })
+                        && text.contains(why)
+                        && text.contains(&format!("move or delete {}", out.location(name))),
+                    "{out:?}: {text}"
+                );
+                assert!(local.exists(), "the caller removes its own file");
+                assert_eq!(&out.read(name).await.unwrap(), file, "{out:?}: untouched");
+                match out {
+                    Output::Dir(dir) => std::fs::remove_file(dir.join(name)).unwrap(),
+                    Output::Store { store, prefix, .. } => {
+                        store.delete(&Output::key(prefix, name)).await.unwrap()
+                    }
+                }
+            }
+            // An earlier version's shard of the same objects, in another order: adopted, and
+            // the completion is to report it, not this attempt's bytes.
+            put_there(older.clone()).await;
+            let (r, local) = publish("w-a3").await;
+            let p = r.unwrap();
+            assert!(p.adopted, "{out:?}");
+            assert_eq!(p.summary.sha256, sha256_hex(&older), "{out:?}");
+            assert_eq!(p.summary.bytes, older.len() as u64);
+            assert_eq!(p.summary.generator_version, "uop-labeler 0.0.1");
+            assert_eq!(p.summary.file, name);
+            assert_eq!(
+                (p.summary.shard_index, &p.summary.params_sha256),
+                (3, &own.params_sha256)
+            );
+            let (mut there, mut here) = (p.summary.object_ids.clone(), own.object_ids.clone());
+            there.sort();
+            here.sort();
+            assert_eq!(there, here);
+            assert_eq!(out.read(name).await.unwrap(), older, "{out:?}: untouched");
+            assert!(!local.exists());
+            // What the coordinator will check the completion against agrees with it.
+            let stored = out.stat(name).await.unwrap();
+            assert_eq!(stored.bytes, p.summary.bytes);
+            match out {
+                Output::Dir(_) => assert_eq!(stored.sha256, Some(p.summary.sha256.clone())),
+                Output::Store { .. } => assert!(stored.etag.is_some() && stored.etag == p.etag),
+            }
+        }
+        // Nothing of the checks is left in the scratch directory.
+        let left: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".found"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
     }
 
     #[tokio::test]

@@ -2,7 +2,7 @@
 
 use crate::error::WorkerError;
 use crate::lease::LeaseClock;
-use crate::output::Output;
+use crate::output::{Claim, Output, OutputError};
 use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
 use crate::transport::{client, with_retry, Client, Link};
 use std::path::{Path, PathBuf};
@@ -353,6 +353,26 @@ pub async fn run(
                     });
                 }
             }
+            Ok(ShardEnd::NameTaken(reason)) => {
+                tracing::error!(shard, "{reason}");
+                let r = with_retry(&link, "fail", || {
+                    let mut c = c.clone();
+                    let req = pb::FailRequest {
+                        worker_id: worker_id.clone(),
+                        shard,
+                        attempt,
+                        error: cap(&reason, MAX_REASON_BYTES),
+                        name_taken: true,
+                    };
+                    async move { c.fail(req).await }
+                })
+                .await;
+                match r {
+                    Ok(_) => tracing::warn!(shard, "reported: the shard's name is taken"),
+                    Err(WorkerError::Refused(e)) => tracing::warn!(shard, "report refused: {e}"),
+                    Err(e) => return Err(e),
+                }
+            }
             // Misconfigured: say so to the coordinator (no attempt counted) and stop.
             Err(e @ (WorkerError::MeshRoot { .. } | WorkerError::MeshRootUnusable { .. })) => {
                 release(e.to_string()).await;
@@ -376,6 +396,11 @@ enum ShardEnd {
     /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
     /// with this reason, and counts against the worker rather than the shard.
     Fault(String),
+    /// The shard's name in the output holds a file that is not this shard
+    /// ([`OutputError::Taken`], whose message this is): no worker could publish it, so it is
+    /// no fault of this one; reported with `Fail` and `name_taken`, for the coordinator to
+    /// quarantine the shard once.
+    NameTaken(String),
 }
 
 /// `--mesh-root` must be a directory this worker can list; checked before any lease.
@@ -593,15 +618,22 @@ async fn work_on(
         return Ok(ShardEnd::Dropped);
     }
     let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
+    let claim = Claim {
+        summary: &summary,
+        seed: job.seed,
+    };
     let published = match outputs
         .publish_to
-        .publish(&path, &name, &attempt_tag, &summary.sha256)
+        .publish(&path, &name, &attempt_tag, claim)
         .await
     {
         Ok(p) => p,
         Err(e) => {
             let _ = std::fs::remove_file(&path);
-            return Ok(ShardEnd::Fault(error_chain(&e)));
+            return Ok(match e {
+                OutputError::Taken { .. } => ShardEnd::NameTaken(e.to_string()),
+                e => ShardEnd::Fault(error_chain(&e)),
+            });
         }
     };
     Ok(ShardEnd::Commit(
@@ -614,7 +646,8 @@ async fn work_on(
             etag: published.etag.unwrap_or_default(),
             failures: written.failures,
             // The writer's summary, whole: the coordinator keeps it and the manifest lists it.
-            summary: Some(summary),
+            // An adopted file's own, when the name already held this shard.
+            summary: Some(published.summary),
         }),
         published.location,
     ))

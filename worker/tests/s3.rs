@@ -5,7 +5,8 @@ use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use uop_worker::output::{Output, OutputError};
+use uop_dataset::ShardSummary;
+use uop_worker::output::{Claim, Output, OutputError};
 
 struct Moto(Child, u16);
 
@@ -88,9 +89,22 @@ async fn publish_and_read_back_through_s3() {
     let dir = tempfile::tempdir().unwrap();
     let local = dir.path().join("x");
     std::fs::write(&local, b"mcap bytes").unwrap();
-    let sha = |b: &[u8]| hex::encode(sha2::Sha256::digest(b));
+    // These bytes are no shard: what matters here is the store, not what a shard holds.
+    let summary = |b: &[u8]| ShardSummary {
+        sha256: hex::encode(sha2::Sha256::digest(b)),
+        bytes: b.len() as u64,
+        ..Default::default()
+    };
     let p = out
-        .publish(&local, "shard-00003.mcap", "w-1-a1", &sha(b"mcap bytes"))
+        .publish(
+            &local,
+            "shard-00003.mcap",
+            "w-1-a1",
+            Claim {
+                summary: &summary(b"mcap bytes"),
+                seed: 0,
+            },
+        )
         .await
         .unwrap();
     assert_eq!(p.location, "s3://shards/run-1/shard-00003.mcap");
@@ -104,19 +118,42 @@ async fn publish_and_read_back_through_s3() {
         "{stored:?} {p:?}"
     );
     assert!(out.stat("shard-00004.mcap").await.is_err());
-    // A second writer with other bytes is refused by the conditional put; the first stays.
+    // A second writer with other bytes is refused by the conditional put, and what is there
+    // does not verify as its shard: refused, naming it and the way out; the first stays.
     std::fs::write(&local, b"late bytes").unwrap();
     let e = out
-        .publish(&local, "shard-00003.mcap", "w-2-a2", &sha(b"late bytes"))
+        .publish(
+            &local,
+            "shard-00003.mcap",
+            "w-2-a2",
+            Claim {
+                summary: &summary(b"late bytes"),
+                seed: 0,
+            },
+        )
         .await
         .unwrap_err();
-    assert!(matches!(e, OutputError::Exists { .. }), "{e}");
+    assert!(matches!(e, OutputError::Taken { .. }), "{e}");
+    assert!(
+        e.to_string()
+            .contains("move or delete s3://shards/run-1/shard-00003.mcap"),
+        "{e}"
+    );
     assert_eq!(out.read("shard-00003.mcap").await.unwrap(), b"mcap bytes");
     // The same bytes again are accepted as already published.
     std::fs::write(&local, b"mcap bytes").unwrap();
     let again = out
-        .publish(&local, "shard-00003.mcap", "w-3-a3", &sha(b"mcap bytes"))
+        .publish(
+            &local,
+            "shard-00003.mcap",
+            "w-3-a3",
+            Claim {
+                summary: &summary(b"mcap bytes"),
+                seed: 0,
+            },
+        )
         .await
         .unwrap();
     assert_eq!(again.etag, p.etag);
+    assert!(again.adopted);
 }
