@@ -219,11 +219,9 @@ impl FarmService {
                 let reason = format!("nothing at {location} ({e})");
                 return Err(self.not_in_output(worker, shard, attempt, reason));
             }
-            Err(StatError::Unreadable(e)) => {
-                return Err(not_committed(format!(
-                    "the stored shard cannot be read: {e}"
-                )))
-            }
+            // The coordinator's own read failed: that says nothing about the shard, which may
+            // well be the one described, so the worker is told to retry rather than to drop it.
+            Err(StatError::Unreadable(e)) => return Err(cannot_read(&location, &e)),
         };
         let expected = commit::Expected {
             shard,
@@ -236,6 +234,33 @@ impl FarmService {
             c.complete(req, now_ms())?;
             Ok(c.finished())
         })
+    }
+
+    /// A worker labelled the shard but found its name in the output holding a file that is
+    /// not the shard (`FailRequest.name_taken`). The coordinator looks for itself before it
+    /// quarantines the shard: nothing stored there means the worker's output is not this
+    /// coordinator's (refused as [`Refusal::NotInOutput`], the worker's fault, the shard
+    /// untouched); a store it cannot read now is UNAVAILABLE, to be retried. Otherwise the
+    /// shard is quarantined once with the worker's message, which names the file and the way
+    /// out (`Coordinator::name_taken`).
+    async fn name_taken(&self, r: &pb::FailRequest) -> Result<(), Status> {
+        let (worker, shard, attempt) = (r.worker_id.as_str(), r.shard, r.attempt);
+        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        let name = self.commits.shard_name(shard);
+        let location = self.commits.location(&name);
+        match self.commits.stat(&name).await {
+            Ok(_) => {}
+            Err(StatError::Missing(e)) => {
+                let reason =
+                    format!("the worker reports {location} taken, but nothing is there ({e})");
+                return Err(self.not_in_output(worker, shard, attempt, reason));
+            }
+            Err(StatError::Unreadable(e)) => return Err(cannot_read(&location, &e)),
+        }
+        let error = cap(&r.error, MAX_REASON_BYTES);
+        self.with(|c| c.name_taken(worker, shard, attempt, &error, now_ms()))?;
+        tracing::warn!(worker, shard, attempt, "shard quarantined: {error}");
+        Ok(())
     }
 
     /// A completion of a shard that is not where the job's output keeps it: the worker
@@ -277,6 +302,17 @@ impl FarmService {
         // under the lock per RPC. The ticker refreshes the metrics once a second instead.
         f(&mut c).map_err(to_status)
     }
+}
+
+/// The coordinator could not read what its output holds under a shard's name (an I/O error,
+/// a store that did not answer): UNAVAILABLE, which a worker retries (renewing its lease
+/// meanwhile), unlike FAILED_PRECONDITION ("the shard is not what you say"), on which it
+/// drops the shard.
+fn cannot_read(location: &str, e: &str) -> Status {
+    Status::unavailable(cap(
+        &format!("the coordinator cannot read {location} now: {e}; retry the call"),
+        MAX_REASON_BYTES,
+    ))
 }
 
 fn to_status(e: CoordinatorError) -> Status {
@@ -538,6 +574,12 @@ impl Farm for FarmService {
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "fail", &r)?;
         self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        if r.name_taken {
+            self.with(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))?;
+            self.name_taken(&r).await?;
+            self.record_if_finished(true).await;
+            return Ok(Response::new(pb::FailResponse {}));
+        }
         let error = cap(&r.error, MAX_REASON_BYTES);
         self.with(|c| {
             c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;

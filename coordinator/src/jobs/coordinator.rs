@@ -176,6 +176,9 @@ impl Coordinator {
                     b.shard(k as u32, &*s);
                 }
                 b.meta(ALIVE_KEY, &now_ms);
+                for k in super::commits::reopen_taken(&mut shards) {
+                    b.shard(k, &shards[k as usize]);
+                }
                 store.commit(b)?;
                 if let Some(alive) = last_alive {
                     tracing::info!(
