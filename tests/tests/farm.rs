@@ -96,6 +96,68 @@ fn bad_meshes_are_failed_objects_and_the_run_finishes() {
 }
 
 #[test]
+fn objects_that_panic_or_abort_the_labeller_fail_alone_as_crashed_and_the_run_ends() {
+    // Crash injection (the binary's `failpoints`): the labeller panics on one mesh and aborts
+    // the whole worker process on another. Before, the panic was a fault of each worker in
+    // turn (fenced, the run dead with fewer workers than attempts), and the abort cost its
+    // whole shard as an expired lease after another, then quarantine, with no object named.
+    let (_work, meshes, out) = setup(10);
+    let mut names: Vec<String> = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let (panics, aborts) = (names[1].clone(), names[6].clone());
+    let o = uop()
+        .args(["farm", "local", "--workers", "2", "--threads", "2"])
+        .args(["--shard-size", "4"])
+        .args(["--meshes", meshes.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .args(FAST)
+        .env(
+            "FAILPOINTS",
+            format!("label-object:{panics}=panic(injected);label-object:{aborts}=return(abort)"),
+        )
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    // The aborted worker was restarted twice: once for each crash it took to isolate the mesh.
+    assert!(
+        log.contains("was killed by signal 6; restarting it"),
+        "{log}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let mut crashed: Vec<(String, String)> = report
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["path"].as_str().unwrap().to_string(),
+                f["kind"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    crashed.sort();
+    let mut want = vec![
+        (panics.clone(), "crashed".to_string()),
+        (aborts.clone(), "crashed".to_string()),
+    ];
+    want.sort();
+    assert_eq!(crashed, want, "{report:#}");
+    // Every other mesh is labelled, the crashers' shard mates too, and exactly once.
+    let held = holders(&out);
+    assert_eq!(held.len(), 8, "{held:?}");
+    assert!(held.values().all(|s| s.len() == 1), "{held:?}");
+    assert!(out.join("manifest.json").is_file());
+    assert!(verify(&out));
+    let card = std::fs::read_to_string(out.join("README.md")).unwrap();
+    assert!(card.contains("crashed"), "{card}");
+}
+
+#[test]
 fn a_catalog_file_the_coordinator_cannot_read_fails_alone_and_the_run_ends_with_a_manifest() {
     // `x.obj` is a link to a directory inside the root: the coordinator lists it but cannot
     // serve it. Before, the workers took its DATA_LOSS as their own fault, were fenced, gave up,
@@ -657,6 +719,7 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
             name: "liar".into(),
             threads: 1,
             version: String::new(),
+            ..Default::default()
         }))
         .unwrap()
         .into_inner()
@@ -681,8 +744,39 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
             objects: 2,
             ..Default::default()
         }),
+        lease_secret: lease.lease_secret.clone(),
         ..Default::default()
     };
+    // Another client that knows the worker's id (the status lists it) but not the lease's
+    // secret can neither complete, renew nor release it.
+    let mut forged = complete("00".repeat(32), 1000);
+    forged.lease_secret = "ab".repeat(32);
+    let e = rt.block_on(c.complete(forged)).unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    assert!(e.message().contains("lease secret"), "{e}");
+    let e = rt
+        .block_on(c.renew(pb::RenewRequest {
+            worker_id: id.clone(),
+            shard: lease.shard,
+            attempt: lease.attempt,
+            lease_secret: String::new(),
+        }))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    let e = rt
+        .block_on(c.release(pb::ReleaseRequest {
+            worker_id: id.clone(),
+            shard: lease.shard,
+            attempt: lease.attempt,
+            ..Default::default()
+        }))
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
+    let status_text = status(&url, &[]).unwrap().to_string();
+    assert!(
+        !lease.lease_secret.is_empty() && !status_text.contains(&lease.lease_secret),
+        "the status never shows a lease's secret"
+    );
     // A live lease, but nothing stored: refused as a fault of the caller (its output is not
     // the coordinator's), the lease given back at once, and the shard is not done.
     let e = rt
@@ -793,6 +887,134 @@ fn with_a_token_every_farm_call_without_it_is_unauthenticated() {
         "{}",
         String::from_utf8_lossy(&health.stderr)
     );
+    let (health, reflected) = rt.block_on(unauthenticated_health_and_reflection(&url));
+    // grpc.health.v1 without the token: a serving status per service, and nothing else.
+    use tonic_health::pb::health_check_response::ServingStatus;
+    assert_eq!(health[0], Ok(ServingStatus::Serving as i32), "the server");
+    assert_eq!(health[1], Ok(ServingStatus::Serving as i32), "the farm");
+    assert_eq!(health[2], Err(tonic::Code::NotFound), "an unknown service");
+    // Reflection without the token: the services and the schemas `proto/` publishes anyway
+    // (the farm's own messages among them), no job data: neither the catalog, the output
+    // nor the token is in any answer.
+    let (services, answers) = reflected;
+    for name in [
+        "uop.farm.v1.Farm",
+        "grpc.health.v1.Health",
+        "grpc.reflection.v1.ServerReflection",
+    ] {
+        assert!(services.iter().any(|s| s == name), "{services:?}");
+    }
+    let text = String::from_utf8_lossy(&answers);
+    assert!(
+        text.contains("FetchMeshRequest"),
+        "the farm's schema is reflected"
+    );
+    let mesh = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .find(|n| n.ends_with(".obj"))
+        .unwrap();
+    for secret in [mesh.as_str(), o, "s3cret"] {
+        assert!(!text.contains(secret), "reflection shows {secret:?}");
+    }
+}
+
+/// Without a token: the health of the server, of the farm and of an unknown service, then
+/// reflection's list of services and its encoded answers (the list, and the file descriptors
+/// of the farm service).
+async fn unauthenticated_health_and_reflection(
+    url: &str,
+) -> (Vec<Result<i32, tonic::Code>>, (Vec<String>, Vec<u8>)) {
+    use tonic::codegen::tokio_stream;
+    use tonic_health::pb::{health_client::HealthClient, HealthCheckRequest};
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    let channel = tonic::transport::Endpoint::from_shared(url.to_string())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut h = HealthClient::new(channel.clone());
+    let mut health = Vec::new();
+    for service in ["", "uop.farm.v1.Farm", "no.such.Service"] {
+        let r = h
+            .check(HealthCheckRequest {
+                service: service.into(),
+            })
+            .await;
+        health.push(r.map(|r| r.into_inner().status).map_err(|s| s.code()));
+    }
+    let mut r = ServerReflectionClient::new(channel);
+    let asks = [
+        MessageRequest::ListServices(String::new()),
+        MessageRequest::FileContainingSymbol("uop.farm.v1.Farm".into()),
+    ];
+    let requests = asks.map(|m| ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(m),
+    });
+    let mut answers = r
+        .server_reflection_info(tokio_stream::iter(requests))
+        .await
+        .expect("reflection answers without the token")
+        .into_inner();
+    let (mut services, mut bytes) = (Vec::new(), Vec::new());
+    while let Some(a) = answers.message().await.unwrap() {
+        match a.message_response {
+            Some(MessageResponse::ListServicesResponse(l)) => {
+                services.extend(l.service.into_iter().map(|s| s.name))
+            }
+            Some(MessageResponse::FileDescriptorResponse(f)) => {
+                bytes.extend(f.file_descriptor_proto.into_iter().flatten())
+            }
+            other => panic!("unexpected reflection answer {other:?}"),
+        }
+    }
+    bytes.extend(services.join("\n").into_bytes());
+    (health, (services, bytes))
+}
+
+#[test]
+fn metrics_listen_by_default_on_the_grpc_listeners_loopback_ip() {
+    let (work, meshes, out) = setup(1);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    // No --metrics-listen: the default port (9090) on --listen's IP. Another program may hold
+    // 127.0.0.1:9090 here; then the coordinator's refusal names the address it tried.
+    let mut child = uop()
+        .args(["coordinator", "--meshes", m, "--out", o])
+        .args(["--listen", "127.0.0.1:0"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::fs::File::create(work.path().join("c.log")).unwrap())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let served = line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("metrics="))
+        .map(String::from);
+    // Served there, while it runs.
+    let scraped = served.as_ref().map(|_| scrape("127.0.0.1:9090"));
+    let _ = child.kill();
+    let _ = child.wait();
+    let log = std::fs::read_to_string(work.path().join("c.log")).unwrap();
+    match served {
+        Some(addr) => {
+            assert_eq!(addr, "127.0.0.1:9090", "{line}");
+            let body = scraped.unwrap_or_default();
+            assert!(body.contains("uop_"), "{body}");
+        }
+        None => assert!(
+            log.contains("cannot listen on 127.0.0.1:9090"),
+            "neither served nor refused on 127.0.0.1:9090: {line:?}\n{log}"
+        ),
+    }
 }
 
 #[test]
@@ -1081,11 +1303,37 @@ fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_loc
             .await
             .unwrap()
             .max_encoding_message_size(64 << 20);
-        let r = c
+        // Every request is held to what its RPC can need: a 5 MiB name is refused outright.
+        let e = c
             .register(pb::RegisterRequest {
                 name: "n".repeat(5 << 20),
                 threads: 1,
                 version: "test".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        // Past the server's message limit, tonic's own refusal.
+        assert_eq!(e.code(), tonic::Code::OutOfRange, "{e}");
+        let e = c
+            .register(pb::RegisterRequest {
+                name: "n".repeat(100 << 10),
+                threads: 1,
+                version: "test".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        // Under it but over Register's own.
+        assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e}");
+        assert!(e.message().contains("over its limit"), "{e}");
+        // One under the limit is taken, and cut to a status-sized name.
+        let r = c
+            .register(pb::RegisterRequest {
+                name: "n".repeat(60 << 10),
+                threads: 1,
+                version: "test".into(),
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -1106,12 +1354,14 @@ fn a_huge_worker_name_and_20000_garbage_meshes_leave_status_working_and_farm_loc
             .fetch_mesh(pb::FetchMeshRequest {
                 worker_id: r.worker_id.clone(),
                 object_id: failed.clone(),
+                ..Default::default()
             })
             .await
         else {
             panic!("a mesh outside the caller's lease was served");
         };
-        assert_eq!(e.code(), tonic::Code::FailedPrecondition, "{e}");
+        // No lease, so no lease secret to give.
+        assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
         failed
     });
     let s = status(&url, &[]).expect("status works beside the huge name");
@@ -1328,4 +1578,323 @@ fn a_coordinator_cut_off_from_every_worker_for_two_leases_counts_no_attempt() {
     for (id, shards) in &held {
         assert_eq!(shards.len(), 1, "{id} is in {shards:?}");
     }
+}
+
+#[test]
+fn a_lease_held_past_its_maximum_lifetime_is_taken_back_as_a_failed_attempt() {
+    // One shard that takes its worker several seconds (96 meshes), which may hold a lease
+    // for one second: renewed in time, it is still taken back.
+    let (work, meshes, out) = setup(96);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &[
+            "--no-speculate",
+            "--shard-size",
+            "96",
+            "--lease-secs",
+            "1",
+            "--max-lease-secs",
+            "1",
+            "--max-attempts",
+            "2",
+        ],
+    );
+    let (_c, url) = coordinator(work.path(), "c", &args);
+    let mut w = worker(work.path(), "w", &url, &[]);
+    let s = wait_for(&url, Duration::from_secs(180), "the run to end", |s| {
+        s["finished"] == true
+    });
+    let log = w.log_text();
+    assert_eq!(s["shards"]["quarantined"], 1, "{s}\n{log}");
+    let errors = s["quarantine"][0]["errors"].as_array().unwrap();
+    let said = errors
+        .iter()
+        .filter(|e| e.as_str().unwrap().contains("maximum lifetime of 1 s"))
+        .count();
+    assert_eq!(said, 2, "each attempt says why it ended: {errors:?}");
+    // The worker was told no and dropped the shard unpublished; the run still ends for it.
+    assert!(log.contains("lease lost"), "{log}");
+    assert!(!log.contains("committed"), "{log}");
+    assert!(w.wait(Duration::from_secs(60)).unwrap().success(), "{log}");
+    assert!(out.join("manifest.json").exists());
+}
+
+#[test]
+fn a_worker_fetching_from_a_frozen_coordinator_drops_the_shard_when_its_lease_lapses() {
+    // Long enough a shard that the worker is still fetching meshes when the coordinator
+    // freezes; the connection stays open, so only the worker's own lease clock can end it.
+    let (work, meshes, out) = setup(96);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let args = coordinator_args(
+        m,
+        o,
+        &[
+            "--no-speculate",
+            "--shard-size",
+            "96",
+            "--lease-secs",
+            "2",
+            "--max-attempts",
+            "1",
+        ],
+    );
+    let (c, url) = coordinator(work.path(), "c", &args);
+    // Its retries alone would keep it waiting on the frozen coordinator for ten minutes.
+    let w = worker(work.path(), "w", &url, &["--retry-secs", "600"]);
+    wait_for(&url, Duration::from_secs(60), "a lease", |s| {
+        s["shards"]["leased"] == 1
+    });
+    c.signal("-STOP");
+    let start = std::time::Instant::now();
+    while !w
+        .log_text()
+        .contains("dropped, not published: the lease lapsed")
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the worker still waits on the frozen coordinator:\n{}",
+            w.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    c.signal("-CONT");
+    let s = wait_for(&url, Duration::from_secs(180), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}\n{}", w.log_text());
+    assert_eq!(s["shards"]["done"], 1, "{s}");
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 96);
+}
+
+/// `src` written again into `dir` under its own name by the shard writer, stamped with another
+/// generator version and with its objects in reverse order: a whole shard of the same objects,
+/// parameters and seed in other bytes, as a worker of another version leaves it when it is
+/// killed between publishing a shard and completing it.
+fn written_by_another_version(src: &std::path::Path, dir: &std::path::Path) -> Vec<u8> {
+    let r = uop_dataset::ShardReader::open(src).unwrap();
+    let m = r.metadata().unwrap().clone();
+    let mut records = r.read_objects().into_result().unwrap();
+    records.reverse();
+    let meta = uop_dataset::ShardProvenance {
+        shard_index: m.shard_index,
+        generator_version: "uop-labeler 0.0.1".into(),
+        params_json: m.params_json,
+        params_sha256: m.params_sha256,
+        seed: m.seed,
+    };
+    let name = src.file_name().unwrap().to_str().unwrap();
+    std::fs::create_dir_all(dir).unwrap();
+    let mut w = uop_dataset::ShardWriter::create(dir, name, meta).unwrap();
+    for rec in &records {
+        w.write(rec).unwrap();
+    }
+    w.finish().unwrap();
+    std::fs::read(dir.join(name)).unwrap()
+}
+
+#[test]
+fn a_shard_left_at_its_name_by_another_version_is_adopted_and_committed_as_it_is() {
+    // Before, a file at a shard's name with other bytes than the new attempt's was refused on
+    // every attempt: the workers faulted on it until they gave up, and the run ended without
+    // the shard or a manifest.
+    let (work, meshes, out) = setup(4);
+    let first = work.path().join("first");
+    run_local(&meshes, &first, "1");
+    let name = "shard-00000.mcap";
+    let orphan = written_by_another_version(&first.join(name), &out);
+    assert_ne!(orphan, std::fs::read(first.join(name)).unwrap());
+    let before = identity(&out.join(name));
+    run_local(&meshes, &out, "1");
+
+    // The file there stands for the shard: kept as it was, and the record lists it as it is.
+    assert!(
+        identity(&out.join(name)) == before,
+        "the orphan is untouched"
+    );
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    let entry = manifest["shards"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["file"] == name)
+        .unwrap_or_else(|| panic!("{name} in {manifest}"))
+        .clone();
+    let (sha, bytes) = uop_dataset::sha256_file(&out.join(name)).unwrap();
+    assert_eq!(entry["sha256"], sha, "{entry}");
+    assert_eq!(entry["bytes"], bytes, "{entry}");
+    assert_eq!(entry["generator_version"], "uop-labeler 0.0.1", "{entry}");
+    assert_eq!(manifest["total_shards"], 2, "{manifest}");
+    assert!(verify(&out), "the manifest agrees with the files");
+    assert_eq!(
+        holders(&out),
+        holders(&first),
+        "every object once, where it was"
+    );
+    let failures = std::fs::read_to_string(out.join("failures.json")).unwrap();
+    assert_eq!(failures.trim(), "[]", "{failures}");
+}
+
+#[test]
+fn a_stray_file_at_a_shards_name_quarantines_it_once_with_the_way_out_and_a_resume_labels_it() {
+    // Before, every worker faulted on the stray file, was fenced and gave up: the run never
+    // ended, and the message named no way out.
+    let (work, meshes, out) = setup(4);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let state = work.path().join("job.redb");
+    let args = coordinator_args(
+        m,
+        o,
+        &["--state", state.to_str().unwrap(), "--no-speculate"],
+    );
+    std::fs::create_dir_all(&out).unwrap();
+    let stray = out.join("shard-00001.mcap");
+    let text = b"notes saved under the wrong name".to_vec();
+    std::fs::write(&stray, &text).unwrap();
+    let (c1, url) = coordinator(work.path(), "c1", &args);
+    let mut a = worker(work.path(), "a", &url, &[]);
+    assert!(
+        a.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        a.log_text()
+    );
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(
+        (&s["shards"]["done"], &s["shards"]["quarantined"]),
+        (&1.into(), &1.into()),
+        "{s}"
+    );
+    // No fault of the worker's: it was not fenced, and it labelled the shard once.
+    let wa = worker_status(&s, "a");
+    assert_eq!(wa["faults"], 0, "{wa}");
+    assert_eq!(wa["last_fault"], "", "{wa}");
+    assert_eq!(
+        a.log_text()
+            .matches("reported: the shard's name is taken")
+            .count(),
+        1
+    );
+    assert_eq!(std::fs::read(&stray).unwrap(), text, "never replaced");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let report = report.as_array().unwrap();
+    assert_eq!(report.len(), 2, "the shard's two objects: {report:?}");
+    let way_out = format!("move or delete {}, then resume", stray.display());
+    for f in report {
+        assert_eq!(f["kind"], "quarantined", "{f}");
+        assert!(f["reason"].as_str().unwrap().contains(&way_out), "{f}");
+    }
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["total_shards"], 1, "{manifest}");
+    drop(c1);
+
+    // The way out: the file moved away, the job resumed.
+    std::fs::rename(&stray, work.path().join("notes.txt")).unwrap();
+    let (_c2, url) = coordinator(work.path(), "c2", &args);
+    let mut b = worker(work.path(), "b", &url, &[]);
+    assert!(
+        b.wait(Duration::from_secs(120)).unwrap().success(),
+        "{}",
+        b.log_text()
+    );
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["done"], 2, "{s}");
+    assert_eq!(s["shards"]["quarantined"], 0, "{s}");
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(manifest["total_shards"], 2, "{manifest}");
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 4);
+    let failures = std::fs::read_to_string(out.join("failures.json")).unwrap();
+    assert_eq!(failures.trim(), "[]", "{failures}");
+}
+
+#[test]
+fn a_coordinator_that_cannot_read_a_stored_shard_says_retry_and_takes_the_completion_later() {
+    use uop_proto::farm::v1 as pb;
+    let (work, meshes, out) = setup(2);
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let (_c, url) = coordinator(
+        work.path(),
+        "c",
+        &coordinator_args(m, o, &["--no-speculate", "--lease-secs", "60"]),
+    );
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut c = raw_client(&rt, &url);
+    let reg = rt
+        .block_on(c.register(pb::RegisterRequest {
+            name: "w".into(),
+            threads: 1,
+            version: String::new(),
+            ..Default::default()
+        }))
+        .unwrap()
+        .into_inner();
+    let job = reg.job.unwrap();
+    let lease = rt
+        .block_on(c.lease(pb::LeaseRequest {
+            worker_id: reg.worker_id.clone(),
+        }))
+        .unwrap()
+        .into_inner();
+    // The coordinator checks the stored object's size and checksum against the summary, and
+    // the summary against the lease: these bytes need not be a shard.
+    let bytes = work.path().join("bytes");
+    std::fs::write(&bytes, b"the shard as published").unwrap();
+    let (sha256, size) = uop_dataset::sha256_file(&bytes).unwrap();
+    let name = format!("shard-{:05}.mcap", lease.shard);
+    let file = out.join(&name);
+    let ids: Vec<String> = lease.objects.iter().map(|o| o.object_id.clone()).collect();
+    let complete = pb::CompleteRequest {
+        worker_id: reg.worker_id.clone(),
+        shard: lease.shard,
+        attempt: lease.attempt,
+        location: file.display().to_string(),
+        summary: Some(pb::ShardSummary {
+            file: name,
+            shard_index: lease.shard as u64,
+            sha256,
+            bytes: size,
+            objects: ids.len() as u64,
+            object_ids: ids,
+            params_sha256: job.params_sha256,
+            ..Default::default()
+        }),
+        lease_secret: lease.lease_secret.clone(),
+        ..Default::default()
+    };
+    // A directory under the shard's name: the coordinator's own read fails with an I/O error
+    // (EISDIR), as on a volume that fails reads for a while.
+    std::fs::create_dir_all(&file).unwrap();
+    let e = rt.block_on(c.complete(complete.clone())).unwrap_err();
+    // Before: FAILED_PRECONDITION ("not committed"), on which a worker drops a valid shard.
+    assert_eq!(e.code(), tonic::Code::Unavailable, "{e}");
+    assert!(
+        e.message().contains("cannot read") && e.message().contains(o),
+        "{e}"
+    );
+    let s = status(&url, &[]).unwrap();
+    assert_eq!(
+        (&s["shards"]["leased"], &s["shards"]["done"]),
+        (&1.into(), &0.into()),
+        "the lease is kept: {s}"
+    );
+    assert_eq!(worker_status(&s, "w")["last_fault"], "", "{s}");
+    // Readable again: the same completion, retried, commits.
+    std::fs::remove_dir(&file).unwrap();
+    std::fs::copy(&bytes, &file).unwrap();
+    rt.block_on(c.complete(complete)).unwrap();
+    let s = wait_for(&url, Duration::from_secs(20), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["done"], 1, "{s}");
+    assert!(out.join("manifest.json").is_file());
 }

@@ -1,10 +1,11 @@
 //! The worker's life: connect (with backoff), register, lease, label, commit, repeat.
 
 use crate::error::WorkerError;
+use crate::journal::Slot;
 use crate::lease::LeaseClock;
-use crate::output::Output;
+use crate::output::{Claim, Output, OutputError};
 use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
-use crate::transport::{client, with_retry, Client, Link};
+use crate::transport::{client, with_retry, Client, Link, STREAM_STALL};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -81,16 +82,35 @@ pub async fn run(
     #[cfg(unix)]
     let _xfsz =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::from_raw(libc::SIGXFSZ));
+    #[cfg(feature = "failpoints")]
+    std::mem::forget(fail::FailScenario::setup());
+    // The slot is this process's part of the scratch directory (a scratch this worker cannot
+    // write to is a misconfiguration, said now rather than as a fault on every shard). A
+    // process that died in it left what it was labelling: reported at registration.
+    let (slot, crashed) = Slot::claim(&cfg.scratch)?;
+    let slot = Arc::new(slot);
+    if let Some(r) = &crashed {
+        tracing::warn!(
+            dead_worker = %r.worker_id,
+            shard = r.shard,
+            attempt = r.attempt,
+            objects = ?r.object_ids,
+            "the previous worker in {} died while labelling: reporting it",
+            slot.dir().display()
+        );
+    }
     let reg = with_retry(&link, "register", || {
         let mut c = c.clone();
         let req = pb::RegisterRequest {
             name: cfg.name.clone(),
             threads: cfg.threads as u32,
             version: env!("CARGO_PKG_VERSION").to_string(),
+            crashes: crashed.iter().cloned().collect(),
         };
         async move { c.register(req).await.map(|r| r.into_inner()) }
     })
     .await?;
+    slot.clear();
     let job = reg
         .job
         .ok_or_else(|| WorkerError::Refused("register returned no job".into()))?;
@@ -111,21 +131,6 @@ pub async fn run(
             })
         }
     };
-    std::fs::create_dir_all(&cfg.scratch).map_err(|source| WorkerError::Scratch {
-        path: cfg.scratch.display().to_string(),
-        source,
-    })?;
-    // A scratch directory this worker cannot write to is a misconfiguration: said now, not as
-    // a fault on every shard.
-    let probe = cfg
-        .scratch
-        .join(format!(".uop-probe-{}", std::process::id()));
-    std::fs::write(&probe, b"probe")
-        .and_then(|()| std::fs::remove_file(&probe))
-        .map_err(|source| WorkerError::Scratch {
-            path: cfg.scratch.display().to_string(),
-            source,
-        })?;
     let threads = cfg.threads.max(1);
     let pool = Arc::new(
         rayon::ThreadPoolBuilder::new()
@@ -163,6 +168,7 @@ pub async fn run(
             }
         }
         let (shard, attempt) = (lease.shard, lease.attempt);
+        let secret = lease.lease_secret.clone();
         tracing::info!(
             shard,
             attempt,
@@ -181,6 +187,7 @@ pub async fn run(
             let cancel = cancel.clone();
             let clock = clock.clone();
             let worker_id = worker_id.clone();
+            let secret = secret.clone();
             tokio::spawn(async move {
                 loop {
                     tokio::time::sleep(renew_every.min(clock.remaining())).await;
@@ -193,6 +200,7 @@ pub async fn run(
                         worker_id: worker_id.clone(),
                         shard,
                         attempt,
+                        lease_secret: secret.clone(),
                     };
                     let sent = Instant::now();
                     // A renewal that hangs (a partition) must not hold up the next one.
@@ -231,8 +239,10 @@ pub async fn run(
             })
         };
 
+        slot.begin_lease(&worker_id, shard, attempt, &secret);
         let session = Session {
             cfg: &cfg,
+            slot: &slot,
             link: &link,
             worker_id: &worker_id,
             job: &job,
@@ -249,6 +259,8 @@ pub async fn run(
             clock: &clock,
         };
         let result = work_on(session, &mut c, held).await;
+        // Labelling is over, however it ended: a death from here on is not an object's doing.
+        slot.clear();
         // A published shard keeps its lease renewed until Complete answers: a completion that
         // waits out a coordinator restart must not find the lease expired and counted.
         if !matches!(result, Ok(ShardEnd::Commit(..))) {
@@ -263,6 +275,8 @@ pub async fn run(
                 shard,
                 attempt,
                 fault: cap(&fault, MAX_REASON_BYTES),
+                crashed_object: String::new(),
+                lease_secret: secret.clone(),
             };
             async move {
                 if let Err(s) = c.release(req).await {
@@ -327,6 +341,8 @@ pub async fn run(
                         shard,
                         attempt,
                         fault: String::new(),
+                        crashed_object: String::new(),
+                        lease_secret: secret.clone(),
                     };
                     async move { c.release(req).await }
                 })
@@ -338,6 +354,22 @@ pub async fn run(
                 }
             }
             Ok(ShardEnd::Dropped) => tracing::warn!(shard, "dropped: lease lost"),
+            Ok(ShardEnd::Crashed { object_id, reason }) => {
+                // The object's doing, not this worker's: no fault counted. The coordinator
+                // isolates the object once it has crashed a second worker.
+                tracing::error!(shard, object = %object_id, "{reason}; lease given back");
+                let req = pb::ReleaseRequest {
+                    worker_id: worker_id.clone(),
+                    shard,
+                    attempt,
+                    fault: cap(&reason, MAX_REASON_BYTES),
+                    crashed_object: object_id,
+                    lease_secret: secret.clone(),
+                };
+                if let Err(s) = c.clone().release(req).await {
+                    tracing::warn!(shard, "release refused: {}", status_chain(&s));
+                }
+            }
             Ok(ShardEnd::Fault(fault)) => {
                 faults += 1;
                 tracing::error!(
@@ -351,6 +383,27 @@ pub async fn run(
                         faults,
                         last: fault,
                     });
+                }
+            }
+            Ok(ShardEnd::NameTaken(reason)) => {
+                tracing::error!(shard, "{reason}");
+                let r = with_retry(&link, "fail", || {
+                    let mut c = c.clone();
+                    let req = pb::FailRequest {
+                        worker_id: worker_id.clone(),
+                        shard,
+                        attempt,
+                        error: cap(&reason, MAX_REASON_BYTES),
+                        name_taken: true,
+                        lease_secret: secret.clone(),
+                    };
+                    async move { c.fail(req).await }
+                })
+                .await;
+                match r {
+                    Ok(_) => tracing::warn!(shard, "reported: the shard's name is taken"),
+                    Err(WorkerError::Refused(e)) => tracing::warn!(shard, "report refused: {e}"),
+                    Err(e) => return Err(e),
                 }
             }
             // Misconfigured: say so to the coordinator (no attempt counted) and stop.
@@ -373,9 +426,21 @@ enum ShardEnd {
     Commit(Box<pb::CompleteRequest>, String),
     /// Cancelled (lease lost, or shutting down): nothing published.
     Dropped,
-    /// A fault of this worker (I/O, full disk, output, a labeller panic): the lease goes back,
-    /// with this reason, and counts against the worker rather than the shard.
+    /// A fault of this worker (I/O, full disk, output): the lease goes back, with this reason,
+    /// and counts against the worker rather than the shard.
     Fault(String),
+    /// The labeller panicked on this object: the lease goes back naming it, a crash suspect.
+    Crashed {
+        /// The object.
+        object_id: String,
+        /// The panic, said.
+        reason: String,
+    },
+    /// The shard's name in the output holds a file that is not this shard
+    /// ([`OutputError::Taken`], whose message this is): no worker could publish it, so it is
+    /// no fault of this one; reported with `Fail` and `name_taken`, for the coordinator to
+    /// quarantine the shard once.
+    NameTaken(String),
 }
 
 /// `--mesh-root` must be a directory this worker can list; checked before any lease.
@@ -402,14 +467,16 @@ enum Acquired {
     Lost,
 }
 
-/// The mesh of `o`, from `--mesh-root` or from the coordinator, within the job's size cap.
+/// The mesh of `o`, from `--mesh-root` or from the coordinator, within the job's size cap;
+/// [`Acquired::Lost`] as soon as `cancel` is set while it is fetched.
 async fn acquire(
     cfg: &WorkerConfig,
     link: &Link,
     c: &mut Client,
-    worker_id: &str,
+    holder: Holder<'_>,
     job: &pb::Job,
     o: &pb::CatalogObject,
+    cancel: &AtomicBool,
 ) -> Result<Acquired, WorkerError> {
     let max = job.max_mesh_bytes;
     let too_large = |bytes: u64| {
@@ -426,7 +493,7 @@ async fn acquire(
         return Ok(too_large(o.bytes));
     }
     let Some(root) = &cfg.mesh_root else {
-        return fetch(link, c, worker_id, o, max).await;
+        return fetch(link, c, holder, o, max, cancel, STREAM_STALL).await;
     };
     let rel = Path::new(&o.rel_path);
     if rel.is_absolute()
@@ -446,7 +513,7 @@ async fn acquire(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             // Missing here: the object's fault only if the coordinator has no such file either;
             // otherwise this worker's mesh root is wrong.
-            return match fetch(link, c, worker_id, o, max).await? {
+            return match fetch(link, c, holder, o, max, cancel, STREAM_STALL).await? {
                 Acquired::Mesh(MeshSource::Bytes(_)) => Err(WorkerError::MeshRoot {
                     root: root.display().to_string(),
                     rel_path: o.rel_path.clone(),
@@ -464,6 +531,13 @@ async fn acquire(
     })
 }
 
+/// The worker and the lease it asks for a mesh under.
+#[derive(Clone, Copy)]
+struct Holder<'a> {
+    worker_id: &'a str,
+    lease: &'a pb::LeaseResponse,
+}
+
 /// The job's output as the coordinator names it, and where this worker publishes into it.
 #[derive(Clone, Copy)]
 struct Outputs<'a> {
@@ -476,6 +550,7 @@ struct Outputs<'a> {
 #[derive(Clone, Copy)]
 struct Session<'a> {
     cfg: &'a WorkerConfig,
+    slot: &'a Arc<Slot>,
     link: &'a Link,
     worker_id: &'a str,
     job: &'a pb::Job,
@@ -501,6 +576,7 @@ async fn work_on(
 ) -> Result<ShardEnd, WorkerError> {
     let Session {
         cfg,
+        slot,
         link,
         worker_id,
         job,
@@ -521,12 +597,21 @@ async fn work_on(
     // are in memory, never the whole shard.
     let (tx, mut rx) = tokio::sync::mpsc::channel::<Input>(pool.current_num_threads().max(2));
     let labelling = {
-        let (scratch, file_name) = (cfg.scratch.clone(), name.clone());
+        let (slot, file_name) = (slot.clone(), name.clone());
         let (params, pool, cancel) = (params.clone(), pool.clone(), cancel.clone());
         tokio::task::spawn_blocking(move || {
-            let writer = uop_dataset::ShardWriter::create(&scratch, &file_name, meta)?;
+            let writer = uop_dataset::ShardWriter::create(slot.dir(), &file_name, meta)?;
             let inputs = std::iter::from_fn(move || rx.blocking_recv());
-            label_shard(inputs, &params, writer, &pool, &cancel, budget, |_| {})
+            label_shard(
+                inputs,
+                &params,
+                writer,
+                &pool,
+                &cancel,
+                budget,
+                |id| slot.begin(id),
+                |id, _| slot.end(id),
+            )
         })
     };
     let mut stop: Option<Result<ShardEnd, WorkerError>> = None;
@@ -534,7 +619,19 @@ async fn work_on(
         if cancel.load(Ordering::Relaxed) {
             break;
         }
-        let mesh = match acquire(cfg, link, c, worker_id, job, o).await {
+        // Isolated by the coordinator: it crashed the labeller on two workers.
+        let isolated = (!o.crashed.is_empty()).then(|| MeshSource::Unavailable {
+            kind: FailureKind::Crashed,
+            reason: cap(&o.crashed, MAX_REASON_BYTES),
+        });
+        let acquired = match isolated {
+            Some(m) => Ok(Acquired::Mesh(m)),
+            None => {
+                let holder = Holder { worker_id, lease };
+                acquire(cfg, link, c, holder, job, o, cancel).await
+            }
+        };
+        let mesh = match acquired {
             Ok(Acquired::Mesh(m)) => m,
             Ok(Acquired::Fault(f)) => {
                 stop = Some(Ok(ShardEnd::Fault(f)));
@@ -554,6 +651,7 @@ async fn work_on(
             rel_path: o.rel_path.clone(),
             source: o.source.clone(),
             mesh,
+            alone: o.alone,
         };
         // The labeller stopped early (its error comes below).
         if tx.send(input).await.is_err() {
@@ -574,6 +672,16 @@ async fn work_on(
     }
     let written = match written {
         Ok(Ok(w)) => w,
+        Ok(Err(crate::shard::ShardError::Panic {
+            object_id,
+            rel_path,
+            message,
+        })) => {
+            return Ok(ShardEnd::Crashed {
+                object_id,
+                reason: format!("the labeller panicked on {rel_path}: {message}"),
+            })
+        }
         Ok(Err(source)) => {
             // With the causes: "writing MCAP: I/O error" alone does not say "File too large".
             return Ok(ShardEnd::Fault(error_chain(&WorkerError::Shard {
@@ -593,15 +701,22 @@ async fn work_on(
         return Ok(ShardEnd::Dropped);
     }
     let attempt_tag = format!("{worker_id}-s{shard}-a{}", lease.attempt);
+    let claim = Claim {
+        summary: &summary,
+        seed: job.seed,
+    };
     let published = match outputs
         .publish_to
-        .publish(&path, &name, &attempt_tag, &summary.sha256)
+        .publish(&path, &name, &attempt_tag, claim)
         .await
     {
         Ok(p) => p,
         Err(e) => {
             let _ = std::fs::remove_file(&path);
-            return Ok(ShardEnd::Fault(error_chain(&e)));
+            return Ok(match e {
+                OutputError::Taken { .. } => ShardEnd::NameTaken(e.to_string()),
+                e => ShardEnd::Fault(error_chain(&e)),
+            });
         }
     };
     Ok(ShardEnd::Commit(
@@ -614,7 +729,9 @@ async fn work_on(
             etag: published.etag.unwrap_or_default(),
             failures: written.failures,
             // The writer's summary, whole: the coordinator keeps it and the manifest lists it.
-            summary: Some(summary),
+            // An adopted file's own, when the name already held this shard.
+            summary: Some(published.summary),
+            lease_secret: lease.lease_secret.clone(),
         }),
         published.location,
     ))
@@ -626,12 +743,46 @@ async fn work_on(
 /// out of its root (PERMISSION_DENIED) are the object's failures, so the rest of the shard is
 /// labelled; none of them is this worker's fault, since no other worker could do better.
 /// FAILED_PRECONDITION means the lease is gone.
+///
+/// A stream that goes `stall` without its next message is fetched again (as an unreachable
+/// coordinator is), and the fetch, its retries included, ends as [`Acquired::Lost`] as soon as
+/// `cancel` is set (the lease lapsed or was refused, or a shutdown): a coordinator that stops
+/// answering mid-stream must not hold the worker past its lease.
 async fn fetch(
     link: &Link,
     c: &mut Client,
-    worker_id: &str,
+    holder: Holder<'_>,
     o: &pb::CatalogObject,
     max_bytes: u64,
+    cancel: &AtomicBool,
+    stall: Duration,
+) -> Result<Acquired, WorkerError> {
+    tokio::select! {
+        biased;
+        () = cancelled(cancel) => Ok(Acquired::Lost),
+        r = fetch_stream(link, c, holder, o, max_bytes, stall) => r,
+    }
+}
+
+/// How often a wait checks the cancel flag (shared with the labelling threads, so a plain flag
+/// rather than something to await).
+const CANCEL_POLL: Duration = Duration::from_millis(100);
+
+/// Resolves once `cancel` is set.
+async fn cancelled(cancel: &AtomicBool) {
+    while !cancel.load(Ordering::Relaxed) {
+        tokio::time::sleep(CANCEL_POLL).await;
+    }
+}
+
+/// [`fetch`] without the cancellation.
+async fn fetch_stream(
+    link: &Link,
+    c: &mut Client,
+    holder: Holder<'_>,
+    o: &pb::CatalogObject,
+    max_bytes: u64,
+    stall: Duration,
 ) -> Result<Acquired, WorkerError> {
     let unavailable = |kind: FailureKind, reason: String| {
         Acquired::Mesh(MeshSource::Unavailable {
@@ -642,8 +793,11 @@ async fn fetch(
     with_retry(link, "fetch mesh", || {
         let mut c = c.clone();
         let req = pb::FetchMeshRequest {
-            worker_id: worker_id.to_string(),
+            worker_id: holder.worker_id.to_string(),
             object_id: o.object_id.clone(),
+            shard: holder.lease.shard,
+            attempt: holder.lease.attempt,
+            lease_secret: holder.lease.lease_secret.clone(),
         };
         let classify = move |s: tonic::Status| -> Result<Acquired, tonic::Status> {
             let m = status_chain(&s);
@@ -663,7 +817,15 @@ async fn fetch(
             };
             let mut out = Vec::new();
             loop {
-                match stream.message().await {
+                let Ok(next) = tokio::time::timeout(stall, stream.message()).await else {
+                    return Err(tonic::Status::deadline_exceeded(format!(
+                        "{}: the mesh stream stalled (no data for {} s after {} bytes)",
+                        o.rel_path,
+                        stall.as_secs_f64(),
+                        out.len()
+                    )));
+                };
+                match next {
                     Ok(Some(chunk)) => {
                         if out.is_empty() && chunk.total_bytes > 0 {
                             out.reserve(chunk.total_bytes.min(max_bytes.max(1 << 20)) as usize);
@@ -687,4 +849,148 @@ async fn fetch(
         }
     })
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tonic::codegen::tokio_stream::{self, Stream, StreamExt};
+    use uop_proto::farm::v1::farm_server::{Farm, FarmServer};
+
+    /// A coordinator whose mesh stream sends its first chunk and then nothing, forever, with
+    /// the connection open: a frozen or wedged coordinator as the worker meets it mid-fetch.
+    struct Stalling;
+
+    type Reply<T> = Result<tonic::Response<T>, tonic::Status>;
+    type Req<T> = tonic::Request<T>;
+
+    #[tonic::async_trait]
+    impl Farm for Stalling {
+        async fn register(&self, _: Req<pb::RegisterRequest>) -> Reply<pb::RegisterResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn lease(&self, _: Req<pb::LeaseRequest>) -> Reply<pb::LeaseResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn renew(&self, _: Req<pb::RenewRequest>) -> Reply<pb::RenewResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn complete(&self, _: Req<pb::CompleteRequest>) -> Reply<pb::CompleteResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn release(&self, _: Req<pb::ReleaseRequest>) -> Reply<pb::ReleaseResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        async fn fail(&self, _: Req<pb::FailRequest>) -> Reply<pb::FailResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+        type FetchMeshStream =
+            std::pin::Pin<Box<dyn Stream<Item = Result<pb::MeshChunk, tonic::Status>> + Send>>;
+        async fn fetch_mesh(&self, _: Req<pb::FetchMeshRequest>) -> Reply<Self::FetchMeshStream> {
+            let first = pb::MeshChunk {
+                data: vec![b'v'; 16],
+                total_bytes: 1 << 20,
+            };
+            let stream = tokio_stream::once(Ok(first)).chain(tokio_stream::pending());
+            Ok(tonic::Response::new(Box::pin(stream)))
+        }
+        async fn status(&self, _: Req<pb::StatusRequest>) -> Reply<pb::StatusResponse> {
+            Err(tonic::Status::unimplemented("fake"))
+        }
+    }
+
+    /// A link to a [`Stalling`] coordinator on a free loopback port, and its client.
+    async fn stalling(retry_for: Duration) -> (Link, Client) {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .expect("a free port")
+            .port();
+        let addr: std::net::SocketAddr = ([127, 0, 0, 1], port).into();
+        tokio::spawn(
+            tonic::transport::Server::builder()
+                .add_service(FarmServer::new(Stalling))
+                .serve(addr),
+        );
+        let link = Link {
+            url: format!("http://{addr}"),
+            token: None,
+            tls: None,
+            retry_for,
+        };
+        let c = client(&link).expect("a client");
+        (link, c)
+    }
+
+    fn held() -> pb::LeaseResponse {
+        pb::LeaseResponse::default()
+    }
+
+    fn holder(lease: &pb::LeaseResponse) -> Holder<'_> {
+        Holder {
+            worker_id: "w",
+            lease,
+        }
+    }
+
+    fn object() -> pb::CatalogObject {
+        pb::CatalogObject {
+            object_id: "0123456789abcdef".into(),
+            rel_path: "big.obj".into(),
+            ..Default::default()
+        }
+    }
+
+    /// Generous: the fetches below end in a second or a few; before, they never did.
+    const LIMIT: Duration = Duration::from_secs(60);
+
+    #[tokio::test]
+    async fn a_stream_that_stalls_mid_mesh_is_given_up_not_waited_on_forever() {
+        let (link, mut c) = stalling(Duration::from_secs(2)).await;
+        let cancel = AtomicBool::new(false);
+        let stall = Duration::from_millis(300);
+        let r = tokio::time::timeout(
+            LIMIT,
+            fetch(&link, &mut c, holder(&held()), &object(), 0, &cancel, stall),
+        )
+        .await
+        .expect("the stalled fetch returned");
+        // Retried like an unreachable coordinator, then reported as one, with the stall.
+        match r {
+            Err(WorkerError::Unreachable { last, .. }) => {
+                assert!(
+                    last.contains("stalled") && last.contains("big.obj"),
+                    "{last}"
+                )
+            }
+            Err(e) => panic!("unexpected error: {e}"),
+            Ok(_) => panic!("a stalled stream gave a mesh"),
+        }
+    }
+
+    #[tokio::test]
+    async fn a_cancelled_lease_ends_its_fetch_at_once() {
+        // Neither the stall nor the retries would end this fetch within the test's limit.
+        let (link, mut c) = stalling(Duration::from_secs(3600)).await;
+        let cancel = Arc::new(AtomicBool::new(false));
+        let flag = cancel.clone();
+        tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            flag.store(true, Ordering::Relaxed);
+        });
+        let r = tokio::time::timeout(
+            LIMIT,
+            fetch(
+                &link,
+                &mut c,
+                holder(&held()),
+                &object(),
+                0,
+                &cancel,
+                Duration::from_secs(3600),
+            ),
+        )
+        .await
+        .expect("the cancelled fetch returned");
+        assert!(matches!(r, Ok(Acquired::Lost)));
+    }
 }

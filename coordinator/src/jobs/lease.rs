@@ -29,6 +29,11 @@ pub struct Lease {
     pub objects: Vec<CatalogEntry>,
     /// A second copy of a straggling shard: the first valid completion wins.
     pub duplicate: bool,
+    /// The secret issued with it (see `secrets`): every call about the lease must carry it.
+    pub secret: String,
+    /// Its objects that crashed the labeller before, by id: with the failure's reason once
+    /// isolated (not to be labelled), else `None` (to be labelled alone).
+    pub suspects: Vec<(String, Option<String>)>,
 }
 
 /// The answer to a worker asking for work.
@@ -45,6 +50,7 @@ pub enum LeaseOutcome {
 impl Coordinator {
     /// A worker reached the coordinator at `now_ms`.
     pub(super) fn heard(&mut self, now_ms: u64) {
+        self.alive(now_ms);
         let keep_from = now_ms.saturating_sub(2 * self.spec.lease_ms);
         while self
             .heard_ms
@@ -66,9 +72,16 @@ impl Coordinator {
     /// network, a partition around it): the lease is dropped all the same, but no attempt is
     /// counted against the shard. (A lone worker that dies is then not charged either: with a
     /// single worker there is no telling the two apart.)
+    ///
+    /// A lease held for the job's maximum lease lifetime ends too, renewed or not, with its
+    /// reason in the shard's errors, and counts as a failed attempt whether or not workers got
+    /// through: its holder kept renewing without finishing (a stalled fetch, a labeller stuck
+    /// past every budget), which says nothing about the coordinator's reachability.
     pub(super) fn expire(&mut self, now_ms: u64) -> Vec<u32> {
+        self.alive(now_ms);
         let mut touched = Vec::new();
         let (heard, lease_ms) = (&self.heard_ms, self.spec.lease_ms);
+        let max_life = self.spec.max_lease_ms;
         let reachable_before = |deadline: u64| {
             let from = deadline.saturating_sub(lease_ms / 2);
             heard.iter().rev().any(|&t| t > from && t <= deadline)
@@ -76,7 +89,19 @@ impl Coordinator {
         for (k, s) in self.shards.iter_mut().enumerate() {
             let before = s.leases().len();
             let mut charged = false;
+            let mut too_old = Vec::new();
             let emptied = s.drop_leases(|l| {
+                if max_life > 0 && now_ms.saturating_sub(l.started_ms) >= max_life {
+                    too_old.push(format!(
+                        "attempt {} on {} held the lease for its maximum lifetime of {} s \
+                         without completing it",
+                        l.attempt,
+                        l.worker,
+                        max_life.div_ceil(1000)
+                    ));
+                    charged = true;
+                    return true;
+                }
                 let expired = l.deadline_ms <= now_ms;
                 if expired && reachable_before(l.deadline_ms) {
                     charged = true;
@@ -86,11 +111,18 @@ impl Coordinator {
             if s.leases().len() == before {
                 continue;
             }
+            let lived_too_long = !too_old.is_empty();
+            for e in too_old {
+                tracing::warn!(shard = k, "{e}");
+                s.push_error(e);
+            }
             if emptied {
                 if charged {
                     s.failed += 1;
-                    s.errors
-                        .push(format!("lease expired at attempt {}", s.attempts));
+                    if !lived_too_long {
+                        s.errors
+                            .push(format!("lease expired at attempt {}", s.attempts));
+                    }
                     if s.failed >= self.spec.max_attempts {
                         s.state = ShardState::Quarantined;
                         tracing::warn!(shard = k, "quarantined after {} failed attempts", s.failed);
@@ -111,11 +143,11 @@ impl Coordinator {
     /// Lets time pass with no call: expired leases are dropped (and counted, as in every call)
     /// and stored, so a run whose last shards end by expiry ends even when no worker calls
     /// again.
+    ///
+    /// Stored even when nothing expired: the heartbeat is what the next coordinator measures
+    /// this one's downtime from.
     pub fn tick(&mut self, now_ms: u64) -> Result<(), CoordinatorError> {
         let touched = self.expire(now_ms);
-        if touched.is_empty() {
-            return Ok(());
-        }
         self.persist(&touched, None)
     }
 
@@ -129,10 +161,13 @@ impl Coordinator {
             .workers
             .get(worker)
             .is_some_and(|w| w.fenced_until_ms > now_ms);
+        // A worker that crashed on a shard's suspect leaves it to another, when there is one,
+        // so that a second crash is another worker's.
+        let others = self.live_workers(now_ms) > 1;
         let pick = self
             .shards
             .iter()
-            .position(|s| s.state == ShardState::Pending)
+            .position(|s| s.state == ShardState::Pending && !(others && s.crashed_on(worker)))
             .map(|k| (k, false))
             .or_else(|| {
                 if !self.spec.speculate {
@@ -169,11 +204,17 @@ impl Coordinator {
                 });
                 touched.push(k as u32);
                 LeaseOutcome::Lease(Lease {
+                    secret: self.lease_key.secret(worker, k as u32, s.attempts),
                     shard: k as u32,
                     attempt: s.attempts,
                     deadline_ms,
                     objects: self.plan.objects(&self.catalog, k as u32).to_vec(),
                     duplicate,
+                    suspects: s
+                        .suspects
+                        .iter()
+                        .map(|x| (x.object_id.clone(), x.isolated.clone()))
+                        .collect(),
                 })
             }
             None if self.finished() => LeaseOutcome::Finished,
@@ -257,12 +298,28 @@ impl Coordinator {
         now_ms: u64,
     ) -> Result<u64, CoordinatorError> {
         self.touch(worker, now_ms)?;
+        // Asked before `expire` ends it, so the refusal says why rather than "expired".
+        let max_life = self.spec.max_lease_ms;
+        let too_old = max_life > 0
+            && self
+                .active_mut(shard, attempt, worker)
+                .is_ok_and(|l| now_ms.saturating_sub(l.started_ms) >= max_life);
         let touched = self.expire(now_ms);
         let deadline = now_ms + self.spec.lease_ms;
-        let result = self.active_mut(shard, attempt, worker).map(|l| {
-            l.deadline_ms = deadline;
-            deadline
-        });
+        let result = if too_old {
+            Err(CoordinatorError::StaleLease {
+                shard,
+                attempt,
+                reason: crate::error::StaleReason::LifetimeReached {
+                    max_secs: max_life.div_ceil(1000),
+                },
+            })
+        } else {
+            self.active_mut(shard, attempt, worker).map(|l| {
+                l.deadline_ms = deadline;
+                deadline
+            })
+        };
         let mut all = touched;
         all.push(shard);
         if (shard as usize) < self.shards.len() {
@@ -287,11 +344,13 @@ impl Coordinator {
         self.persist(&[shard], Some(worker))
     }
 
-    /// The catalog entry of `object_id` if it belongs to a shard `worker` holds a live lease on:
-    /// meshes are served only to the workers labelling them.
+    /// The catalog entry of `object_id` if it belongs to `shard`, on which `worker` holds the
+    /// live lease of `attempt`: meshes are served only to the workers labelling them.
     pub fn leased_object(
         &self,
         worker: &str,
+        shard: u32,
+        attempt: u32,
         object_id: &str,
         now_ms: u64,
     ) -> Result<&CatalogEntry, CoordinatorError> {
@@ -305,11 +364,13 @@ impl Coordinator {
             .entries
             .binary_search_by(|e| e.object_id.as_str().cmp(object_id))
             .map_err(|_| not_leased())?;
-        let shard = index / self.plan.shard_size;
-        let live = self.shards.get(shard).is_some_and(|s| {
+        if index / self.plan.shard_size != shard as usize {
+            return Err(not_leased());
+        }
+        let live = self.shards.get(shard as usize).is_some_and(|s| {
             s.leases()
                 .iter()
-                .any(|l| l.worker == worker && l.deadline_ms > now_ms)
+                .any(|l| l.worker == worker && l.attempt == attempt && l.deadline_ms > now_ms)
         });
         if live {
             Ok(&self.catalog.entries[index])

@@ -1,7 +1,8 @@
 //! The job: shards handed out under leases, completions, retries, quarantine, status.
 //!
-//! All times are milliseconds since the Unix epoch, passed in by the caller, so the state
-//! machine is testable and a restarted coordinator keeps the deadlines it promised.
+//! All times are milliseconds on the Unix epoch's scale, passed in by the caller (the service
+//! passes [`crate::clock::now_ms`], monotonic while the process runs), so the state machine is
+//! testable and a restarted coordinator keeps the deadlines it promised.
 //!
 //! One concept per file, the modules private and what users need re-exported here:
 //! - `spec`: what every worker needs to label a shard the same way ([`JobSpec`]);
@@ -9,6 +10,8 @@
 //!   is stored;
 //! - `coordinator`: the state machine itself ([`Coordinator`]), opening and resuming it;
 //! - `lease`: handing out, renewing, releasing and expiring leases ([`Lease`], [`LeaseOutcome`]);
+//! - `crashes`: objects that crash the labeller, suspected, tried alone and isolated;
+//! - `secrets`: the secret each lease carries, checked on every call about it;
 //! - `workers`: the worker registry, worker faults and fencing ([`WorkerInfo`]);
 //! - `commits`: recording what a worker reports when a shard is committed (the wire's
 //!   `CompleteRequest`, with the writer's `ShardSummary`) and what the committed shards hold;
@@ -16,7 +19,9 @@
 
 mod commits;
 mod coordinator;
+mod crashes;
 mod lease;
+mod secrets;
 mod shard;
 mod spec;
 mod status;
@@ -26,8 +31,9 @@ mod workers;
 mod tests;
 
 pub use commits::ObjectFailure;
-pub use coordinator::{Coordinator, RESTART_GRACE_MS};
+pub use coordinator::{resumed_deadline, Coordinator};
+pub use crashes::MAX_CRASHES_PER_ATTEMPT;
 pub use lease::{Lease, LeaseOutcome, SPECULATE_AFTER_MEDIAN};
 pub use spec::JobSpec;
-pub use status::{Status, DEFAULT_FAILURES_LISTED};
-pub use workers::{WorkerInfo, FENCE_AFTER};
+pub use status::{Page, Status, DEFAULT_FAILURES_LISTED, DEFAULT_LISTED};
+pub use workers::{WorkerInfo, FENCE_AFTER, MAX_WORKERS};

@@ -29,6 +29,7 @@ fn spec() -> JobSpec {
         output: "/out".into(),
         max_mesh_bytes: 0,
         object_timeout_ms: 0,
+        max_lease_ms: 0,
     }
 }
 
@@ -271,18 +272,187 @@ fn a_coordinator_down_for_several_leases_counts_no_attempt() {
         let a = c.register("a", 1, 0).unwrap();
         (a.clone(), lease(&mut c, &a, 0))
     };
-    // Down from 0 to 3.5 leases: the live lease gets a fresh deadline, nothing expires.
+    // Down from 0 to 3.5 leases: the lease's grace is capped at one lease, so it ends (its
+    // holder saw its own deadline pass long ago), without an attempt counted.
     let mut c = Coordinator::open(&path, one_try, catalog(4), 3500).unwrap();
     let b = c.register("b", 1, 3500).unwrap();
-    assert_eq!(c.lease(&b, 3600).unwrap(), LeaseOutcome::Wait);
-    c.check_current(&a, l.shard, l.attempt, 3600).unwrap();
-    c.renew(&a, l.shard, l.attempt, 4000).unwrap();
-    c.complete(report(&c, &a, l.shard, l.attempt, done()), 4100)
+    let again = lease(&mut c, &b, 3600);
+    assert_eq!((again.shard, again.attempt), (l.shard, 2));
+    assert_eq!(c.shards[l.shard as usize].failed, 0);
+    // The lapsed holder's release is refused as stale; the new holder commits.
+    assert!(c.release(&a, l.shard, l.attempt, 3700).is_err());
+    c.complete(report(&c, &b, again.shard, again.attempt, done()), 4100)
         .unwrap();
     let s = c.status(4100);
     assert_eq!((s.done, s.quarantined), (1, 0));
     // A committed shard's attempt is no longer current.
-    assert!(c.check_current(&a, l.shard, l.attempt, 4200).is_err());
+    assert!(c
+        .check_current(&b, again.shard, again.attempt, 4200)
+        .is_err());
+}
+
+/// The deadline of `worker`'s lease on `shard` as stored (what a restart reads back).
+fn deadline(c: &Coordinator, shard: u32, worker: &str) -> Option<u64> {
+    c.shards[shard as usize]
+        .leases()
+        .iter()
+        .find(|l| l.worker == worker)
+        .map(|l| l.deadline_ms)
+}
+
+#[test]
+fn a_restart_extends_live_leases_by_the_measured_downtime_capped_at_a_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (a, l) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let a = c.register("a", 1, 0).unwrap();
+        let l = lease(&mut c, &a, 0);
+        // The ticker's heartbeat: alive at 500, then killed.
+        c.tick(500).unwrap();
+        (a, l)
+    };
+    // Back at 800: down 300 ms, so the lease (deadline 1000) runs to 1300, not a fresh lease
+    // and a fixed grace from the restart.
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 800).unwrap();
+    assert_eq!(deadline(&c, l.shard, &a), Some(1300));
+    c.check_current(&a, l.shard, l.attempt, 1299).unwrap();
+    assert!(c.check_current(&a, l.shard, l.attempt, 1300).is_err());
+    c.tick(1000).unwrap();
+    drop(c);
+    // Down 5 s, five leases: the grace is one lease at most (1300 + 1000), and the lease
+    // ends at the first call, uncounted (nobody got through before its deadline).
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 6000).unwrap();
+    assert_eq!(deadline(&c, l.shard, &a), Some(2300));
+    let b = c.register("b", 1, 6000).unwrap();
+    let again = lease(&mut c, &b, 6000);
+    assert_eq!((again.shard, again.attempt), (l.shard, 2));
+    assert_eq!(c.shards[l.shard as usize].failed, 0);
+    drop(c);
+    // A wall clock set back between two coordinators leaves no lease more than a lease away.
+    let c = Coordinator::open(&path, spec(), catalog(8), 100).unwrap();
+    assert_eq!(deadline(&c, again.shard, &b), Some(1100));
+}
+
+#[test]
+fn a_crash_looping_coordinator_still_reclaims_a_dead_workers_lease() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (dead, alive, ld, la) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let (d, a) = (
+            c.register("dead", 1, 0).unwrap(),
+            c.register("alive", 1, 0).unwrap(),
+        );
+        let (ld, la) = (lease(&mut c, &d, 0), lease(&mut c, &a, 0));
+        (d, a, ld, la)
+    };
+    // Up 300 ms, down 100 ms, over and over (each restart well within a lease, and within
+    // the fixed 15 s grace a restart once added). `dead` never calls again; `alive` renews.
+    let mut t = 0;
+    let reclaimed = (1..=20).find(|_| {
+        t += 400;
+        let mut c = Coordinator::open(&path, spec(), catalog(8), t).unwrap();
+        for dt in [50, 150, 250] {
+            c.renew(&alive, la.shard, la.attempt, t + dt).unwrap();
+        }
+        c.tick(t + 300).unwrap();
+        deadline(&c, ld.shard, &dead).is_none()
+    });
+    assert!(
+        reclaimed.is_some(),
+        "the dead worker's lease outlived 20 restarts"
+    );
+    let c = Coordinator::open(&path, spec(), catalog(8), t + 400).unwrap();
+    // Counted against the shard: the coordinator was reachable (alive got through) while the
+    // dead worker's lease ran out.
+    assert_eq!(c.shards[ld.shard as usize].failed, 1);
+    assert!(deadline(&c, la.shard, &alive).is_some());
+}
+
+#[test]
+fn a_lease_held_past_its_maximum_lifetime_is_refused_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let capped = JobSpec {
+        max_lease_ms: 2500,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), capped, catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    let (la, lb) = (lease(&mut c, &a, 0), lease(&mut c, &b, 500));
+    for t in [900, 1800] {
+        c.renew(&a, la.shard, la.attempt, t).unwrap();
+        c.renew(&b, lb.shard, lb.attempt, t).unwrap();
+    }
+    // Renewed in time, but held too long: the renewal is refused and says why.
+    let e = c.renew(&a, la.shard, la.attempt, 2500).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            CoordinatorError::StaleLease {
+                reason: StaleReason::LifetimeReached { max_secs: 3 },
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(e.to_string().contains("maximum lifetime"), "{e}");
+    c.renew(&b, lb.shard, lb.attempt, 2700).unwrap();
+    // b's ends by time alone too (the ticker), though renewed until 3700.
+    c.tick(3000).unwrap();
+    for (l, w) in [(&la, &a), (&lb, &b)] {
+        let s = &c.shards[l.shard as usize];
+        assert_eq!(s.failed, 1, "{:?}", s.errors);
+        assert!(s.leases().is_empty());
+        let said = s.errors.iter().any(|e| {
+            e.contains(&format!("attempt {} on {w}", l.attempt)) && e.contains("maximum lifetime")
+        });
+        assert!(said, "{:?}", s.errors);
+    }
+    // The shard goes out again, to a fresh lifetime.
+    let again = lease(&mut c, &b, 3100);
+    assert!(again.attempt > 1);
+    c.renew(&b, again.shard, again.attempt, 4000).unwrap();
+    // Without a maximum (0), a renewed lease lives on.
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(8), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    for t in (1..100).map(|i| i * 900) {
+        c.renew(&a, l.shard, l.attempt, t).unwrap();
+    }
+}
+
+#[test]
+fn a_refused_completion_still_stores_the_expiries_it_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let (lb, shard_b) = {
+        let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+        let (a, b) = (
+            c.register("a", 1, 0).unwrap(),
+            c.register("b", 1, 0).unwrap(),
+        );
+        let (la, lb) = (lease(&mut c, &a, 0), lease(&mut c, &b, 0));
+        c.renew(&a, la.shard, la.attempt, 600).unwrap();
+        // b went silent while a got through: at 1100 b's lease has expired, counted. a's
+        // completion names an attempt it does not hold and is refused, after the expiry.
+        let wrong = report(&c, &a, la.shard, la.attempt + 7, done());
+        assert!(matches!(
+            c.complete(wrong, 1100),
+            Err(CoordinatorError::StaleLease { .. })
+        ));
+        assert_eq!(c.shards[lb.shard as usize].failed, 1);
+        (lb.clone(), lb.shard)
+    };
+    // What a restart reads back is what the refused call decided.
+    let c = Coordinator::open(&path, spec(), catalog(8), 1200).unwrap();
+    let s = &c.shards[shard_b as usize];
+    assert!(s.leases().is_empty(), "{:?}", s.leases());
+    assert_eq!(s.failed, 1, "attempt {}", lb.attempt);
 }
 
 #[test]
@@ -363,7 +533,10 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
     assert_eq!(expect.len(), 1);
     assert_eq!(expect[0].object_ids, written);
     assert_eq!(expect[0].file, "shard-00000.mcap");
-    assert_eq!(c.audits(), vec![(0, expect[0].audit.unwrap())]);
+    let (sum, listed, n) = c.audits(Page::ALL);
+    assert_eq!(listed, vec![(0, expect[0].audit.unwrap())]);
+    assert_eq!((sum, n), (expect[0].audit, 1));
+    assert_eq!(c.audits(Page::NONE).1, vec![]);
     // ... and the same after a restart, from the job state.
     drop(c);
     let c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 20).unwrap();
@@ -593,21 +766,44 @@ fn meshes_are_served_only_within_a_live_lease() {
     let other = &c.plan().objects(c.catalog(), l.shard + 1)[0]
         .object_id
         .clone();
-    assert_eq!(&c.leased_object(&a, mine, 10).unwrap().object_id, mine);
-    for (w, o, t) in [
-        (&b, mine, 10),
-        (&a, other, 10),
-        (&a, mine, 5000),
-        (&a, &"0".repeat(16), 10),
+    let (k, n) = (l.shard, l.attempt);
+    assert_eq!(
+        &c.leased_object(&a, k, n, mine, 10).unwrap().object_id,
+        mine
+    );
+    for (w, shard, attempt, o, t) in [
+        (&b, k, n, mine, 10),
+        (&a, k, n, other, 10),
+        (&a, k + 1, n, other, 10),
+        (&a, k, n + 1, mine, 10),
+        (&a, k, n, mine, 5000),
+        (&a, k, n, &"0".repeat(16), 10),
     ] {
         assert!(
             matches!(
-                c.leased_object(w, o, t),
+                c.leased_object(w, shard, attempt, o, t),
                 Err(CoordinatorError::NotLeased { .. })
             ),
-            "{w} {o} at {t}"
+            "{w} {shard} {attempt} {o} at {t}"
         );
     }
+    // The lease's secret is its holder's alone: b, knowing a's id, cannot use a's lease.
+    c.check_secret(&a, k, n, &l.secret).unwrap();
+    let b_secret = match c.lease(&b, 20).unwrap() {
+        LeaseOutcome::Lease(lb) => lb.secret,
+        other => panic!("{other:?}"),
+    };
+    for wrong in [b_secret.as_str(), "", "zz", &l.secret[..10]] {
+        assert!(
+            matches!(
+                c.check_secret(&a, k, n, wrong),
+                Err(CoordinatorError::WrongSecret { .. })
+            ),
+            "{wrong}"
+        );
+    }
+    assert!(c.check_secret(&b, k, n, &l.secret).is_err());
+    assert!(c.check_secret(&a, k, n + 1, &l.secret).is_err());
 }
 
 #[test]
@@ -642,4 +838,271 @@ fn status_lists_the_first_failures_and_counts_all_by_kind() {
     assert_eq!(counts.get("timeout"), Some(&2));
     assert_eq!(counts.get("mesh"), Some(&6));
     assert_eq!(c.failures(None).0.len(), 8);
+}
+
+#[test]
+fn an_object_that_crashes_two_workers_is_isolated_and_its_shard_mates_are_labelled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 2, 0).unwrap();
+    let b = c.register("b", 2, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let ids: Vec<String> = l.objects.iter().map(|e| e.object_id.clone()).collect();
+    assert!(l.suspects.is_empty());
+    // a's process dies with two objects in flight; its successor a2 reports it.
+    let a2 = c.register("a", 2, 10).unwrap();
+    let in_flight = [ids[1].clone(), ids[2].clone()];
+    c.died(&a2, &a, 0, l.attempt, &in_flight, 10).unwrap();
+    // The lease went at once (no expiry awaited) and no attempt was charged.
+    assert_eq!(c.shards[0].state, super::shard::ShardState::Pending);
+    assert_eq!(c.shards[0].failed, 0);
+    // b takes it, and both suspects are to be labelled alone.
+    let l = lease(&mut c, &b, 20);
+    let mut alone: Vec<_> = l.suspects.iter().filter(|(_, i)| i.is_none()).collect();
+    alone.sort();
+    assert_eq!(alone.len(), 2);
+    // b's labeller panics on ids[1], alone: two workers, one crash alone: isolated.
+    c.panicked(
+        &b,
+        0,
+        l.attempt,
+        &ids[1],
+        "the labeller panicked on m.obj: boom",
+        30,
+    )
+    .unwrap();
+    let wb = c
+        .status(30)
+        .workers
+        .into_iter()
+        .find(|w| w.id == b)
+        .unwrap();
+    assert_eq!(wb.faults, 0, "not the worker's fault");
+    let l = lease(&mut c, &a2, 40);
+    let isolated: Vec<_> = l.suspects.iter().filter(|(_, i)| i.is_some()).collect();
+    assert_eq!(isolated.len(), 1);
+    assert_eq!(isolated[0].0, ids[1]);
+    // Only the coordinator decides what crashed: ids[2] reported crashed is refused.
+    let claim = |id: &str| ObjectFailure {
+        object_id: id.to_string(),
+        kind: FailureKind::Crashed.into(),
+        reason: "crashed".into(),
+        ..Default::default()
+    };
+    let mut d = done();
+    d.failures = vec![claim(&ids[2])];
+    let e = c
+        .complete(report(&c, &a2, 0, l.attempt, d), 50)
+        .unwrap_err();
+    assert!(e.to_string().contains("not isolated"), "{e}");
+    let mut d = done();
+    d.failures = vec![claim(&ids[1])];
+    c.complete(report(&c, &a2, 0, l.attempt, d), 50).unwrap();
+    let st = c.status(60);
+    assert!(st.finished);
+    assert_eq!((st.objects_done, st.objects_failed), (4, 1));
+    assert_eq!(c.failures(None).1.get("crashed"), Some(&1));
+}
+
+#[test]
+fn a_lone_worker_isolates_an_object_after_two_crashes_alone_and_crashes_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let id = l.objects[0].object_id.clone();
+    c.panicked(&a, 0, l.attempt, &id, "boom", 10).unwrap();
+    // Alone, it gets the shard again (no one else would), and the second crash decides.
+    let l = lease(&mut c, &a, 20);
+    assert_eq!(l.suspects, [(id.clone(), None)]);
+    c.panicked(&a, 0, l.attempt, &id, "boom", 30).unwrap();
+    let l = lease(&mut c, &a, 40);
+    assert!(l.suspects[0].1.is_some(), "{:?}", l.suspects);
+    // An object of another shard cannot be blamed.
+    let e = c
+        .panicked(&a, 0, l.attempt, "not-in-this-shard", "boom", 50)
+        .unwrap_err();
+    assert!(matches!(e, CoordinatorError::InvalidRequest(_)), "{e}");
+    c.release(&a, 0, l.attempt, 55).unwrap();
+    // Crashes without end quarantine the shard: every run ends.
+    let mut t = 60;
+    while c.shards[0].state != super::shard::ShardState::Quarantined {
+        let l = lease(&mut c, &a, t);
+        let other = l.objects[1 + (t as usize / 10) % 3].object_id.clone();
+        c.panicked(&a, 0, l.attempt, &other, "boom", t + 1).unwrap();
+        t += 10;
+        assert!(t < 10_000, "never quarantined");
+    }
+    assert!(c.status(t).finished);
+}
+
+#[test]
+fn a_death_with_nothing_in_flight_is_a_failed_attempt_and_reports_about_no_lease_are_ignored() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let a2 = c.register("a", 1, 10).unwrap();
+    c.died(&a2, "never-registered", 0, 1, &[], 10).unwrap();
+    c.died(&a2, &a, 0, 7, &[], 10).unwrap();
+    assert_eq!(c.shards[0].leases().len(), 1, "nothing dropped");
+    c.died(&a2, &a, 0, l.attempt, &[], 10).unwrap();
+    assert_eq!(c.shards[0].state, super::shard::ShardState::Pending);
+    assert_eq!(c.shards[0].failed, 1);
+    // Reported again (a successor that restarted before clearing its journal): counted once.
+    c.died(&a2, &a, 0, l.attempt, &[], 20).unwrap();
+    assert_eq!(c.shards[0].failed, 1);
+}
+
+#[test]
+fn the_registry_evicts_long_silent_workers_without_a_lease_and_ids_are_never_reused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+    c.max_workers = 10;
+    let holder = c.register("holder", 1, 0).unwrap();
+    let l = lease(&mut c, &holder, 0);
+    let mut ids = vec![holder.clone()];
+    for i in 0..9 {
+        ids.push(c.register("w", 1, i).unwrap());
+    }
+    // Ten registered: the next one, long after, evicts the silent ones, not the holder.
+    for t in (900..=12_000).step_by(900) {
+        c.renew(&holder, l.shard, l.attempt, t).unwrap();
+    }
+    let late = c.register("w", 1, 12_000).unwrap();
+    let st = c.status(12_000);
+    assert_eq!(st.workers_total, 10, "one evicted to make room");
+    assert!(
+        st.workers.iter().any(|w| w.id == holder),
+        "a lease holder stays"
+    );
+    assert!(st.workers.iter().any(|w| w.id == late));
+    assert!(!ids.contains(&late), "{late} was given out before");
+    // As stored: a reopened coordinator has the same registry and goes on numbering.
+    let kept: Vec<String> = st.workers.iter().map(|w| w.id.clone()).collect();
+    drop(c);
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 12_001).unwrap();
+    let ids_after: Vec<String> = c
+        .status(12_001)
+        .workers
+        .iter()
+        .map(|w| w.id.clone())
+        .collect();
+    assert_eq!(ids_after, kept);
+    let next = c.register("w", 1, 12_002).unwrap();
+    assert!(!ids.contains(&next) && next != late, "{next}");
+    // A status page lists part of the workers and counts them all.
+    let page = c.status_page(
+        12_002,
+        Page {
+            offset: 1,
+            limit: 2,
+        },
+    );
+    assert_eq!(page.workers.len(), 2);
+    assert_eq!(page.workers_total as usize, kept.len() + 1);
+    assert_eq!(page.workers[0].id, c.status(12_002).workers[1].id);
+}
+
+#[test]
+fn a_worker_that_crashed_on_a_suspect_leaves_it_to_another() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let b = c.register("b", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 0);
+    let id = l.objects[0].object_id.clone();
+    c.panicked(&a, 0, l.attempt, &id, "boom", 10).unwrap();
+    // b is alive: a second crash should be b's, not a's again.
+    assert_eq!(c.lease(&a, 20).unwrap(), LeaseOutcome::Wait);
+    let l = lease(&mut c, &b, 20);
+    assert_eq!(l.suspects, [(id, None)]);
+}
+
+#[test]
+fn a_taken_name_quarantines_its_shard_once_faults_no_one_and_a_resume_queues_it_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    let la = lease(&mut c, &a, 1);
+    let lb = lease(&mut c, &b, 1);
+    let why =
+        "/out/shard-00000.mcap already holds a file that is not this shard; move or delete it";
+    c.name_taken(&a, la.shard, la.attempt, why, 2).unwrap();
+    c.complete(report(&c, &b, lb.shard, lb.attempt, done()), 3)
+        .unwrap();
+    // Out of the run at once, with the way out as its last error, and the run is over.
+    assert!(c.finished());
+    let s = c.status(4);
+    assert_eq!((s.quarantined, s.done), (1, 1));
+    let errors = &s.quarantine[0].1;
+    assert!(errors.last().unwrap().contains(why), "{errors:?}");
+    assert_eq!(c.quarantined_shards()[0].objects.len(), 4);
+    // Not a fault of the worker: nothing counted, nothing fenced.
+    let wa = s.workers.iter().find(|w| w.id == a).unwrap();
+    assert_eq!((wa.faults, wa.fenced_until_ms), (0, 0), "{wa:?}");
+    assert!(wa.last_fault.is_empty(), "{wa:?}");
+    drop(c);
+
+    // Resumed (the operator cleared the name): the shard is queued again and commits.
+    let mut c = Coordinator::open(&path, spec(), catalog(8), 10).unwrap();
+    assert!(!c.finished());
+    let s = c.status(10);
+    assert_eq!((s.pending, s.quarantined, s.done), (1, 0, 1), "{s:?}");
+    let l = lease(&mut c, &a, 11);
+    assert_eq!(l.shard, la.shard);
+    c.complete(report(&c, &a, l.shard, l.attempt, done()), 12)
+        .unwrap();
+    assert!(c.finished());
+    drop(c);
+    // A shard quarantined for another reason stays out on resume.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let one = JobSpec {
+        max_attempts: 1,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&path, one.clone(), catalog(4), 0).unwrap();
+    let a = c.register("a", 1, 0).unwrap();
+    let l = lease(&mut c, &a, 1);
+    c.fail(&a, l.shard, l.attempt, "disk full", 2).unwrap();
+    assert!(c.finished());
+    drop(c);
+    let c = Coordinator::open(&path, one, catalog(4), 10).unwrap();
+    assert!(c.finished());
+}
+
+#[test]
+fn a_taken_name_leaves_a_shard_a_duplicate_still_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let speculate = JobSpec {
+        speculate: true,
+        ..spec()
+    };
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), speculate, catalog(8), 0).unwrap();
+    let (a, b) = (
+        c.register("a", 1, 0).unwrap(),
+        c.register("b", 1, 0).unwrap(),
+    );
+    // Shard 0 takes 100 ms, the median; b's shard is duplicated to a at 161 ms.
+    let l0 = lease(&mut c, &a, 0);
+    let l1 = lease(&mut c, &b, 0);
+    c.complete(report(&c, &a, l0.shard, l0.attempt, done()), 100)
+        .unwrap();
+    let dup = lease(&mut c, &a, 161);
+    assert!(dup.duplicate && dup.shard == l1.shard);
+    // a meets b's file half copied at the name (an exclusive copy under way) and reports it:
+    // b still holds its lease, so the shard stays in the run, and b commits it.
+    c.name_taken(&a, dup.shard, dup.attempt, "not a whole shard", 170)
+        .unwrap();
+    let s = c.status(171);
+    assert_eq!((s.quarantined, s.leased), (0, 1), "{s:?}");
+    c.complete(report(&c, &b, l1.shard, l1.attempt, done()), 180)
+        .unwrap();
+    assert!(c.finished());
 }
