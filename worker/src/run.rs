@@ -268,14 +268,15 @@ pub async fn run(
         }
         stop_watch.abort();
         let stopping = *shutdown.borrow();
-        let release = |fault: String| {
+        // `crashed_object`: the object a caught panic was on (empty for any other release).
+        let release = |fault: String, crashed_object: String| {
             let mut c = c.clone();
             let req = pb::ReleaseRequest {
                 worker_id: worker_id.clone(),
                 shard,
                 attempt,
                 fault: cap(&fault, MAX_REASON_BYTES),
-                crashed_object: String::new(),
+                crashed_object,
                 lease_secret: secret.clone(),
             };
             async move {
@@ -326,7 +327,7 @@ pub async fn run(
                 }
             }
             Ok(ShardEnd::Dropped) if stopping => {
-                release(String::new()).await;
+                release(String::new(), String::new()).await;
                 tracing::info!(shard, "released on shutdown");
                 return Ok(Exit::Stopped);
             }
@@ -358,17 +359,7 @@ pub async fn run(
                 // The object's doing, not this worker's: no fault counted. The coordinator
                 // isolates the object once it has crashed a second worker.
                 tracing::error!(shard, object = %object_id, "{reason}; lease given back");
-                let req = pb::ReleaseRequest {
-                    worker_id: worker_id.clone(),
-                    shard,
-                    attempt,
-                    fault: cap(&reason, MAX_REASON_BYTES),
-                    crashed_object: object_id,
-                    lease_secret: secret.clone(),
-                };
-                if let Err(s) = c.clone().release(req).await {
-                    tracing::warn!(shard, "release refused: {}", status_chain(&s));
-                }
+                release(reason, object_id).await;
             }
             Ok(ShardEnd::Fault(fault)) => {
                 faults += 1;
@@ -377,7 +368,7 @@ pub async fn run(
                     faults,
                     "fault of this worker, lease given back: {fault}"
                 );
-                release(fault.clone()).await;
+                release(fault.clone(), String::new()).await;
                 if faults >= MAX_FAULTS_IN_A_ROW {
                     return Err(WorkerError::Faulty {
                         faults,
@@ -408,7 +399,7 @@ pub async fn run(
             }
             // Misconfigured: say so to the coordinator (no attempt counted) and stop.
             Err(e @ (WorkerError::MeshRoot { .. } | WorkerError::MeshRootUnusable { .. })) => {
-                release(e.to_string()).await;
+                release(e.to_string(), String::new()).await;
                 return Err(e);
             }
             Err(e) => return Err(e),

@@ -126,7 +126,6 @@ impl Coordinator {
     /// with no object in flight is the shard's failed attempt, as an expiry would have been.
     /// A report about a worker this coordinator never registered, or an attempt it never
     /// handed out, is ignored (with a warning): it says nothing about this job.
-    #[allow(clippy::too_many_arguments)]
     pub fn died(
         &mut self,
         reporter: &str,

@@ -162,12 +162,15 @@ impl Coordinator {
             .get(worker)
             .is_some_and(|w| w.fenced_until_ms > now_ms);
         // A worker that crashed on a shard's suspect leaves it to another, when there is one,
-        // so that a second crash is another worker's.
-        let others = self.live_workers(now_ms) > 1;
+        // so that a second crash is another worker's. (The registry is counted only for such a
+        // shard: most leases never meet one.)
         let pick = self
             .shards
             .iter()
-            .position(|s| s.state == ShardState::Pending && !(others && s.crashed_on(worker)))
+            .position(|s| {
+                s.state == ShardState::Pending
+                    && !(s.crashed_on(worker) && self.live_workers(now_ms) > 1)
+            })
             .map(|k| (k, false))
             .or_else(|| {
                 if !self.spec.speculate {

@@ -37,8 +37,10 @@ impl Page {
         limit: 0,
     };
 
-    fn take<T>(self, items: impl Iterator<Item = T>) -> Vec<T> {
-        items.skip(self.offset).take(self.limit).collect()
+    /// The items of the page, taken before anything is made of them (skipped items are not
+    /// cloned).
+    fn of<I: Iterator>(self, items: I) -> impl Iterator<Item = I::Item> {
+        items.skip(self.offset).take(self.limit)
     }
 }
 
@@ -187,15 +189,16 @@ impl Coordinator {
             objects_per_sec: rate,
             eta_secs: (rate > 0.0).then(|| remaining as f64 / rate),
             finished: self.finished(),
-            workers: page.take(self.workers.values().cloned()),
+            workers: page.of(self.workers.values()).cloned().collect(),
             workers_total: self.workers.len() as u32,
-            quarantine: page.take(
-                self.shards
+            quarantine: page
+                .of(self
+                    .shards
                     .iter()
                     .enumerate()
-                    .filter(|(_, s)| s.state == ShardState::Quarantined)
-                    .map(|(k, s)| (k as u32, s.errors.clone())),
-            ),
+                    .filter(|(_, s)| s.state == ShardState::Quarantined))
+                .map(|(k, s)| (k as u32, s.errors.clone()))
+                .collect(),
         }
     }
 }
