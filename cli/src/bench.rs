@@ -22,6 +22,46 @@ pub enum BenchCommand {
     Train(BenchTrainArgs),
     /// Time UOP-Net inference (network + mean-shift + RANSAC) per cloud on CPU, in ms.
     Infer(BenchInferArgs),
+    /// Drive a real coordinator (gRPC over loopback, redb state on disk) with simulated
+    /// workers that lease, renew and complete shards without labelling, and print cycles per
+    /// second, latency per RPC, state size, memory, restart time and status size.
+    ///
+    /// The output is a stub that holds what the workers say they wrote (no shard file is
+    /// written or hashed); every check a completion passes in a real run is made.
+    Coordinator(BenchCoordinatorArgs),
+}
+
+#[derive(Args)]
+pub struct BenchCoordinatorArgs {
+    /// Shards in the simulated job.
+    #[arg(long, default_value_t = 10_000)]
+    pub shards: u32,
+    /// Simulated workers, each with its own connection.
+    #[arg(long, default_value_t = 100)]
+    pub workers: u32,
+    /// Objects per shard.
+    #[arg(long, default_value_t = 16)]
+    pub shard_size: usize,
+    /// Renewals per shard before its completion.
+    #[arg(long, default_value_t = 1)]
+    pub renewals: u32,
+    /// Stop after this many seconds even if shards are left (0: run them all).
+    #[arg(long, default_value_t = 0)]
+    pub max_secs: u64,
+    /// Simulated labelling time per shard, ms: a real worker spends seconds on a shard, so
+    /// 1,000 of them at 2,000 cycles/s each take 500 ms a cycle. 0: back to back, which
+    /// measures the coordinator's ceiling (latency is then mostly queueing).
+    #[arg(long, default_value_t = 0)]
+    pub work_ms: u64,
+    /// Where the job state goes [default: a temporary directory, removed after].
+    #[arg(long)]
+    pub state_dir: Option<PathBuf>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Be the coordinator process of a simulation (started by the bench itself).
+    #[arg(long, hide = true)]
+    pub serve: bool,
 }
 
 #[derive(Args)]
@@ -77,6 +117,7 @@ pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Label(a) => bench_label(a),
         BenchCommand::Train(a) => bench_train(a),
         BenchCommand::Infer(a) => bench_infer(a),
+        BenchCommand::Coordinator(a) => bench_coordinator(a),
     }
 }
 
@@ -225,5 +266,112 @@ fn bench_label(a: BenchLabelArgs) -> Result<ExitCode> {
     row("analytic", total.analytic);
     row("support", total.support);
     row("views", total.views);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
+    use uop_coordinator::simulate::{run, SimConfig};
+    anyhow::ensure!(a.shards > 0, "--shards must be at least 1");
+    anyhow::ensure!(a.workers > 0, "--workers must be at least 1");
+    anyhow::ensure!(a.shard_size > 0, "--shard-size must be at least 1");
+    if a.serve {
+        let dir = a.state_dir.clone().context("--serve needs --state-dir")?;
+        let cfg = SimConfig {
+            shards: a.shards,
+            workers: a.workers,
+            shard_size: a.shard_size,
+            state_dir: dir,
+            renewals: a.renewals,
+            max_secs: a.max_secs,
+            work_ms: a.work_ms,
+        };
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .context("starting the async runtime")?;
+        rt.block_on(uop_coordinator::simulate::serve(&cfg))?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let tmp;
+    let state_dir = match &a.state_dir {
+        Some(d) => d.clone(),
+        None => {
+            tmp = tempfile::Builder::new()
+                .prefix("uop-bench-coordinator")
+                .tempdir()
+                .context("making a temporary state directory")?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let cfg = SimConfig {
+        shards: a.shards,
+        workers: a.workers,
+        shard_size: a.shard_size,
+        state_dir,
+        renewals: a.renewals,
+        max_secs: a.max_secs,
+        work_ms: a.work_ms,
+    };
+    let bar = indicatif::ProgressBar::new(a.shards as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} shards ({per_sec}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let exe = std::env::current_exe().context("finding this program, to start the coordinator")?;
+    let (shards, shard_size, dir) = (a.shards, a.shard_size, cfg.state_dir.clone());
+    let coordinator = move || {
+        let mut c = std::process::Command::new(&exe);
+        c.args(["bench", "coordinator", "--serve"])
+            .arg("--shards")
+            .arg(shards.to_string())
+            .arg("--shard-size")
+            .arg(shard_size.to_string())
+            .arg("--state-dir")
+            .arg(&dir);
+        c
+    };
+    let report = rt.block_on(run(cfg, coordinator, |done, _| bar.set_position(done)))?;
+    bar.finish_and_clear();
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mib = |b: u64| b as f64 / (1 << 20) as f64;
+    println!(
+        "coordinator, {} shards of {} objects, {} simulated workers, {} renewal(s) and {} ms of simulated work per shard, restarted half-way:",
+        report.shards, report.shard_size, report.workers, a.renewals, a.work_ms
+    );
+    println!(
+        "  {} lease->complete cycles in {:.1} s: {:.0} cycles/s",
+        report.cycles, report.secs, report.cycles_per_s
+    );
+    println!(
+        "  latency ms (p50 / p99): lease {:.2} / {:.2}, renew {:.2} / {:.2}, complete {:.2} / {:.2}, register {:.2} / {:.2}",
+        report.p50_lease_ms, report.p99_lease_ms, report.p50_renew_ms, report.p99_renew_ms,
+        report.p50_complete_ms, report.p99_complete_ms, report.p50_register_ms,
+        report.p99_register_ms
+    );
+    println!(
+        "  state {:.1} MiB, {:.0} bytes per shard ({:.0} compacted); coordinator peak memory {:.0} MiB",
+        mib(report.state_bytes), report.state_bytes_per_shard,
+        report.compacted_bytes_per_shard, mib(report.peak_rss_bytes)
+    );
+    if report.lost_races > 0 {
+        println!(
+            "  {} completions lost to another copy of their shard (speculation at the end)",
+            report.lost_races
+        );
+    }
+    println!(
+        "  killed half-way, restarted to serving in {:.2} s ({:.2} s making the simulated catalog, {:.2} s opening the job); status {} bytes; {:.0} RPC bytes per object (no mesh through the coordinator)",
+        report.restart_s, report.restart_catalog_s, report.restart_open_s, report.status_bytes,
+        report.rpc_bytes_per_object
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -22,18 +22,166 @@ pub struct CatalogEntry {
     pub bytes: u64,
 }
 
-/// The meshes of a run, from a directory scan or a list file.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+/// The meshes of a run, from a directory scan or a list file, sorted by object id (then
+/// path).
+///
+/// Held column by column: an object id as the number its 16 hex digits spell, the paths in one
+/// string, each source once. A catalog of ten million meshes is then about 30 bytes per mesh
+/// plus its path, where one [`CatalogEntry`] of three strings each was about 180; entries are
+/// made when asked for (a shard's worth at a time).
+#[derive(Clone, PartialEq, Eq)]
 pub struct Catalog {
     /// Where relative paths resolve.
     pub root: PathBuf,
-    /// Sorted by object id.
-    pub entries: Vec<CatalogEntry>,
+    ids: Vec<u64>,
+    bytes: Vec<u64>,
+    /// Where each entry's path ends in `paths` (it starts where the one before ends).
+    path_ends: Vec<u64>,
+    paths: String,
+    /// Each entry's source, as an index into `source_names`.
+    sources: Vec<u32>,
+    source_names: Vec<String>,
+}
+
+// Ten million entries are not for a debug print: where it is and how big.
+impl std::fmt::Debug for Catalog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Catalog")
+            .field("root", &self.root)
+            .field("entries", &self.len())
+            .field("sources", &self.source_names)
+            .finish_non_exhaustive()
+    }
 }
 
 /// Object id of a relative path: 16 hex digits of its SHA-256.
 pub fn object_id(rel_path: &str) -> String {
-    hex::encode(&Sha256::digest(rel_path.as_bytes())[..8])
+    id_text(id_number(rel_path))
+}
+
+/// The object id of a relative path as a number: the first 8 bytes of its SHA-256.
+fn id_number(rel_path: &str) -> u64 {
+    let d = Sha256::digest(rel_path.as_bytes());
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&d[..8]);
+    u64::from_be_bytes(first)
+}
+
+/// An object id's text: 16 lower-case hex digits (sorting as the numbers do).
+fn id_text(id: u64) -> String {
+    format!("{id:016x}")
+}
+
+impl Catalog {
+    /// A catalog of `entries` under `root`, sorted by object id then path, each path once.
+    /// An entry's object id is its path's ([`object_id`]), whatever it says.
+    pub fn new(root: &Path, entries: impl IntoIterator<Item = CatalogEntry>) -> Catalog {
+        // Gathered into columns as they come, then put in order through a permutation: the
+        // entries are never all held as strings (ten million of them would be ~2 GB).
+        let mut raw = Catalog {
+            root: root.to_path_buf(),
+            ids: Vec::new(),
+            bytes: Vec::new(),
+            path_ends: Vec::new(),
+            paths: String::new(),
+            sources: Vec::new(),
+            source_names: Vec::new(),
+        };
+        let mut source_index: std::collections::HashMap<String, u32> = Default::default();
+        for e in entries {
+            raw.ids.push(id_number(&e.rel_path));
+            raw.bytes.push(e.bytes);
+            raw.paths.push_str(&e.rel_path);
+            raw.path_ends.push(raw.paths.len() as u64);
+            let next = raw.source_names.len() as u32;
+            let i = *source_index.entry(e.source).or_insert_with_key(|name| {
+                raw.source_names.push(name.clone());
+                next
+            });
+            raw.sources.push(i);
+        }
+        let mut order: Vec<usize> = (0..raw.len()).collect();
+        order.sort_unstable_by(|&a, &b| {
+            (raw.ids[a], raw.rel_path(a)).cmp(&(raw.ids[b], raw.rel_path(b)))
+        });
+        // One entry per path: equal paths have equal ids, so they are neighbours now.
+        order.dedup_by(|a, b| raw.rel_path(*a) == raw.rel_path(*b));
+        let mut c = Catalog {
+            root: raw.root.clone(),
+            ids: Vec::with_capacity(order.len()),
+            bytes: Vec::with_capacity(order.len()),
+            path_ends: Vec::with_capacity(order.len()),
+            paths: String::with_capacity(raw.paths.len()),
+            sources: Vec::with_capacity(order.len()),
+            source_names: std::mem::take(&mut raw.source_names),
+        };
+        for i in order {
+            c.ids.push(raw.ids[i]);
+            c.bytes.push(raw.bytes[i]);
+            c.paths.push_str(raw.rel_path(i));
+            c.path_ends.push(c.paths.len() as u64);
+            c.sources.push(raw.sources[i]);
+        }
+        c
+    }
+
+    /// Meshes in the catalog.
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Whether it has none.
+    pub fn is_empty(&self) -> bool {
+        self.ids.is_empty()
+    }
+
+    /// The relative path of entry `i`.
+    pub fn rel_path(&self, i: usize) -> &str {
+        let start = match i {
+            0 => 0,
+            _ => self.path_ends[i - 1] as usize,
+        };
+        &self.paths[start..self.path_ends[i] as usize]
+    }
+
+    /// The source of entry `i`.
+    pub fn source(&self, i: usize) -> &str {
+        &self.source_names[self.sources[i] as usize]
+    }
+
+    /// Entry `i`, made whole.
+    pub fn entry(&self, i: usize) -> CatalogEntry {
+        CatalogEntry {
+            object_id: id_text(self.ids[i]),
+            rel_path: self.rel_path(i).to_string(),
+            source: self.source(i).to_string(),
+            bytes: self.bytes[i],
+        }
+    }
+
+    /// Entries `range`, made whole (empty past the end).
+    pub fn entries(&self, range: std::ops::Range<usize>) -> Vec<CatalogEntry> {
+        let end = range.end.min(self.len());
+        (range.start.min(end)..end).map(|i| self.entry(i)).collect()
+    }
+
+    /// Every entry, in catalog order, made whole one at a time.
+    pub fn iter(&self) -> impl Iterator<Item = CatalogEntry> + '_ {
+        (0..self.len()).map(|i| self.entry(i))
+    }
+
+    /// The index of the entry with `object_id`, if one has it.
+    pub fn find(&self, object_id: &str) -> Option<usize> {
+        if object_id.len() != 16 {
+            return None;
+        }
+        let id = u64::from_str_radix(object_id, 16).ok()?;
+        // An id in upper case (or with a sign) is not one the catalog gives out.
+        if id_text(id) != object_id {
+            return None;
+        }
+        self.ids.binary_search(&id).ok()
+    }
 }
 
 fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
@@ -228,40 +376,32 @@ impl Catalog {
     }
 
     fn from_rel_paths(root: &Path, root_name: &str, rels: Vec<(String, u64)>) -> Catalog {
-        let mut entries: Vec<CatalogEntry> = rels
-            .into_iter()
-            .map(|(rel, bytes)| {
-                let source = match rel.split_once('/') {
-                    Some((first, _)) => first.to_string(),
-                    None => root_name.to_string(),
-                };
-                CatalogEntry {
-                    object_id: object_id(&rel),
-                    rel_path: rel,
-                    source,
-                    bytes,
-                }
-            })
-            .collect();
-        entries.sort_by(|a, b| {
-            a.object_id
-                .cmp(&b.object_id)
-                .then(a.rel_path.cmp(&b.rel_path))
+        let entries = rels.into_iter().map(|(rel, bytes)| {
+            let source = match rel.split_once('/') {
+                Some((first, _)) => first.to_string(),
+                None => root_name.to_string(),
+            };
+            CatalogEntry {
+                object_id: String::new(),
+                rel_path: rel,
+                source,
+                bytes,
+            }
         });
-        entries.dedup_by(|a, b| a.rel_path == b.rel_path);
-        Catalog {
-            root: root.to_path_buf(),
-            entries,
-        }
+        Catalog::new(root, entries)
     }
 
     /// Identifies the catalog's content (paths and ids), not where it lives.
     pub fn digest(&self) -> String {
         let mut h = Sha256::new();
-        for e in &self.entries {
-            h.update(e.object_id.as_bytes());
+        let mut text = [0u8; 16];
+        for (i, &id) in self.ids.iter().enumerate() {
+            // The id's 16 hex digits, as `object_id` spells them, without a string each.
+            if hex::encode_to_slice(id.to_be_bytes(), &mut text).is_ok() {
+                h.update(text);
+            }
             h.update([0]);
-            h.update(e.rel_path.as_bytes());
+            h.update(self.rel_path(i).as_bytes());
             h.update([0]);
         }
         hex::encode(h.finalize())
@@ -290,18 +430,17 @@ mod tests {
         std::fs::write(dir.path().join("top.STL"), "x").unwrap();
         std::fs::write(dir.path().join("notes.txt"), "x").unwrap();
         let c = Catalog::scan(dir.path()).unwrap();
-        assert_eq!(c.entries.len(), 2);
-        let mug = c
-            .entries
-            .iter()
-            .find(|e| e.rel_path == "ycb/a/mug.obj")
-            .unwrap();
+        assert_eq!(c.len(), 2);
+        let mug = c.iter().find(|e| e.rel_path == "ycb/a/mug.obj").unwrap();
         assert_eq!(mug.source, "ycb");
         assert_eq!(mug.object_id, object_id("ycb/a/mug.obj"));
-        assert!(c
-            .entries
-            .windows(2)
-            .all(|w| w[0].object_id <= w[1].object_id));
+        let all: Vec<CatalogEntry> = c.iter().collect();
+        assert!(all.windows(2).all(|w| w[0].object_id <= w[1].object_id));
+        assert_eq!(
+            c.find(&mug.object_id).map(|i| c.entry(i)),
+            Some(mug.clone())
+        );
+        assert_eq!(c.find(&mug.object_id.to_uppercase()), None);
         // Same content elsewhere: same digest and ids.
         let other = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(other.path().join("ycb/a")).unwrap();
@@ -316,7 +455,7 @@ mod tests {
         let list = dir.path().join("list.txt");
         std::fs::write(&list, "# meshes\na/b.obj\n\nc.ply\n").unwrap();
         let c = Catalog::from_list(&list).unwrap();
-        assert_eq!(c.entries.len(), 2);
+        assert_eq!(c.len(), 2);
         std::fs::write(&list, "a/b.obj\nreadme.md\n").unwrap();
         let e = Catalog::from_list(&list).unwrap_err().to_string();
         assert!(e.contains("line 2"), "{e}");
@@ -341,20 +480,23 @@ mod tests {
         let list = dir.path().join("list.txt");
         std::fs::write(&list, "a.obj\n./a.obj\n.//a.obj\nlink.obj\nsub/./b.obj\n").unwrap();
         let c = Catalog::from_list(&list).unwrap();
-        let paths: Vec<&str> = c.entries.iter().map(|e| e.rel_path.as_str()).collect();
+        let paths: Vec<String> = c.iter().map(|e| e.rel_path).collect();
         let mut sorted = paths.clone();
         sorted.sort();
         assert_eq!(sorted, ["a.obj", "sub/b.obj"], "{c:?}");
-        let a = c.entries.iter().find(|e| e.rel_path == "a.obj").unwrap();
+        let a = c.iter().find(|e| e.rel_path == "a.obj").unwrap();
         assert_eq!(a.object_id, object_id("a.obj"));
         // The scan agrees: the same ids, the link merged into its target.
         std::fs::remove_file(&list).unwrap();
         let scanned = Catalog::scan(dir.path()).unwrap();
-        assert_eq!(scanned.entries, c.entries);
+        assert_eq!(
+            scanned.iter().collect::<Vec<_>>(),
+            c.iter().collect::<Vec<_>>()
+        );
         // A link to a file that is itself no mesh by name is its only entry, and stays.
         std::fs::write(dir.path().join("data.bin"), "v 2 2 2").unwrap();
         std::os::unix::fs::symlink(dir.path().join("data.bin"), dir.path().join("d.obj")).unwrap();
-        assert_eq!(Catalog::scan(dir.path()).unwrap().entries.len(), 3);
+        assert_eq!(Catalog::scan(dir.path()).unwrap().len(), 3);
     }
 
     #[test]
@@ -367,9 +509,9 @@ mod tests {
             .unwrap();
         let c = Catalog::scan(dir.path()).unwrap();
         // A symlink to a mesh of the root is that mesh: one entry, under the file's own name.
-        assert_eq!(c.entries.len(), 1, "{c:?}");
-        assert_eq!(c.entries[0].rel_path, "real.obj");
-        assert_eq!(c.entries[0].bytes, 7);
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert_eq!(c.entry(0).rel_path, "real.obj");
+        assert_eq!(c.entry(0).bytes, 7);
         std::os::unix::fs::symlink(
             outside.path().join("secret.obj"),
             dir.path().join("leak.obj"),
@@ -383,8 +525,8 @@ mod tests {
         let list = dir.path().join("list.txt");
         std::fs::write(&list, "alias.obj\nreal.obj\n").unwrap();
         let c = Catalog::from_list(&list).unwrap();
-        assert_eq!(c.entries.len(), 1, "{c:?}");
-        assert_eq!(c.entries[0].rel_path, "real.obj");
+        assert_eq!(c.len(), 1, "{c:?}");
+        assert_eq!(c.entry(0).rel_path, "real.obj");
         std::fs::write(&list, "real.obj\nleak.obj\n").unwrap();
         let e = Catalog::from_list(&list).unwrap_err().to_string();
         assert!(e.contains("line 2") && e.contains("outside"), "{e}");

@@ -5,6 +5,7 @@ pub mod catalog;
 pub mod clock;
 pub mod commit;
 pub mod error;
+pub mod group_commit;
 pub mod jobs;
 pub mod plan;
 pub mod store;
@@ -20,6 +21,7 @@ pub use plan::ShardPlan;
 pub mod metrics;
 pub mod server;
 pub mod service;
+pub mod simulate;
 
 /// The wire messages a completion is made of: the worker's report and the writer's summary of
 /// the shard, which the coordinator keeps as they arrive.

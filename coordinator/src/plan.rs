@@ -17,14 +17,26 @@ impl ShardPlan {
         let size = shard_size.max(1);
         Self {
             shard_size: size,
-            shards: catalog.entries.len().div_ceil(size),
+            shards: catalog.len().div_ceil(size),
         }
     }
 
+    /// Where `shard`'s entries are in the catalog (empty past the end).
+    pub fn range(&self, catalog: &Catalog, shard: u32) -> std::ops::Range<usize> {
+        let start = (shard as usize)
+            .saturating_mul(self.shard_size)
+            .min(catalog.len());
+        let end = start.saturating_add(self.shard_size).min(catalog.len());
+        start..end
+    }
+
     /// The catalog entries of `shard`, in catalog order (empty past the end).
-    pub fn objects<'a>(&self, catalog: &'a Catalog, shard: u32) -> &'a [CatalogEntry] {
-        let start = (shard as usize * self.shard_size).min(catalog.entries.len());
-        let end = (start + self.shard_size).min(catalog.entries.len());
-        &catalog.entries[start..end]
+    pub fn objects(&self, catalog: &Catalog, shard: u32) -> Vec<CatalogEntry> {
+        catalog.entries(self.range(catalog, shard))
+    }
+
+    /// How many objects `shard` holds.
+    pub fn count(&self, catalog: &Catalog, shard: u32) -> usize {
+        self.range(catalog, shard).len()
     }
 }

@@ -1,6 +1,7 @@
 //! Running the coordinator: gRPC (farm, health, reflection) and the metrics endpoint.
 
 use crate::commit::CommitStore;
+use crate::group_commit::Durable;
 use crate::jobs::Coordinator;
 use crate::metrics::Metrics;
 use crate::service::{check_token, now_ms, FarmService, RequestLimits};
@@ -29,6 +30,9 @@ pub enum ServeError {
     /// The gRPC server failed.
     #[error("gRPC server: {0}")]
     Transport(#[from] tonic::transport::Error),
+    /// The job state could not be stored: the coordinator stopped (a restart resumes it).
+    #[error("the job state could not be stored: {0}")]
+    Store(String),
     /// The reflection service could not be built.
     #[error("reflection: {0}")]
     Reflection(String),
@@ -140,6 +144,18 @@ pub async fn serve(
     on_bound: impl FnOnce(Bound),
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), ServeError> {
+    serve_with(coordinator, cfg, on_bound, shutdown, |_| {}).await
+}
+
+/// [`serve`], telling `on_stopped` how many transactions the group committer made of how many
+/// calls' batches once the server has stopped (what the simulation reports).
+pub async fn serve_with(
+    coordinator: Coordinator,
+    cfg: ServeConfig,
+    on_bound: impl FnOnce(Bound),
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    on_stopped: impl FnOnce((u64, u64)),
+) -> Result<(), ServeError> {
     cfg.check_exposure()?;
     let metrics = Arc::new(Metrics::new());
     metrics.update(&coordinator.status_page(now_ms(), crate::jobs::Page::NONE));
@@ -185,6 +201,24 @@ pub async fn serve(
         metrics.clone(),
         cfg.commits,
     ));
+    // A store that fails stops the server: memory would run ahead of what is durable.
+    let mut durable = service.durable();
+    let store_failed: Arc<Mutex<Option<String>>> = Arc::default();
+    let noted = store_failed.clone();
+    let shutdown = async move {
+        tokio::select! {
+            () = shutdown => {}
+            d = durable.wait_for(|d| matches!(d, Durable::Failed(_))) => {
+                let e = match d.as_deref() {
+                    Ok(Durable::Failed(e)) => e.clone(),
+                    _ => "the commit thread stopped".to_string(),
+                };
+                if let Ok(mut n) = noted.lock() {
+                    *n = Some(e);
+                }
+            }
+        }
+    };
     // A job that finished before this start (or whose record write failed) gets its record.
     service.record_if_finished(true).await;
     // Time alone can end a run (the last leases expire into quarantine with no worker left to
@@ -271,6 +305,7 @@ pub async fn serve(
         )
         .await;
     ticker.abort();
+    on_stopped(finishing.group_stats());
     // A record the ticker was writing when stopped is written whole now (every write replaces
     // its file whole, so a cut one is redone, not left half).
     finishing.record_if_finished(true).await;
@@ -278,6 +313,9 @@ pub async fn serve(
         t.abort();
     }
     served?;
+    if let Some(e) = store_failed.lock().ok().and_then(|mut n| n.take()) {
+        return Err(ServeError::Store(e));
+    }
     Ok(())
 }
 

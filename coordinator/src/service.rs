@@ -2,6 +2,7 @@
 
 use crate::commit::{self, CommitStore, StatError};
 use crate::error::CoordinatorError;
+use crate::group_commit::{Durable, GroupCommit};
 use crate::jobs::{Coordinator, LeaseOutcome, Page, DEFAULT_FAILURES_LISTED, DEFAULT_LISTED};
 use crate::metrics::Metrics;
 use std::path::PathBuf;
@@ -37,6 +38,8 @@ pub struct FarmService {
     record: tokio::sync::Mutex<RecordState>,
     /// The largest request each RPC takes.
     limits: RequestLimits,
+    /// Where the job's changes are made durable, many calls at a time.
+    log: GroupCommit,
 }
 
 /// The largest request (its encoded size) each RPC takes, from what it can carry in a job of a
@@ -110,9 +113,16 @@ impl FarmService {
         metrics: Arc<Metrics>,
         commits: Arc<dyn CommitStore>,
     ) -> Self {
-        let (root, shard_size) = match inner.lock() {
-            Ok(c) => (c.catalog().root.canonicalize().ok(), c.spec().shard_size),
-            Err(_) => (None, 1),
+        let (root, shard_size, log) = {
+            // A poisoned lock is the caller's panic, before any call: its state is as opened.
+            let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
+            // Every call's changes go to the group committer from now on.
+            c.defer_commits();
+            (
+                c.catalog().root.canonicalize().ok(),
+                c.spec().shard_size,
+                GroupCommit::start(c.store()),
+            )
         };
         Self {
             inner,
@@ -121,7 +131,19 @@ impl FarmService {
             root,
             record: tokio::sync::Mutex::new(RecordState::default()),
             limits: RequestLimits::for_shard_size(shard_size),
+            log,
         }
+    }
+
+    /// How far the job's changes are durable; `Failed` once the store failed (the server
+    /// then stops).
+    pub fn durable(&self) -> tokio::sync::watch::Receiver<Durable> {
+        self.log.watch()
+    }
+
+    /// Transactions committed so far and the calls' batches they held.
+    pub fn group_stats(&self) -> (u64, u64) {
+        self.log.stats()
     }
 
     /// Once the run is finished, however it ended (the last commit, a quarantine by failures
@@ -147,8 +169,13 @@ impl FarmService {
 
     async fn write_record(&self) -> Result<(), String> {
         let commits = self.commits.clone();
+        // The record reads the commits back from the store: every one of them durable first.
+        self.with(|_| Ok(()))
+            .await
+            .map_err(|e| e.message().to_string())?;
         let record = self
-            .with(|c| Ok(c.run_record(|k| commits.shard_name(k))))
+            .with(|c| c.run_record(|k| commits.shard_name(k)))
+            .await
             .map_err(|e| e.message().to_string())?;
         let (n, failed, out) = (
             record.shards.len(),
@@ -172,11 +199,14 @@ impl FarmService {
     /// Lets time pass on the job (expired leases dropped and counted), then writes the run's
     /// record if that finished it.
     pub async fn tick(&self) {
-        match self.with(|c| {
-            let now = now_ms();
-            c.tick(now)?;
-            Ok(c.status_page(now, Page::NONE))
-        }) {
+        match self
+            .with(|c| {
+                let now = now_ms();
+                c.tick(now)?;
+                Ok(c.status_page(now, Page::NONE))
+            })
+            .await
+        {
             // Set outside the lock; a scrape only renders these gauges.
             Ok(s) => self.metrics.update(&s),
             Err(e) => tracing::warn!("tick: {}", e.message()),
@@ -198,10 +228,11 @@ impl FarmService {
         };
         // A stale attempt, or a caller without the lease's secret, is refused before the
         // object is read (a hash of a large shard).
-        self.with(|c| {
+        self.check(|c| {
             c.check_secret(worker, shard, attempt, &req.lease_secret)?;
             c.check_current(worker, shard, attempt, now_ms())
-        })?;
+        })
+        .await?;
         let name = self.commits.shard_name(shard);
         let location = self.commits.location(&name);
         let not_committed =
@@ -211,13 +242,13 @@ impl FarmService {
                 "the completion names {:?}, the shard's location is {location}",
                 req.location
             );
-            return Err(self.not_in_output(worker, shard, attempt, reason));
+            return Err(self.not_in_output(worker, shard, attempt, reason).await);
         }
         let stored = match self.commits.stat(&name).await {
             Ok(s) => s,
             Err(StatError::Missing(e)) => {
                 let reason = format!("nothing at {location} ({e})");
-                return Err(self.not_in_output(worker, shard, attempt, reason));
+                return Err(self.not_in_output(worker, shard, attempt, reason).await);
             }
             // The coordinator's own read failed: that says nothing about the shard, which may
             // well be the one described, so the worker is told to retry rather than to drop it.
@@ -234,6 +265,7 @@ impl FarmService {
             c.complete(req, now_ms())?;
             Ok(c.finished())
         })
+        .await
     }
 
     /// A worker labelled the shard but found its name in the output holding a file that is
@@ -245,7 +277,8 @@ impl FarmService {
     /// out (`Coordinator::name_taken`).
     async fn name_taken(&self, r: &pb::FailRequest) -> Result<(), Status> {
         let (worker, shard, attempt) = (r.worker_id.as_str(), r.shard, r.attempt);
-        self.with(|c| c.check_current(worker, shard, attempt, now_ms()))?;
+        self.check(|c| c.check_current(worker, shard, attempt, now_ms()))
+            .await?;
         let name = self.commits.shard_name(shard);
         let location = self.commits.location(&name);
         match self.commits.stat(&name).await {
@@ -253,12 +286,13 @@ impl FarmService {
             Err(StatError::Missing(e)) => {
                 let reason =
                     format!("the worker reports {location} taken, but nothing is there ({e})");
-                return Err(self.not_in_output(worker, shard, attempt, reason));
+                return Err(self.not_in_output(worker, shard, attempt, reason).await);
             }
             Err(StatError::Unreadable(e)) => return Err(cannot_read(&location, &e)),
         }
         let error = cap(&r.error, MAX_REASON_BYTES);
-        self.with(|c| c.name_taken(worker, shard, attempt, &error, now_ms()))?;
+        self.with(|c| c.name_taken(worker, shard, attempt, &error, now_ms()))
+            .await?;
         tracing::warn!(worker, shard, attempt, "shard quarantined: {error}");
         Ok(())
     }
@@ -268,7 +302,7 @@ impl FarmService {
     /// another bucket or endpoint). That is the worker's fault, not the shard's: the lease goes
     /// back now, with no attempt counted and the worker's fault recorded (so the status names
     /// it), and the worker is told so in a typed way ([`Refusal::NotInOutput`]) to stop.
-    fn not_in_output(&self, worker: &str, shard: u32, attempt: u32, found: String) -> Status {
+    async fn not_in_output(&self, worker: &str, shard: u32, attempt: u32, found: String) -> Status {
         let e = CoordinatorError::NotInOutput {
             shard,
             reason: format!(
@@ -277,7 +311,10 @@ impl FarmService {
             ),
         };
         let fault = e.to_string();
-        if let Err(s) = self.with(|c| c.output_fault(worker, shard, attempt, &fault, now_ms())) {
+        if let Err(s) = self
+            .with(|c| c.output_fault(worker, shard, attempt, &fault, now_ms()))
+            .await
+        {
             // The lease was lost meanwhile: the shard is someone else's now.
             return s;
         }
@@ -290,18 +327,127 @@ impl FarmService {
         to_status(e)
     }
 
-    fn with<T>(
+    /// Runs `f` on the job and answers once every change it saw (its own and any other call's)
+    /// is durable (see [`crate::group_commit`]).
+    async fn with<T>(
         &self,
         f: impl FnOnce(&mut Coordinator) -> Result<T, CoordinatorError>,
     ) -> Result<T, Status> {
+        let (out, seq) = self.locked(f)?;
+        self.wait_durable(seq).await?;
+        out.map_err(to_status)
+    }
+
+    /// Runs a check `f` on the job: passed, the call goes on at once (what it then changes is
+    /// waited for); refused, the refusal waits until what it saw is durable, like any answer.
+    async fn check<T>(
+        &self,
+        f: impl FnOnce(&Coordinator) -> Result<T, CoordinatorError>,
+    ) -> Result<T, Status> {
+        let (out, seq) = self.locked(|c| f(c))?;
+        match out {
+            Ok(v) => Ok(v),
+            Err(e) => {
+                self.wait_durable(seq).await?;
+                Err(to_status(e))
+            }
+        }
+    }
+
+    fn locked<T>(
+        &self,
+        f: impl FnOnce(&mut Coordinator) -> Result<T, CoordinatorError>,
+    ) -> Result<(Result<T, CoordinatorError>, u64), Status> {
+        if let Some(e) = self.log.failed() {
+            return Err(store_failed(&e));
+        }
         let mut c = self
             .inner
             .lock()
             .map_err(|_| Status::internal("coordinator state poisoned"))?;
         // No status is built here: a full status on every call would cost O(workers + shards)
         // under the lock per RPC. The ticker refreshes the metrics once a second instead.
-        f(&mut c).map_err(to_status)
+        let out = f(&mut c);
+        // Queued under the lock, so that batches are numbered in the order they were made.
+        let seq = self.log.enqueue(c.take_batch());
+        Ok((out, seq))
     }
+
+    async fn wait_durable(&self, seq: u64) -> Result<(), Status> {
+        self.log.wait(seq).await.map_err(|e| store_failed(&e))
+    }
+}
+
+/// The most a status answer takes, whatever the job's size or the page asked for (unless
+/// every failure is asked for): the counts always, the lists as far as they fit.
+pub const STATUS_BYTES: usize = 64 << 10;
+
+/// Cuts the lists of `s` from their ends, the largest list in bytes first, until the answer
+/// is at most `budget` bytes; says so in `lists_trimmed`.
+fn fit_status(s: &mut pb::StatusResponse, budget: usize) {
+    use prost::Message;
+    // Room for the flag itself.
+    let budget = budget.saturating_sub(8);
+    let mut over = s.encoded_len().saturating_sub(budget);
+    if over == 0 {
+        return;
+    }
+    s.lists_trimmed = true;
+    // An item's share of the answer: its encoded size and the field's tag and length.
+    let size = |tag: u32, n: usize| {
+        prost::encoding::key_len(tag) + prost::encoding::encoded_len_varint(n as u64) + n
+    };
+    // The lists' field numbers in `StatusResponse`.
+    let (workers, quarantine, failures, audits) = (12, 13, 15, 18);
+    let mut sizes = [
+        s.workers
+            .iter()
+            .map(|m| size(workers, m.encoded_len()))
+            .sum::<usize>(),
+        s.quarantine
+            .iter()
+            .map(|m| size(quarantine, m.encoded_len()))
+            .sum(),
+        s.failures
+            .iter()
+            .map(|m| size(failures, m.encoded_len()))
+            .sum(),
+        s.shard_audits
+            .iter()
+            .map(|m| size(audits, m.encoded_len()))
+            .sum(),
+    ];
+    while over > 0 {
+        let (largest, _) = sizes
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, n)| **n)
+            .expect("four lists");
+        let cut = match largest {
+            0 => s.workers.pop().map(|m| size(workers, m.encoded_len())),
+            1 => s
+                .quarantine
+                .pop()
+                .map(|m| size(quarantine, m.encoded_len())),
+            2 => s.failures.pop().map(|m| size(failures, m.encoded_len())),
+            _ => s.shard_audits.pop().map(|m| size(audits, m.encoded_len())),
+        };
+        let Some(cut) = cut else {
+            // Nothing left to cut: the counts alone are what they are.
+            break;
+        };
+        sizes[largest] -= cut;
+        over = over.saturating_sub(cut);
+    }
+}
+
+/// The job state could not be stored: this coordinator stops; a restart resumes from what is
+/// stored, which every answer given agrees with.
+fn store_failed(e: &str) -> Status {
+    Status::unavailable(cap(
+        &format!("the coordinator could not store the job state ({e}) and is stopping; retry"),
+        MAX_REASON_BYTES,
+    ))
 }
 
 /// The coordinator could not read what its output holds under a shard's name (an I/O error,
@@ -422,7 +568,7 @@ impl Farm for FarmService {
                     object_timeout_ms: s.object_timeout_ms,
                 },
             ))
-        })?;
+        }).await?;
         tracing::info!(worker = %id, threads = r.threads, "worker registered");
         Ok(Response::new(pb::RegisterResponse {
             worker_id: id,
@@ -437,8 +583,9 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "lease", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
-        let outcome = self.with(|c| c.lease(&r.worker_id, now_ms()))?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
+        let outcome = self.with(|c| c.lease(&r.worker_id, now_ms())).await?;
         let resp = match outcome {
             LeaseOutcome::Lease(l) => {
                 tracing::info!(worker = %r.worker_id, shard = l.shard, attempt = l.attempt, duplicate = l.duplicate, "leased");
@@ -489,11 +636,14 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "renew", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
-        let deadline = self.with(|c| {
-            c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
-            c.renew(&r.worker_id, r.shard, r.attempt, now_ms())
-        })?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
+        let deadline = self
+            .with(|c| {
+                c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
+                c.renew(&r.worker_id, r.shard, r.attempt, now_ms())
+            })
+            .await?;
         Ok(Response::new(pb::RenewResponse {
             deadline_unix_ms: deadline,
         }))
@@ -506,7 +656,8 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let mut r = req.into_inner();
         RequestLimits::check(self.limits.complete, "complete", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
         // Kept in the job state and listed in the status: bounded here, whatever was sent.
         for f in &mut r.failures {
             *f = pb::ObjectFailure {
@@ -539,8 +690,10 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "release", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
-        self.with(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
+        self.check(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))
+            .await?;
         if !r.crashed_object.is_empty() {
             self.with(|c| {
                 c.panicked(
@@ -551,14 +704,17 @@ impl Farm for FarmService {
                     &r.fault,
                     now_ms(),
                 )
-            })?;
+            })
+            .await?;
             let fault = cap(&r.fault, MAX_REASON_BYTES);
             tracing::warn!(worker = %r.worker_id, shard = r.shard, object = %cap(&r.crashed_object, MAX_NAME_BYTES), %fault, "lease released: the labeller panicked");
         } else if r.fault.is_empty() {
-            self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))?;
+            self.with(|c| c.release(&r.worker_id, r.shard, r.attempt, now_ms()))
+                .await?;
             tracing::info!(worker = %r.worker_id, shard = r.shard, "lease released");
         } else {
-            self.with(|c| c.worker_fault(&r.worker_id, r.shard, r.attempt, &r.fault, now_ms()))?;
+            self.with(|c| c.worker_fault(&r.worker_id, r.shard, r.attempt, &r.fault, now_ms()))
+                .await?;
             let fault = cap(&r.fault, MAX_REASON_BYTES);
             tracing::warn!(worker = %r.worker_id, shard = r.shard, %fault, "lease released by a worker fault");
         }
@@ -573,9 +729,11 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "fail", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
         if r.name_taken {
-            self.with(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))?;
+            self.check(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))
+                .await?;
             self.name_taken(&r).await?;
             self.record_if_finished(true).await;
             return Ok(Response::new(pb::FailResponse {}));
@@ -584,7 +742,8 @@ impl Farm for FarmService {
         self.with(|c| {
             c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
             c.fail(&r.worker_id, r.shard, r.attempt, &error, now_ms())
-        })?;
+        })
+        .await?;
         tracing::warn!(worker = %r.worker_id, shard = r.shard, error = %r.error, "shard failed");
         // A quarantine can finish the run.
         self.record_if_finished(true).await;
@@ -600,7 +759,8 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "fetch_mesh", &r)?;
-        self.with(|c| c.check_identity(&r.worker_id, cert.as_deref()))?;
+        self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
+            .await?;
         let (entry, path, max_bytes) = {
             let c = self
                 .inner
@@ -610,8 +770,7 @@ impl Farm for FarmService {
                 .map_err(to_status)?;
             let entry = c
                 .leased_object(&r.worker_id, r.shard, r.attempt, &r.object_id, now_ms())
-                .map_err(to_status)?
-                .clone();
+                .map_err(to_status)?;
             let path = c.catalog().path_of(&entry);
             (entry, path, c.spec().max_mesh_bytes)
         };
@@ -706,15 +865,17 @@ impl Farm for FarmService {
         };
         // Only the audits of the completions: cloning their failure lists on every poll would
         // cost as much as the failures the status is bounded to avoid.
-        let (s, output, (failures, counts), (audit, audits, audits_total)) = self.with(|c| {
-            Ok((
-                c.status_page(now_ms(), page),
-                c.spec().output.clone(),
-                c.failures(limit),
-                c.audits(page),
-            ))
-        })?;
-        Ok(Response::new(pb::StatusResponse {
+        let (s, output, (failures, counts), (audit, audits, audits_total)) = self
+            .with(|c| {
+                Ok((
+                    c.status_page(now_ms(), page),
+                    c.spec().output.clone(),
+                    c.failures(limit),
+                    c.audits(page),
+                ))
+            })
+            .await?;
+        let mut resp = pb::StatusResponse {
             shards_total: s.shards_total,
             pending: s.pending,
             leased: s.leased,
@@ -766,7 +927,14 @@ impl Farm for FarmService {
                     audit: Some(*a),
                 })
                 .collect(),
-        }))
+            lists_trimmed: false,
+        };
+        // Every failure was asked for by name (`--all-failures`, a failures file): that list
+        // is sent whole, however large.
+        if !r.all_failures {
+            fit_status(&mut resp, STATUS_BYTES);
+        }
+        Ok(Response::new(resp))
     }
 }
 

@@ -9,6 +9,11 @@ const META: TableDefinition<&str, &[u8]> = TableDefinition::new("meta");
 const SHARDS: TableDefinition<u32, &[u8]> = TableDefinition::new("shards");
 const WORKERS: TableDefinition<&str, &[u8]> = TableDefinition::new("workers");
 
+/// redb's page cache. Its default (1 GiB) was the largest part of a coordinator's memory at a
+/// million shards, for pages it mostly writes once: the calls read the job from memory, and
+/// the store is read whole only when the job is opened and when the run's record is made.
+const CACHE_BYTES: usize = 128 << 20;
+
 /// The coordinator's durable state: a redb database of run metadata, shard records and worker
 /// records, each a JSON value.
 pub struct Store {
@@ -34,6 +39,27 @@ pub struct Batch {
 }
 
 impl Batch {
+    /// Whether it writes nothing.
+    pub fn is_empty(&self) -> bool {
+        self.meta.is_empty()
+            && self.shards.is_empty()
+            && self.workers.is_empty()
+            && self.workers_removed.is_empty()
+    }
+    /// Adds `later`'s writes after this batch's: where both write a record, `later`'s lands.
+    pub fn append(&mut self, later: Batch) {
+        self.meta.extend(later.meta);
+        self.shards.extend(later.shards);
+        // A worker written after its removal is written; one removed after a write is removed.
+        for (id, v) in later.workers {
+            self.workers_removed.retain(|w| *w != id);
+            self.workers.push((id, v));
+        }
+        for id in later.workers_removed {
+            self.workers.retain(|(w, _)| *w != id);
+            self.workers_removed.push(id);
+        }
+    }
     /// Sets the run-metadata record `key`.
     pub fn meta<T: Serialize>(&mut self, key: &str, v: &T) -> &mut Self {
         self.meta
@@ -69,7 +95,10 @@ impl Store {
                 source,
             })?;
         }
-        let db = Database::create(path).map_err(|e| CoordinatorError::store(&p, e))?;
+        let db = Database::builder()
+            .set_cache_size(CACHE_BYTES)
+            .create(path)
+            .map_err(|e| CoordinatorError::store(&p, e))?;
         // Create the tables so reads of a fresh store find them.
         let tx = db
             .begin_write()
@@ -84,6 +113,20 @@ impl Store {
         }
         tx.commit().map_err(|e| CoordinatorError::store(&p, e))?;
         Ok(Store { db, path: p })
+    }
+
+    /// Compacts the file (pages packed, free space at its end given back); returns whether
+    /// anything moved. Needs the store to itself.
+    pub fn compact(&mut self) -> Result<bool, CoordinatorError> {
+        let mut moved = false;
+        while self
+            .db
+            .compact(redb::CompactionMode::Maximum)
+            .map_err(|e| CoordinatorError::store(&self.path, e))?
+        {
+            moved = true;
+        }
+        Ok(moved)
     }
 
     /// The database file, as errors name it.
@@ -135,18 +178,21 @@ impl Store {
         out
     }
 
-    /// Every shard record, by shard index.
-    pub fn all_shards<T: DeserializeOwned>(&self) -> Result<Vec<(u32, T)>, CoordinatorError> {
+    /// Calls `f` with every shard record in shard order, one decoded at a time (a run's record
+    /// reads a million of them without holding them all).
+    pub fn each_shard<T: DeserializeOwned>(
+        &self,
+        mut f: impl FnMut(u32, T),
+    ) -> Result<(), CoordinatorError> {
         let tx = self.db.begin_read().map_err(|e| self.err(e))?;
         let t = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
-        let mut out = Vec::new();
         for row in t.iter().map_err(|e| self.err(e))? {
             let (k, v) = row.map_err(|e| self.err(e))?;
             let rec = serde_json::from_slice(v.value())
                 .map_err(|e| self.err(format!("corrupt shard {} record: {e}", k.value())))?;
-            out.push((k.value(), rec));
+            f(k.value(), rec);
         }
-        Ok(out)
+        Ok(())
     }
 
     /// Every worker record, by worker id.

@@ -1898,3 +1898,157 @@ fn a_coordinator_that_cannot_read_a_stored_shard_says_retry_and_takes_the_comple
     assert_eq!(s["shards"]["done"], 1, "{s}");
     assert!(out.join("manifest.json").is_file());
 }
+
+/// Simulated workers (no labelling: each writes a small file at its shard's name and completes
+/// it) against a coordinator killed with SIGKILL at a different moment each round, mid-stream
+/// of completions, then restarted on the same state. Group commit answers a Complete only once
+/// it is durable: no shard whose Complete was answered is ever handed out again, and the
+/// manifest lists every one of them.
+#[test]
+fn a_coordinator_killed_at_any_moment_loses_no_acknowledged_commit() {
+    use std::collections::BTreeSet;
+    use std::sync::{Arc, Mutex};
+    use uop_proto::farm::v1 as pb;
+    let work = tempfile::tempdir().unwrap();
+    let meshes = work.path().join("meshes");
+    std::fs::create_dir_all(&meshes).unwrap();
+    // Never read: the simulated workers fetch nothing.
+    for i in 0..400 {
+        std::fs::write(meshes.join(format!("m{i:03}.obj")), "v 0 0 0\n").unwrap();
+    }
+    let out = work.path().join("out");
+    let (m, o) = (meshes.to_str().unwrap(), out.to_str().unwrap());
+    let port = free_port();
+    let url = format!("http://127.0.0.1:{port}");
+    let args = coordinator_args(m, o, &["--shard-size", "1", "--lease-secs", "60"]);
+    let acked: Arc<Mutex<BTreeSet<u32>>> = Arc::default();
+    let rt = tokio::runtime::Runtime::new().unwrap();
+
+    /// Leases and completes shards until the coordinator stops answering (or the job ends);
+    /// returns the shards it was handed.
+    async fn simulated(
+        url: String,
+        out: std::path::PathBuf,
+        acked: Arc<Mutex<BTreeSet<u32>>>,
+        n: u32,
+    ) -> Vec<u32> {
+        use sha2::{Digest, Sha256};
+        let mut leased = Vec::new();
+        let Ok(mut c) = pb::farm_client::FarmClient::connect(url).await else {
+            return leased;
+        };
+        let Ok(reg) = c
+            .register(pb::RegisterRequest {
+                name: format!("sim-{n}"),
+                threads: 1,
+                ..Default::default()
+            })
+            .await
+        else {
+            return leased;
+        };
+        let reg = reg.into_inner();
+        let job = reg.job.unwrap();
+        loop {
+            let Ok(l) = c
+                .lease(pb::LeaseRequest {
+                    worker_id: reg.worker_id.clone(),
+                })
+                .await
+            else {
+                return leased;
+            };
+            let l = l.into_inner();
+            match l.outcome() {
+                pb::lease_response::Outcome::Leased => {}
+                pb::lease_response::Outcome::Finished => return leased,
+                _ => {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
+                }
+            }
+            leased.push(l.shard);
+            // A little labelling time, so that the kills land while completions stream in.
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            let name = format!("shard-{:05}.mcap", l.shard);
+            let bytes = format!("shard {} attempt {}", l.shard, l.attempt).into_bytes();
+            let path = out.join(&name);
+            // A retried attempt finds its predecessor's file: the same name, other bytes.
+            let _ = std::fs::remove_file(&path);
+            std::fs::write(&path, &bytes).unwrap();
+            let req = pb::CompleteRequest {
+                worker_id: reg.worker_id.clone(),
+                shard: l.shard,
+                attempt: l.attempt,
+                location: path.display().to_string(),
+                summary: Some(pb::ShardSummary {
+                    file: name,
+                    sha256: hex::encode(Sha256::digest(&bytes)),
+                    bytes: bytes.len() as u64,
+                    objects: l.objects.len() as u64,
+                    object_ids: l.objects.iter().map(|o| o.object_id.clone()).collect(),
+                    shard_index: l.shard as u64,
+                    params_sha256: job.params_sha256.clone(),
+                    ..Default::default()
+                }),
+                lease_secret: l.lease_secret.clone(),
+                ..Default::default()
+            };
+            match c.complete(req).await {
+                Ok(_) => {
+                    acked.lock().unwrap().insert(l.shard);
+                }
+                Err(_) => return leased,
+            }
+        }
+    }
+
+    // Kill moments spread over the run (8 workers complete about 300 shards a second).
+    for (round, kill_after_ms) in [120u64, 250, 60, 300].into_iter().enumerate() {
+        let c = coordinator_at(work.path(), &format!("c{round}"), port, &args);
+        wait_for(&url, Duration::from_secs(30), "the coordinator", |_| true);
+        let workers: Vec<_> = (0..8)
+            .map(|n| rt.spawn(simulated(url.clone(), out.clone(), acked.clone(), n)))
+            .collect();
+        std::thread::sleep(Duration::from_millis(kill_after_ms));
+        c.signal("-KILL");
+        drop(c);
+        for w in workers {
+            let _ = rt.block_on(w);
+        }
+        let done = acked.lock().unwrap().len();
+        assert!(done < 400, "round {round}: the job ended before the kill");
+    }
+    let before_last = acked.lock().unwrap().clone();
+    assert!(
+        before_last.len() >= 20,
+        "too few completions acknowledged before the kills to test anything: {}",
+        before_last.len()
+    );
+    // The last coordinator runs to the end: no acknowledged shard is handed out again.
+    let _c = coordinator_at(work.path(), "last", port, &args);
+    wait_for(&url, Duration::from_secs(30), "the coordinator", |_| true);
+    let workers: Vec<_> = (0..8)
+        .map(|n| rt.spawn(simulated(url.clone(), out.clone(), acked.clone(), n)))
+        .collect();
+    let mut again = BTreeSet::new();
+    for w in workers {
+        for shard in rt.block_on(w).unwrap() {
+            if before_last.contains(&shard) {
+                again.insert(shard);
+            }
+        }
+    }
+    assert!(
+        again.is_empty(),
+        "shards whose Complete was answered before a kill were leased again: {again:?}"
+    );
+    let s = wait_for(&url, Duration::from_secs(30), "the run to finish", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["shards"]["done"].as_u64(), Some(400), "{s}");
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let listed = manifest["shards"].as_array().unwrap().len();
+    assert_eq!(listed, 400, "the manifest lists every shard");
+}

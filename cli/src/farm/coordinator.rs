@@ -98,10 +98,7 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         (None, Some(list)) => Catalog::from_list(list)?,
         (None, None) => bail!("give --meshes DIR or --list FILE"),
     };
-    anyhow::ensure!(
-        !catalog.entries.is_empty(),
-        "the catalog holds no mesh files"
-    );
+    anyhow::ensure!(!catalog.is_empty(), "the catalog holds no mesh files");
     anyhow::ensure!(a.shard_size >= 1, "--shard-size must be at least 1");
     anyhow::ensure!(a.lease_secs >= 1, "--lease-secs must be at least 1");
     anyhow::ensure!(a.max_attempts >= 1, "--max-attempts must be at least 1");
@@ -124,7 +121,7 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         object_timeout_ms: a.object_timeout_secs.saturating_mul(1000),
         max_lease_ms: max_lease_ms(a),
     };
-    tracing::info!(objects = catalog.entries.len(), "catalog ready");
+    tracing::info!(objects = catalog.len(), "catalog ready");
     Ok(Coordinator::open(
         &state,
         spec,
@@ -138,7 +135,7 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     // Before the job state is opened: a bad certificate should leave nothing behind.
     let tls = a.tls.config()?;
     let coordinator = build_coordinator(&a)?;
-    let objects = coordinator.catalog().entries.len();
+    let objects = coordinator.catalog().len();
     let shards = coordinator.plan().shards;
     let cfg = ServeConfig {
         listen: a.listen,

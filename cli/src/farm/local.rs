@@ -132,7 +132,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     };
     let coordinator = build_coordinator(&cargs)?;
     let out_dir = a.out.clone();
-    let total = coordinator.catalog().entries.len() as u64;
+    let total = coordinator.catalog().len() as u64;
 
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

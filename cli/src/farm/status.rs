@@ -173,6 +173,7 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
             "shard": a.shard, "audit": a.audit}))
             .collect::<Vec<_>>(),
         "shard_audits_total": s.shard_audits_total,
+        "lists_trimmed": s.lists_trimmed,
     })
 }
 
@@ -229,6 +230,9 @@ fn print_status(s: &pb::StatusResponse, listing: Listing) {
         }
     };
     more(s.workers.len(), s.workers_total as usize, "workers");
+    if s.lists_trimmed {
+        println!("  (lists cut to keep the answer within 64 KiB: page with --list-offset)");
+    }
     for q in &s.quarantine {
         println!("quarantined shard {}: {}", q.shard, q.errors.join("; "));
     }

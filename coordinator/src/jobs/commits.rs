@@ -28,9 +28,15 @@ impl Coordinator {
             // Checked by the service before the stored shard is read.
             lease_secret: _,
         } = req;
-        let summary = summary.ok_or(CoordinatorError::NoSummary { shard })?;
+        let mut summary = summary.ok_or(CoordinatorError::NoSummary { shard })?;
         let mut failures = failures;
         self.check_contents(shard, &summary, &mut failures)?;
+        // What the plan and the job say already is not stored again (see `Commit::ids_planned`).
+        let ids_planned = summary.object_ids == self.planned_ids(shard, &failures);
+        if ids_planned {
+            summary.object_ids = Vec::new();
+            summary.params_sha256 = String::new();
+        }
         self.touch(&worker, now_ms)?;
         let mut touched = self.expire(now_ms);
         let started_ms = match self.active_mut(shard, attempt, &worker) {
@@ -43,7 +49,10 @@ impl Coordinator {
                 return Err(e);
             }
         };
-        self.shard_ms.push(now_ms.saturating_sub(started_ms));
+        if self.shard_ms.len() >= super::coordinator::SHARD_TIMES_KEPT {
+            self.shard_ms.pop_front();
+        }
+        self.shard_ms.push_back(now_ms.saturating_sub(started_ms));
         if let Some(w) = self.workers.get_mut(&worker) {
             w.shards_done += 1;
             w.faults = 0;
@@ -57,6 +66,8 @@ impl Coordinator {
             etag,
             failures,
             summary,
+            stripped: false,
+            ids_planned,
         }));
         touched.push(shard);
         self.persist(&touched, Some(&worker))
@@ -202,19 +213,12 @@ impl Coordinator {
         &self,
         page: super::status::Page,
     ) -> (Option<LabelAudit>, Vec<(u32, LabelAudit)>, u32) {
-        let mut sum: Option<LabelAudit> = None;
-        let (mut n, mut listed) = (0usize, Vec::new());
-        for (k, s) in self.shards.iter().enumerate() {
-            let Some(a) = s.commit().and_then(|c| c.summary.audit) else {
-                continue;
-            };
-            sum.get_or_insert_with(Default::default).add(&a);
-            if n >= page.offset && listed.len() < page.limit {
-                listed.push((k as u32, a));
-            }
-            n += 1;
-        }
-        (sum, listed, n as u32)
+        let ix = &self.index;
+        let listed = page
+            .of(ix.audited.iter())
+            .filter_map(|&k| Some((k, self.shards[k as usize].commit()?.summary.audit?)))
+            .collect();
+        (ix.audit_sum, listed, ix.audited.len() as u32)
     }
 
     /// Every committed shard as the manifest lists it: its writer's summary, as checked at
@@ -223,34 +227,50 @@ impl Coordinator {
     /// A commit stored by a coordinator older than `ShardSummary` has no summary of its own
     /// (its `file` is empty): only for those, the file name comes from `file_name` and the
     /// object ids from the plan less the failures, as that version listed them.
-    pub fn summaries(&self, file_name: impl Fn(u32) -> String) -> Vec<ShardSummary> {
-        self.shards
-            .iter()
-            .enumerate()
-            .filter_map(|(k, s)| {
-                let c = s.commit()?;
-                let k = k as u32;
-                if !c.summary.file.is_empty() {
-                    return Some(c.summary.clone());
-                }
-                Some(self.legacy_summary(k, c, file_name(k)))
-            })
+    ///
+    /// Read from the store, where each commit was stored whole when it was made (memory keeps
+    /// a stripped copy, see `Commit::strip`): with commits deferred, the caller waits until
+    /// every commit is durable first.
+    pub fn summaries(
+        &self,
+        file_name: impl Fn(u32) -> String,
+    ) -> Result<Vec<ShardSummary>, CoordinatorError> {
+        let mut out = Vec::with_capacity(self.index.count(super::index::Class::Done) as usize);
+        self.store.each_shard::<ShardRecord>(|k, s| {
+            if let Some(c) = s.commit() {
+                out.push(if c.summary.file.is_empty() {
+                    self.legacy_summary(k, c, file_name(k))
+                } else if c.ids_planned {
+                    ShardSummary {
+                        object_ids: self.planned_ids(k, &c.failures),
+                        params_sha256: self.spec.params_sha256.clone(),
+                        ..c.summary.clone()
+                    }
+                } else {
+                    c.summary.clone()
+                });
+            }
+        })?;
+        Ok(out)
+    }
+
+    /// The ids of `shard`'s planned objects less `failures`, in plan order.
+    fn planned_ids(&self, shard: u32, failures: &[ObjectFailure]) -> Vec<String> {
+        let failed: std::collections::HashSet<&str> =
+            failures.iter().map(|f| f.object_id.as_str()).collect();
+        self.plan
+            .objects(&self.catalog, shard)
+            .into_iter()
+            .map(|e| e.object_id)
+            .filter(|id| !failed.contains(id.as_str()))
             .collect()
     }
 
     /// The summary of a commit stored before summaries existed: see [`Self::summaries`].
     fn legacy_summary(&self, shard: u32, c: &Commit, file: String) -> ShardSummary {
-        let failed: std::collections::HashSet<&str> =
-            c.failures.iter().map(|f| f.object_id.as_str()).collect();
         ShardSummary {
             file,
-            object_ids: self
-                .plan
-                .objects(&self.catalog, shard)
-                .iter()
-                .filter(|e| !failed.contains(e.object_id.as_str()))
-                .map(|e| e.object_id.clone())
-                .collect(),
+            object_ids: self.planned_ids(shard, &c.failures),
             shard_index: shard as u64,
             params_sha256: self.spec.params_sha256.clone(),
             ..c.summary.clone()

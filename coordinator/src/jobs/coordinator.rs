@@ -4,6 +4,7 @@
 //! The calls are spread by concept over the sibling modules (`lease`, `workers`, `commits`,
 //! `status`), each an `impl Coordinator` of its own.
 
+use super::index::Index;
 use super::secrets::LeaseKey;
 use super::shard::ShardRecord;
 use super::spec::{JobRecord, JobSpec};
@@ -14,6 +15,11 @@ use crate::plan::ShardPlan;
 use crate::store::{Batch, Store};
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
+use std::sync::Arc;
+
+/// Shard times kept for the straggler rule's median: the latest ones, a bound on memory and on
+/// the cost of the median.
+pub(super) const SHARD_TIMES_KEPT: usize = 1024;
 
 /// The run-metadata key of the heartbeat: the latest time (on the coordinator's clock) at which
 /// the coordinator that wrote it was alive, written by every stored change and by the ticker
@@ -52,17 +58,25 @@ pub fn resumed_deadline(
 /// The job's state machine: shards, leases, workers, all kept in the store before a call is
 /// answered.
 pub struct Coordinator {
-    pub(super) store: Store,
+    pub(super) store: Arc<Store>,
+    /// When set, changes are gathered here for the caller to commit (see
+    /// [`crate::group_commit`]) instead of being committed by each call.
+    pub(super) deferred: Option<Batch>,
+    /// The shards by state, the counts and the next expiry (see `index`).
+    pub(super) index: Index,
     pub(super) spec: JobSpec,
     pub(super) catalog: Catalog,
     pub(super) plan: ShardPlan,
     pub(super) shards: Vec<ShardRecord>,
     pub(super) workers: BTreeMap<String, WorkerInfo>,
+    /// Each worker's record as last stored: its last call then, and a fingerprint of the rest
+    /// (see `persist`).
+    pub(super) worker_stored: std::collections::HashMap<String, (u64, u64)>,
     /// When this coordinator opened the job: the start of the window its rate is measured over.
     pub(super) opened_ms: u64,
-    /// How long each shard committed since then took, lease to commit: what a straggler is
-    /// measured against.
-    pub(super) shard_ms: Vec<u64>,
+    /// How long the latest shards committed since then took, lease to commit (at most
+    /// [`SHARD_TIMES_KEPT`]): what a straggler is measured against.
+    pub(super) shard_ms: VecDeque<u64>,
     /// When workers reached this coordinator (any call of a registered worker) over the last
     /// two lease times, oldest first: whether the coordinator itself was reachable while a
     /// lease ran out (see `Coordinator::expire`).
@@ -105,8 +119,10 @@ impl Coordinator {
                 "shard size, attempts and lease time must be positive".into(),
             ));
         }
+        let opening = std::time::Instant::now();
         let store = Store::open(state)?;
         let digest = catalog.digest();
+        let digest_s = opening.elapsed().as_secs_f64();
         let plan = ShardPlan::new(&catalog, spec.shard_size);
         let existing: Option<JobRecord> = store.get_meta("job")?;
         let (shards, workers) = match existing {
@@ -152,11 +168,16 @@ impl Coordinator {
                     ));
                 }
                 let mut shards: Vec<ShardRecord> = vec![ShardRecord::new(); plan.shards];
-                for (k, rec) in store.all_shards::<ShardRecord>()? {
+                store.each_shard::<ShardRecord>(|k, mut rec| {
                     if let Some(slot) = shards.get_mut(k as usize) {
+                        // Stored whole; memory keeps what calls read (see `Commit::strip`).
+                        if let super::shard::ShardState::Done(c) = &mut rec.state {
+                            c.strip();
+                        }
                         *slot = rec;
                     }
-                }
+                })?;
+                let records_s = opening.elapsed().as_secs_f64() - digest_s;
                 // Workers could not renew while this coordinator was down: every live lease
                 // gets its deadline moved on by the measured downtime (capped at a lease), so
                 // the downtime costs no attempt and a worker that died meanwhile is still
@@ -190,8 +211,11 @@ impl Coordinator {
                 tracing::info!(
                     shards = plan.shards,
                     created_unix_ms = job.created_ms,
-                    "resumed job from {}",
-                    store.path()
+                    catalog_digest_s = digest_s,
+                    records_s,
+                    "resumed job from {} in {:.2} s",
+                    store.path(),
+                    opening.elapsed().as_secs_f64()
                 );
                 (shards, workers)
             }
@@ -219,21 +243,83 @@ impl Coordinator {
         let registered = store
             .get_meta::<u64>(super::workers::REGISTERED_KEY)?
             .unwrap_or(workers.len() as u64);
+        let index = Index::build(
+            &shards,
+            |k| plan.count(&catalog, k) as u32,
+            now_ms,
+            spec.max_lease_ms,
+        );
         Ok(Coordinator {
             lease_key,
             registered,
             max_workers: super::workers::MAX_WORKERS,
-            store,
+            store: Arc::new(store),
+            deferred: None,
+            index,
             spec,
             catalog,
             plan,
+            worker_stored: workers
+                .values()
+                .map(|w: &WorkerInfo| (w.id.clone(), (w.last_seen_ms, w.fingerprint())))
+                .collect(),
             shards,
             workers,
             opened_ms: now_ms,
-            shard_ms: Vec::new(),
+            shard_ms: VecDeque::new(),
             heard_ms: VecDeque::new(),
             alive_ms: now_ms,
         })
+    }
+
+    /// From now on, changes are not committed by the call that makes them but gathered for
+    /// [`take_batch`](Self::take_batch), which the caller commits before it answers (group
+    /// commit: [`crate::group_commit`]).
+    pub fn defer_commits(&mut self) {
+        self.deferred.get_or_insert_with(Batch::default);
+    }
+
+    /// The changes gathered since the last call, when commits are deferred and there are any.
+    pub fn take_batch(&mut self) -> Option<Batch> {
+        let b = self.deferred.as_mut().map(std::mem::take)?;
+        (!b.is_empty()).then_some(b)
+    }
+
+    /// The job's store (shared with the committing thread).
+    pub fn store(&self) -> Arc<Store> {
+        self.store.clone()
+    }
+
+    /// Writes `b`: committed now, or gathered when commits are deferred.
+    pub(super) fn write(&mut self, b: Batch) -> Result<(), CoordinatorError> {
+        match &mut self.deferred {
+            Some(gathered) => {
+                gathered.append(b);
+                Ok(())
+            }
+            None => self.store.commit(b),
+        }
+    }
+
+    /// Brings the index up to date with the records of `shards`, which a change touched.
+    pub(super) fn reindex(&mut self, shards: &[u32]) {
+        for &k in shards {
+            let Some(s) = self.shards.get(k as usize) else {
+                continue;
+            };
+            let n = self.plan.count(&self.catalog, k) as u32;
+            self.index
+                .update(k, s, n, self.opened_ms, self.spec.max_lease_ms);
+        }
+        if self.index.stale {
+            tracing::warn!("a committed shard changed state: the index is rebuilt");
+            self.index = Index::build(
+                &self.shards,
+                |k| self.plan.count(&self.catalog, k) as u32,
+                self.opened_ms,
+                self.spec.max_lease_ms,
+            );
+        }
     }
 
     /// The job's settings.
@@ -253,24 +339,50 @@ impl Coordinator {
 
     /// Whether every shard is done or quarantined.
     pub fn finished(&self) -> bool {
-        self.shards.iter().all(ShardRecord::is_settled)
+        self.index.finished()
     }
 
-    /// Stores the records of `shards` and of `worker`, in one transaction.
+    /// Stores the records of `shards` and of `worker`, in one transaction (or gathers them,
+    /// when commits are deferred), and brings the index up to date with those shards.
     pub(super) fn persist(
-        &self,
+        &mut self,
         shards: &[u32],
         worker: Option<&str>,
     ) -> Result<(), CoordinatorError> {
+        self.reindex(shards);
         let mut b = Batch::default();
         for &k in shards {
-            b.shard(k, &self.shards[k as usize]);
+            let s = &self.shards[k as usize];
+            // A commit is final, stored whole once when it was made; what memory keeps of it
+            // after that is not the record (see `Commit::strip`).
+            if s.commit().is_some_and(|c| c.stripped) {
+                continue;
+            }
+            b.shard(k, s);
+        }
+        for &k in shards {
+            if let super::shard::ShardState::Done(c) = &mut self.shards[k as usize].state {
+                c.strip();
+            }
         }
         if let Some(w) = worker.and_then(|w| self.workers.get(w)) {
-            b.worker(&w.id, w);
+            // Every call moves the worker's last call on; storing the record for that alone
+            // would double the writes of a busy farm. It is stored when anything else in it
+            // changed, or once the stored time is half a lease behind: a restart then sees
+            // every live worker's last call no older than that (what liveness and eviction
+            // read).
+            let print = w.fingerprint();
+            let stale = self.worker_stored.get(&w.id).is_none_or(|&(seen, p)| {
+                p != print || w.last_seen_ms.saturating_sub(seen) >= self.spec.lease_ms / 2
+            });
+            if stale {
+                b.worker(&w.id, w);
+                self.worker_stored
+                    .insert(w.id.clone(), (w.last_seen_ms, print));
+            }
         }
         b.meta(ALIVE_KEY, &self.alive_ms);
-        self.store.commit(b)
+        self.write(b)
     }
 
     /// Notes that the coordinator is alive at `now_ms` (stored with the next change).

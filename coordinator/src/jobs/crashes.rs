@@ -192,10 +192,9 @@ impl Coordinator {
 
     /// Whether `object_id` is one of `shard`'s planned objects.
     fn plan_has(&self, shard: u32, object_id: &str) -> bool {
-        self.plan
-            .objects(&self.catalog, shard)
-            .iter()
-            .any(|e| e.object_id == object_id)
+        self.catalog
+            .find(object_id)
+            .is_some_and(|i| self.plan.range(&self.catalog, shard).contains(&i))
     }
 }
 

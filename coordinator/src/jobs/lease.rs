@@ -79,6 +79,11 @@ impl Coordinator {
     /// past every budget), which says nothing about the coordinator's reachability.
     pub(super) fn expire(&mut self, now_ms: u64) -> Vec<u32> {
         self.alive(now_ms);
+        // Until the earliest deadline (or lifetime) no lease can end: most calls stop here, and
+        // the others look at the leased shards alone.
+        if now_ms < self.index.next_expiry_ms {
+            return Vec::new();
+        }
         let mut touched = Vec::new();
         let (heard, lease_ms) = (&self.heard_ms, self.spec.lease_ms);
         let max_life = self.spec.max_lease_ms;
@@ -86,7 +91,11 @@ impl Coordinator {
             let from = deadline.saturating_sub(lease_ms / 2);
             heard.iter().rev().any(|&t| t > from && t <= deadline)
         };
-        for (k, s) in self.shards.iter_mut().enumerate() {
+        let leased: Vec<u32> = self.index.leased.iter().copied().collect();
+        for k in leased {
+            let Some(s) = self.shards.get_mut(k as usize) else {
+                continue;
+            };
             let before = s.leases().len();
             let mut charged = false;
             let mut too_old = Vec::new();
@@ -135,8 +144,13 @@ impl Coordinator {
                     );
                 }
             }
-            touched.push(k as u32);
+            touched.push(k);
         }
+        // The next expiry is found again among the leases left.
+        self.reindex(&touched);
+        self.index.next_expiry_ms = u64::MAX;
+        let still: Vec<u32> = self.index.leased.iter().copied().collect();
+        self.reindex(&still);
         touched
     }
 
@@ -165,11 +179,13 @@ impl Coordinator {
         // so that a second crash is another worker's. (The registry is counted only for such a
         // shard: most leases never meet one.)
         let pick = self
-            .shards
+            .index
+            .pending
             .iter()
-            .position(|s| {
-                s.state == ShardState::Pending
-                    && !(s.crashed_on(worker) && self.live_workers(now_ms) > 1)
+            .map(|&k| k as usize)
+            .find(|&k| {
+                let s = &self.shards[k];
+                !(s.crashed_on(worker) && self.live_workers(now_ms) > 1)
             })
             .map(|k| (k, false))
             .or_else(|| {
@@ -179,10 +195,11 @@ impl Coordinator {
                 // The straggler: the single-leased shard whose lease began first, once it is
                 // clearly late against the shards seen so far.
                 let late_after = self.median_shard_ms()? as f64 * SPECULATE_AFTER_MEDIAN;
-                self.shards
+                self.index
+                    .leased
                     .iter()
-                    .enumerate()
-                    .filter_map(|(k, s)| match s.leases() {
+                    .map(|&k| k as usize)
+                    .filter_map(|k| match self.shards[k].leases() {
                         [only] => Some((k, only)),
                         _ => None,
                     })
@@ -211,7 +228,7 @@ impl Coordinator {
                     shard: k as u32,
                     attempt: s.attempts,
                     deadline_ms,
-                    objects: self.plan.objects(&self.catalog, k as u32).to_vec(),
+                    objects: self.plan.objects(&self.catalog, k as u32),
                     duplicate,
                     suspects: s
                         .suspects
@@ -232,7 +249,7 @@ impl Coordinator {
     /// The median time from lease to commit of the shards committed since this coordinator
     /// opened the job; `None` before the first.
     fn median_shard_ms(&self) -> Option<u64> {
-        let mut v = self.shard_ms.clone();
+        let mut v: Vec<u64> = self.shard_ms.iter().copied().collect();
         v.sort_unstable();
         v.get(v.len() / 2).copied()
     }
@@ -356,17 +373,13 @@ impl Coordinator {
         attempt: u32,
         object_id: &str,
         now_ms: u64,
-    ) -> Result<&CatalogEntry, CoordinatorError> {
+    ) -> Result<CatalogEntry, CoordinatorError> {
         let not_leased = || CoordinatorError::NotLeased {
             worker: cap(worker, MAX_NAME_BYTES),
             object: cap(object_id, MAX_NAME_BYTES),
         };
         // Entries are sorted by id (then path); a shard is a run of them.
-        let index = self
-            .catalog
-            .entries
-            .binary_search_by(|e| e.object_id.as_str().cmp(object_id))
-            .map_err(|_| not_leased())?;
+        let index = self.catalog.find(object_id).ok_or_else(not_leased)?;
         if index / self.plan.shard_size != shard as usize {
             return Err(not_leased());
         }
@@ -376,7 +389,7 @@ impl Coordinator {
                 .any(|l| l.worker == worker && l.attempt == attempt && l.deadline_ms > now_ms)
         });
         if live {
-            Ok(&self.catalog.entries[index])
+            Ok(self.catalog.entry(index))
         } else {
             Err(not_leased())
         }

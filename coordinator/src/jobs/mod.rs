@@ -15,11 +15,14 @@
 //! - `workers`: the worker registry, worker faults and fencing ([`WorkerInfo`]);
 //! - `commits`: recording what a worker reports when a shard is committed (the wire's
 //!   `CompleteRequest`, with the writer's `ShardSummary`) and what the committed shards hold;
-//! - `status`: the run at a glance ([`Status`]).
+//! - `status`: the run at a glance ([`Status`]);
+//! - `index`: the shards by state, the counts and the next expiry, kept up to date shard by
+//!   shard, so that no call scans every shard.
 
 mod commits;
 mod coordinator;
 mod crashes;
+mod index;
 mod lease;
 mod secrets;
 mod shard;

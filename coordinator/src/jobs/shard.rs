@@ -40,6 +40,33 @@ pub(super) struct Commit {
     /// before summaries existed, `file` is empty and only the fields earlier completions
     /// carried are set (see `Coordinator::summaries`).
     pub(super) summary: ShardSummary,
+    /// Held in memory without what only the run's record reads (see [`Commit::strip`]).
+    pub(super) stripped: bool,
+    /// The summary's object ids were the shard's planned objects less the failures, in plan
+    /// order, and are stored as that (an empty list): a third of a record at 16 objects a
+    /// shard. Its parameters' hash, always the job's (checked), is stored empty too.
+    pub(super) ids_planned: bool,
+}
+
+impl Commit {
+    /// Drops what only the run's record needs: the object ids, the file's name, location and
+    /// checksums, the parameters' hash, the writer's version and the worker. Kept: the
+    /// attempt, the time, the failures, the audit and the counts, which calls and the status
+    /// read. A commit is final and is stored whole when it is made; the record reads it back
+    /// from the store. At a million shards this is most of the coordinator's memory.
+    pub(super) fn strip(&mut self) {
+        self.stripped = true;
+        self.worker = String::new();
+        self.location = String::new();
+        self.etag = String::new();
+        let s = &mut self.summary;
+        s.object_ids = Vec::new();
+        s.file = String::new();
+        s.sha256 = String::new();
+        s.params_sha256 = String::new();
+        s.generator_version = String::new();
+        self.failures.shrink_to_fit();
+    }
 }
 
 /// [`Commit`]'s layout in the job state: `[attempt, worker, completion, at_ms]`.
@@ -48,8 +75,10 @@ type StoredCommit = (u32, String, StoredCompletion, u64);
 /// The completion as the job state holds it: one JSON object with the fields earlier versions
 /// wrote (`location`, `sha256`, `bytes`, `objects`, `views`, `failures`, `etag`,
 /// `generator_version`, `audit`), which the summary's own names match, plus the summary's
-/// newer ones (`file`, `object_ids`, `shard_index`, `params_sha256`). Older files load (the
-/// newer fields default), and an older coordinator reads this one (it ignores them).
+/// newer ones (`file`, `object_ids`, `shard_index`, `params_sha256`), and `ids_planned` where
+/// the ids and the parameters' hash are left to the plan and the job (see
+/// [`Commit::ids_planned`]). Older files load (the newer fields default); an older coordinator
+/// reads this one, and lists no object ids for a shard stored with `ids_planned`.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 struct StoredCompletion {
     location: String,
@@ -58,6 +87,8 @@ struct StoredCompletion {
     failures: Vec<ObjectFailure>,
     #[serde(default)]
     etag: String,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    ids_planned: bool,
 }
 
 impl From<StoredCommit> for Commit {
@@ -70,6 +101,8 @@ impl From<StoredCommit> for Commit {
             etag: c.etag,
             failures: c.failures,
             summary: c.summary,
+            stripped: false,
+            ids_planned: c.ids_planned,
         }
     }
 }
@@ -81,6 +114,7 @@ impl From<Commit> for StoredCommit {
             summary: c.summary,
             failures: c.failures,
             etag: c.etag,
+            ids_planned: c.ids_planned,
         };
         (c.attempt, c.worker, stored, c.at_ms)
     }
@@ -348,6 +382,8 @@ mod tests {
                 }),
                 ..Default::default()
             },
+            stripped: false,
+            ids_planned: false,
         }));
         let text = serde_json::to_string(&rec).unwrap();
         assert!(text.contains(r#""audit":{"planes":3,"#), "{text}");

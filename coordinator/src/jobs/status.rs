@@ -3,7 +3,7 @@
 
 use super::commits::ObjectFailure;
 use super::coordinator::Coordinator;
-use super::shard::{ShardRecord, ShardState};
+use super::index::Class;
 use super::workers::WorkerInfo;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -39,7 +39,7 @@ impl Page {
 
     /// The items of the page, taken before anything is made of them (skipped items are not
     /// cloned).
-    fn of<I: Iterator>(self, items: I) -> impl Iterator<Item = I::Item> {
+    pub(super) fn of<I: Iterator>(self, items: I) -> impl Iterator<Item = I::Item> {
         items.skip(self.offset).take(self.limit)
     }
 }
@@ -83,34 +83,31 @@ impl Coordinator {
     /// when `None`), and how many there are of each kind, by the kind's name (an unspecified
     /// kind counts as a bad mesh).
     pub fn failures(&self, limit: Option<usize>) -> (Vec<ObjectFailure>, BTreeMap<String, u64>) {
-        let mut listed = Vec::new();
-        let mut counts: BTreeMap<String, u64> = BTreeMap::new();
-        for c in self.shards.iter().filter_map(ShardRecord::commit) {
-            for f in &c.failures {
-                *counts
-                    .entry(f.kind().counted().name().to_string())
-                    .or_default() += 1;
-                if limit.is_none_or(|n| listed.len() < n) {
-                    listed.push(f.clone());
-                }
-            }
-        }
-        (listed, counts)
+        let listed = self
+            .index
+            .failed_shards
+            .iter()
+            .filter_map(|&k| self.shards[k as usize].commit())
+            .flat_map(|c| c.failures.iter())
+            .take(limit.unwrap_or(usize::MAX))
+            .cloned()
+            .collect();
+        (listed, self.index.failure_kinds.clone())
     }
 
     /// What the finished run leaves beside its shards (see [`crate::CommitStore::write_record`]);
     /// `file_name` names a shard whose summary lacks its file (a commit stored before summaries).
-    pub fn run_record(&self, file_name: impl Fn(u32) -> String) -> crate::commit::RunRecord {
-        let shards = self.summaries(file_name);
-        let source: std::collections::HashMap<&str, &str> = self
-            .catalog
-            .entries
-            .iter()
-            .map(|e| (e.object_id.as_str(), e.source.as_str()))
-            .collect();
+    pub fn run_record(
+        &self,
+        file_name: impl Fn(u32) -> String,
+    ) -> Result<crate::commit::RunRecord, crate::error::CoordinatorError> {
+        let shards = self.summaries(file_name)?;
         let mut sources = BTreeMap::new();
         for id in shards.iter().flat_map(|s| &s.object_ids) {
-            let s = source.get(id.as_str()).copied().unwrap_or("unknown");
+            let s = self
+                .catalog
+                .find(id)
+                .map_or("unknown", |i| self.catalog.source(i));
             *sources.entry(s.to_string()).or_insert(0) += 1;
         }
         let (failures, mut failures_by_kind) = self.failures(None);
@@ -119,7 +116,7 @@ impl Coordinator {
         if lost > 0 {
             failures_by_kind.insert("quarantined".into(), lost);
         }
-        crate::commit::RunRecord {
+        Ok(crate::commit::RunRecord {
             shards,
             failures,
             failures_by_kind,
@@ -127,19 +124,18 @@ impl Coordinator {
             sources,
             params_json: self.spec.params_json.clone(),
             seed: self.spec.seed,
-        }
+        })
     }
 
     /// Every quarantined shard with its objects and errors, in shard order.
     pub fn quarantined_shards(&self) -> Vec<crate::commit::QuarantinedShard> {
-        self.shards
+        self.index
+            .quarantined
             .iter()
-            .enumerate()
-            .filter(|(_, s)| matches!(s.state, ShardState::Quarantined))
-            .map(|(k, s)| crate::commit::QuarantinedShard {
-                shard: k as u32,
-                objects: self.plan.objects(&self.catalog, k as u32).to_vec(),
-                errors: s.errors.clone(),
+            .map(|&k| crate::commit::QuarantinedShard {
+                shard: k,
+                objects: self.plan.objects(&self.catalog, k),
+                errors: self.shards[k as usize].errors.clone(),
             })
             .collect()
     }
@@ -151,38 +147,24 @@ impl Coordinator {
 
     /// The run's counts and rate at `now_ms`, with `page` of its workers and quarantine.
     pub fn status_page(&self, now_ms: u64, page: Page) -> Status {
-        let count = |pick: fn(&ShardState) -> bool| {
-            self.shards.iter().filter(|s| pick(&s.state)).count() as u32
-        };
-        let mut objects_done = 0u64;
-        let mut objects_failed = 0u64;
-        // Only what this coordinator saw committed: shards a resumed job brought along were
-        // labelled in an earlier window and would inflate the rate (and shrink the ETA).
-        let mut done_since_open = 0u64;
-        for (k, s) in self.shards.iter().enumerate() {
-            if let Some(c) = s.commit() {
-                let n = self.plan.objects(&self.catalog, k as u32).len() as u64;
-                objects_done += n;
-                objects_failed += c.failures.len() as u64;
-                if c.at_ms >= self.opened_ms {
-                    done_since_open += n;
-                }
-            }
-        }
+        // Counted as shards change (see `index`): a status costs the same at any job size.
+        let ix = &self.index;
+        let (objects_done, objects_failed) = (ix.objects_done, ix.objects_failed);
+        let done_since_open = ix.objects_recent;
         let elapsed = (now_ms.saturating_sub(self.opened_ms)) as f64 / 1000.0;
         let rate = if elapsed > 0.0 {
             done_since_open as f64 / elapsed
         } else {
             0.0
         };
-        let total = self.catalog.entries.len() as u64;
+        let total = self.catalog.len() as u64;
         let remaining = total.saturating_sub(objects_done);
         Status {
             shards_total: self.shards.len() as u32,
-            pending: count(|s| matches!(s, ShardState::Pending)),
-            leased: count(|s| matches!(s, ShardState::Leased(_))),
-            done: count(|s| matches!(s, ShardState::Done(_))),
-            quarantined: count(|s| matches!(s, ShardState::Quarantined)),
+            pending: ix.count(Class::Pending),
+            leased: ix.count(Class::Leased),
+            done: ix.count(Class::Done),
+            quarantined: ix.count(Class::Quarantined),
             objects_total: total,
             objects_done,
             objects_failed,
@@ -192,12 +174,8 @@ impl Coordinator {
             workers: page.of(self.workers.values()).cloned().collect(),
             workers_total: self.workers.len() as u32,
             quarantine: page
-                .of(self
-                    .shards
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| s.state == ShardState::Quarantined))
-                .map(|(k, s)| (k as u32, s.errors.clone()))
+                .of(ix.quarantined.iter())
+                .map(|&k| (k, self.shards[k as usize].errors.clone()))
                 .collect(),
         }
     }

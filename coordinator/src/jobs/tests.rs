@@ -529,7 +529,9 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
     };
     c.complete(report(&c, &a, l.shard, l.attempt, with_failure), 10)
         .unwrap();
-    let expect = c.summaries(|_| unreachable!("the summary names its file"));
+    let expect = c
+        .summaries(|_| unreachable!("the summary names its file"))
+        .unwrap();
     assert_eq!(expect.len(), 1);
     assert_eq!(expect[0].object_ids, written);
     assert_eq!(expect[0].file, "shard-00000.mcap");
@@ -540,7 +542,7 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
     // ... and the same after a restart, from the job state.
     drop(c);
     let c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 20).unwrap();
-    assert_eq!(c.summaries(|_| unreachable!()), expect);
+    assert_eq!(c.summaries(|_| unreachable!()).unwrap(), expect);
     assert_eq!(c.status(20).objects_failed, 1);
 }
 
@@ -573,7 +575,7 @@ fn a_completion_must_account_for_exactly_the_shards_objects() {
         // An object of another shard.
         with(
             ids[..3].to_vec(),
-            vec![failure(&c.catalog().entries[5].object_id, "m005.obj")],
+            vec![failure(&c.catalog().entry(5).object_id, "m005.obj")],
         ),
         // Written twice.
         with([ids.clone(), vec![ids[0].clone()]].concat(), vec![]),
@@ -638,7 +640,7 @@ fn state_stored_before_summaries_resumes_with_the_manifest_it_had() {
     let state = dir.path().join("s.redb");
     let cat = catalog(6);
     let plan = crate::plan::ShardPlan::new(&cat, spec().shard_size);
-    let objects: Vec<CatalogEntry> = plan.objects(&cat, 0).to_vec();
+    let objects: Vec<CatalogEntry> = plan.objects(&cat, 0);
     drop(Coordinator::open(&state, spec(), cat.clone(), 0).unwrap());
     {
         // The shard record written as the earlier version wrote it.
@@ -651,7 +653,7 @@ fn state_stored_before_summaries_resumes_with_the_manifest_it_had() {
     let c = Coordinator::open(&state, spec(), cat, 10).unwrap();
     assert_eq!(c.status(10).done, 1);
     assert_eq!(c.status(10).objects_failed, 1);
-    let listed = c.summaries(|k| format!("shard-{k:05}.mcap"));
+    let listed = c.summaries(|k| format!("shard-{k:05}.mcap")).unwrap();
     assert_eq!(listed.len(), 1);
     let s = &listed[0];
     assert_eq!(s.file, "shard-00000.mcap");
@@ -1105,4 +1107,131 @@ fn a_taken_name_leaves_a_shard_a_duplicate_still_holds() {
     c.complete(report(&c, &b, l1.shard, l1.attempt, done()), 180)
         .unwrap();
     assert!(c.finished());
+}
+
+/// The index, kept up to date shard by shard, against one built afresh from the records, after
+/// every call of a long random run of leases, renewals, completions with and without failures,
+/// releases, faults, shard failures, expiries and restarts: the same shards by state, the same
+/// counts, and an expiry bound no later than the earliest lease's end.
+#[test]
+fn the_index_always_matches_the_records() {
+    use super::index::Index;
+    fn check(c: &Coordinator, step: usize) {
+        let fresh = Index::build(
+            &c.shards,
+            |k| c.plan.count(&c.catalog, k) as u32,
+            c.opened_ms,
+            c.spec.max_lease_ms,
+        );
+        let ix = &c.index;
+        assert_eq!(ix.pending, fresh.pending, "step {step}: pending");
+        assert_eq!(ix.leased, fresh.leased, "step {step}: leased");
+        assert_eq!(
+            ix.quarantined, fresh.quarantined,
+            "step {step}: quarantined"
+        );
+        assert_eq!(
+            (ix.objects_done, ix.objects_failed, ix.objects_recent),
+            (
+                fresh.objects_done,
+                fresh.objects_failed,
+                fresh.objects_recent
+            ),
+            "step {step}: object counts"
+        );
+        assert_eq!(ix.failure_kinds, fresh.failure_kinds, "step {step}");
+        assert_eq!(ix.failed_shards, fresh.failed_shards, "step {step}");
+        assert_eq!(ix.audited, fresh.audited, "step {step}");
+        assert_eq!(ix.audit_sum, fresh.audit_sum, "step {step}");
+        assert!(
+            ix.next_expiry_ms <= fresh.next_expiry_ms,
+            "step {step}: the expiry bound {} is later than the earliest lease end {}",
+            ix.next_expiry_ms,
+            fresh.next_expiry_ms
+        );
+        assert_eq!(c.finished(), c.shards.iter().all(|s| s.is_settled()));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.redb");
+    let mut sp = spec();
+    sp.speculate = true;
+    sp.max_lease_ms = 5000;
+    let cat = catalog(60);
+    let mut c = Coordinator::open(&path, sp.clone(), cat.clone(), 0).unwrap();
+    // A small deterministic generator: the run is the same every time.
+    let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut next = move |n: u64| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x % n
+    };
+    let mut t = 0u64;
+    let mut workers: Vec<String> = (0..4)
+        .map(|i| c.register(&format!("w{i}"), 1, 0).unwrap())
+        .collect();
+    let mut held: Vec<(String, Lease)> = Vec::new();
+    for step in 0..3000 {
+        t += next(400);
+        match next(10) {
+            0..=2 => {
+                let w = workers[next(workers.len() as u64) as usize].clone();
+                if let Ok(LeaseOutcome::Lease(l)) = c.lease(&w, t) {
+                    held.push((w, l));
+                }
+            }
+            3..=5 if !held.is_empty() => {
+                let (w, l) = held.swap_remove(next(held.len() as u64) as usize);
+                let mut d = done();
+                if next(3) == 0 {
+                    let o = &c.plan().objects(c.catalog(), l.shard)[0];
+                    d.failures.push(ObjectFailure {
+                        object_id: o.object_id.clone(),
+                        kind: FailureKind::Mesh.into(),
+                        ..Default::default()
+                    });
+                }
+                if let Some(s) = &mut d.summary {
+                    if next(2) == 0 {
+                        s.audit = Some(LabelAudit {
+                            planes: 2,
+                            slid: 1,
+                            ..Default::default()
+                        });
+                    }
+                }
+                let req = report(&c, &w, l.shard, l.attempt, d);
+                let _ = c.complete(req, t);
+            }
+            6 if !held.is_empty() => {
+                let (w, l) = &held[next(held.len() as u64) as usize];
+                let _ = c.renew(w, l.shard, l.attempt, t);
+            }
+            7 if !held.is_empty() => {
+                let (w, l) = held.swap_remove(next(held.len() as u64) as usize);
+                let _ = match next(3) {
+                    0 => c.release(&w, l.shard, l.attempt, t),
+                    1 => c.worker_fault(&w, l.shard, l.attempt, "disk full", t),
+                    _ => c.fail(&w, l.shard, l.attempt, "bad shard", t),
+                };
+            }
+            8 => c.tick(t).unwrap(),
+            9 if next(20) == 0 => {
+                // A restart: the index is built again from the stored records, and must agree
+                // with what the records say from then on.
+                drop(c);
+                c = Coordinator::open(&path, sp.clone(), cat.clone(), t).unwrap();
+                held.clear();
+                workers = (0..4)
+                    .map(|i| c.register(&format!("w{i}"), 1, t).unwrap())
+                    .collect();
+            }
+            _ => {}
+        }
+        check(&c, step);
+    }
+    assert!(
+        c.index.count(super::index::Class::Done) > 0,
+        "the run committed shards"
+    );
 }

@@ -56,6 +56,27 @@ pub struct WorkerInfo {
     pub cert_sha256: String,
 }
 
+impl WorkerInfo {
+    /// A hash of everything but the last call's time: whether the record changed otherwise.
+    pub(super) fn fingerprint(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        (
+            &self.id,
+            &self.name,
+            self.threads,
+            self.registered_ms,
+            self.shards_done,
+            self.faults,
+            &self.last_fault,
+            self.fenced_until_ms,
+            &self.cert_sha256,
+        )
+            .hash(&mut h);
+        h.finish()
+    }
+}
+
 impl Coordinator {
     /// Registers a worker (its name cut to [`MAX_NAME_BYTES`]) and returns its new id.
     pub fn register(
@@ -97,10 +118,13 @@ impl Coordinator {
         for w in &evicted {
             b.remove_worker(w);
         }
-        self.store.commit(b)?;
+        self.write(b)?;
         for w in &evicted {
             self.workers.remove(w);
+            self.worker_stored.remove(w);
         }
+        self.worker_stored
+            .insert(id.clone(), (info.last_seen_ms, info.fingerprint()));
         if !evicted.is_empty() {
             tracing::info!(
                 evicted = evicted.len(),
@@ -122,9 +146,11 @@ impl Coordinator {
             return Vec::new();
         }
         let holding: std::collections::HashSet<&str> = self
-            .shards
+            .index
+            .leased
             .iter()
-            .flat_map(|s| s.leases().iter().map(|l| l.worker.as_str()))
+            .flat_map(|&k| self.shards[k as usize].leases())
+            .map(|l| l.worker.as_str())
             .collect();
         let silent_since = now_ms.saturating_sub(EVICT_AFTER_LEASES * self.spec.lease_ms);
         let mut stale: Vec<(&u64, &String)> = self
