@@ -26,17 +26,19 @@ pub struct CatalogEntry {
 /// path).
 ///
 /// Held column by column: an object id as the number its 16 hex digits spell, the paths in one
-/// string, each source once. A catalog of ten million meshes is then about 30 bytes per mesh
-/// plus its path, where one [`CatalogEntry`] of three strings each was about 180; entries are
-/// made when asked for (a shard's worth at a time).
+/// string, each source once. A catalog of ten million meshes is then 32 bytes per mesh plus its
+/// path, where one [`CatalogEntry`] of three strings each was about 180; entries are made when
+/// asked for (a shard's worth at a time).
 #[derive(Clone, PartialEq, Eq)]
 pub struct Catalog {
     /// Where relative paths resolve.
     pub root: PathBuf,
     ids: Vec<u64>,
     bytes: Vec<u64>,
-    /// Where each entry's path ends in `paths` (it starts where the one before ends).
-    path_ends: Vec<u64>,
+    /// Where each entry's path starts in `paths`, and its length: the paths stay where they
+    /// were read, in any order, and only these small columns are put in catalog order.
+    path_starts: Vec<u64>,
+    path_lens: Vec<u32>,
     paths: String,
     /// Each entry's source, as an index into `source_names`.
     sources: Vec<u32>,
@@ -76,52 +78,45 @@ impl Catalog {
     /// A catalog of `entries` under `root`, sorted by object id then path, each path once.
     /// An entry's object id is its path's ([`object_id`]), whatever it says.
     pub fn new(root: &Path, entries: impl IntoIterator<Item = CatalogEntry>) -> Catalog {
-        // Gathered into columns as they come, then put in order through a permutation: the
-        // entries are never all held as strings (ten million of them would be ~2 GB).
-        let mut raw = Catalog {
+        // Gathered into columns as they come, then put in order through a permutation, column
+        // by column: the entries are never all held as strings (ten million of them would be
+        // ~2 GB), and the paths are never copied again.
+        let mut c = Catalog {
             root: root.to_path_buf(),
             ids: Vec::new(),
             bytes: Vec::new(),
-            path_ends: Vec::new(),
+            path_starts: Vec::new(),
+            path_lens: Vec::new(),
             paths: String::new(),
             sources: Vec::new(),
             source_names: Vec::new(),
         };
         let mut source_index: std::collections::HashMap<String, u32> = Default::default();
         for e in entries {
-            raw.ids.push(id_number(&e.rel_path));
-            raw.bytes.push(e.bytes);
-            raw.paths.push_str(&e.rel_path);
-            raw.path_ends.push(raw.paths.len() as u64);
-            let next = raw.source_names.len() as u32;
+            c.ids.push(id_number(&e.rel_path));
+            c.bytes.push(e.bytes);
+            c.path_starts.push(c.paths.len() as u64);
+            c.path_lens.push(e.rel_path.len() as u32);
+            c.paths.push_str(&e.rel_path);
+            let next = c.source_names.len() as u32;
             let i = *source_index.entry(e.source).or_insert_with_key(|name| {
-                raw.source_names.push(name.clone());
+                c.source_names.push(name.clone());
                 next
             });
-            raw.sources.push(i);
+            c.sources.push(i);
         }
-        let mut order: Vec<usize> = (0..raw.len()).collect();
-        order.sort_unstable_by(|&a, &b| {
-            (raw.ids[a], raw.rel_path(a)).cmp(&(raw.ids[b], raw.rel_path(b)))
-        });
+        let mut order: Vec<usize> = (0..c.len()).collect();
+        order.sort_unstable_by(|&a, &b| (c.ids[a], c.rel_path(a)).cmp(&(c.ids[b], c.rel_path(b))));
         // One entry per path: equal paths have equal ids, so they are neighbours now.
-        order.dedup_by(|a, b| raw.rel_path(*a) == raw.rel_path(*b));
-        let mut c = Catalog {
-            root: raw.root.clone(),
-            ids: Vec::with_capacity(order.len()),
-            bytes: Vec::with_capacity(order.len()),
-            path_ends: Vec::with_capacity(order.len()),
-            paths: String::with_capacity(raw.paths.len()),
-            sources: Vec::with_capacity(order.len()),
-            source_names: std::mem::take(&mut raw.source_names),
-        };
-        for i in order {
-            c.ids.push(raw.ids[i]);
-            c.bytes.push(raw.bytes[i]);
-            c.paths.push_str(raw.rel_path(i));
-            c.path_ends.push(c.paths.len() as u64);
-            c.sources.push(raw.sources[i]);
+        order.dedup_by(|a, b| c.rel_path(*a) == c.rel_path(*b));
+        fn permuted<T: Copy>(v: &[T], order: &[usize]) -> Vec<T> {
+            order.iter().map(|&i| v[i]).collect()
         }
+        c.ids = permuted(&c.ids, &order);
+        c.bytes = permuted(&c.bytes, &order);
+        c.path_starts = permuted(&c.path_starts, &order);
+        c.path_lens = permuted(&c.path_lens, &order);
+        c.sources = permuted(&c.sources, &order);
         c
     }
 
@@ -137,11 +132,8 @@ impl Catalog {
 
     /// The relative path of entry `i`.
     pub fn rel_path(&self, i: usize) -> &str {
-        let start = match i {
-            0 => 0,
-            _ => self.path_ends[i - 1] as usize,
-        };
-        &self.paths[start..self.path_ends[i] as usize]
+        let start = self.path_starts[i] as usize;
+        &self.paths[start..start + self.path_lens[i] as usize]
     }
 
     /// The source of entry `i`.

@@ -1043,6 +1043,63 @@ mod tests {
     }
 
     #[test]
+    fn a_status_with_long_lists_is_cut_to_its_budget_and_says_so() {
+        use prost::Message;
+        let long = "x".repeat(MAX_REASON_BYTES);
+        let mut s = pb::StatusResponse {
+            shards_total: 1_000_000,
+            workers: (0..100)
+                .map(|i| pb::WorkerStatus {
+                    id: format!("w-{i}"),
+                    name: "n".repeat(MAX_NAME_BYTES),
+                    last_fault: long.clone(),
+                    ..Default::default()
+                })
+                .collect(),
+            quarantine: (0..100)
+                .map(|k| pb::QuarantinedShard {
+                    shard: k,
+                    errors: vec![long.clone(); 16],
+                })
+                .collect(),
+            failures: (0..20)
+                .map(|_| pb::ObjectFailure {
+                    reason: long.clone(),
+                    ..Default::default()
+                })
+                .collect(),
+            shard_audits: (0..100)
+                .map(|k| pb::ShardAudit {
+                    shard: k,
+                    audit: Some(pb::LabelAudit::default()),
+                })
+                .collect(),
+            ..Default::default()
+        };
+        assert!(
+            s.encoded_len() > 10 * STATUS_BYTES,
+            "the lists start far over"
+        );
+        fit_status(&mut s, STATUS_BYTES);
+        let n = s.encoded_len();
+        assert!(n <= STATUS_BYTES, "{n} bytes");
+        // Cut to the budget, not far below it: the largest lists lost the most.
+        assert!(n > STATUS_BYTES - 20_000, "{n} bytes");
+        assert!(s.lists_trimmed);
+        assert_eq!(s.shards_total, 1_000_000, "the counts stay");
+        assert!(!s.quarantine.is_empty() && s.quarantine.len() < 100);
+        // Items go from the ends: what stays is the start of each list.
+        assert_eq!(s.quarantine[0].shard, 0);
+        let mut small = pb::StatusResponse {
+            workers: vec![pb::WorkerStatus::default(); 3],
+            ..Default::default()
+        };
+        fit_status(&mut small, STATUS_BYTES);
+        assert!(!small.lists_trimmed);
+        assert_eq!(small.workers.len(), 3);
+    }
+
+    #[test]
     fn tokens_match_only_when_equal() {
         assert!(same_token("s3cret", "s3cret"));
         assert!(!same_token("s3cret", "s3creT"));

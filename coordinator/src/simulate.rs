@@ -307,7 +307,8 @@ pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
     })
     .await;
     let (groups, batches) = stop_server(stop, served).await?;
-    println!("groups={groups} batches={batches}");
+    // The parent may have stopped reading: nothing to tell then.
+    let _ = writeln!(std::io::stdout(), "groups={groups} batches={batches}");
     Ok(())
 }
 

@@ -2052,3 +2052,45 @@ fn a_coordinator_killed_at_any_moment_loses_no_acknowledged_commit() {
     let listed = manifest["shards"].as_array().unwrap().len();
     assert_eq!(listed, 400, "the manifest lists every shard");
 }
+
+/// `uop bench coordinator` as an operator runs it, small: every shard's cycle is done once
+/// across the kill and restart half-way, and the figures it reports are there and sane.
+#[test]
+fn the_coordinator_benchmark_runs_every_shard_once_across_its_restart() {
+    let work = tempfile::tempdir().unwrap();
+    let state = work.path().join("state");
+    let out = uop()
+        .args(["bench", "coordinator", "--shards", "300", "--workers", "6"])
+        .args(["--shard-size", "4", "--json", "--state-dir"])
+        .arg(&state)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Completions lost to a speculative copy are not cycles: every shard is committed once.
+    assert_eq!(r["cycles"].as_u64(), Some(300), "{r}");
+    for key in [
+        "cycles_per_s",
+        "p99_complete_ms",
+        "restart_s",
+        "state_bytes_per_shard",
+        "peak_rss_bytes",
+        "status_bytes",
+    ] {
+        assert!(r[key].as_f64().is_some_and(|v| v > 0.0), "{key}: {r}");
+    }
+    assert!(r["status_bytes"].as_u64().unwrap() <= 64 << 10, "{r}");
+    // The state is left for a look, and a second run into it is refused.
+    let again = uop()
+        .args(["bench", "coordinator", "--shards", "10", "--state-dir"])
+        .arg(&state)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("empty state directory"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+}
