@@ -2003,8 +2003,13 @@ fn a_coordinator_killed_at_any_moment_loses_no_acknowledged_commit() {
         }
     }
 
-    // Kill moments spread over the run (8 workers complete about 300 shards a second).
-    for (round, kill_after_ms) in [120u64, 250, 60, 300].into_iter().enumerate() {
+    // Kill moments spread over the run (8 workers complete about 300 shards a second here); on
+    // a slower machine more rounds follow, until enough completions were acknowledged.
+    let moments = [120u64, 250, 60, 300, 500, 800, 1200, 2000];
+    for (round, kill_after_ms) in moments.into_iter().enumerate() {
+        if round >= 4 && acked.lock().unwrap().len() >= 40 {
+            break;
+        }
         let c = coordinator_at(work.path(), &format!("c{round}"), port, &args);
         wait_for(&url, Duration::from_secs(30), "the coordinator", |_| true);
         let workers: Vec<_> = (0..8)
