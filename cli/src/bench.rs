@@ -26,8 +26,11 @@ pub enum BenchCommand {
     /// workers that lease, renew and complete shards without labelling, and print cycles per
     /// second, latency per RPC, state size, memory, restart time and status size.
     ///
-    /// The output is a stub that holds what the workers say they wrote (no shard file is
-    /// written or hashed); every check a completion passes in a real run is made.
+    /// The coordinator runs in a process of its own, so that its memory is its own; half-way
+    /// it is killed (SIGKILL) and started again on the same state, and the restart is timed to
+    /// its first answer. The output is a stub that holds what the workers say they wrote (no
+    /// shard file is written or hashed); every check a completion passes in a real run is
+    /// made. The figures are in the README; `docs/ARCHITECTURE.md` reads them.
     Coordinator(BenchCoordinatorArgs),
 }
 
