@@ -277,28 +277,11 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
     anyhow::ensure!(a.shards > 0, "--shards must be at least 1");
     anyhow::ensure!(a.workers > 0, "--workers must be at least 1");
     anyhow::ensure!(a.shard_size > 0, "--shard-size must be at least 1");
-    if a.serve {
-        let dir = a.state_dir.clone().context("--serve needs --state-dir")?;
-        let cfg = SimConfig {
-            shards: a.shards,
-            workers: a.workers,
-            shard_size: a.shard_size,
-            state_dir: dir,
-            renewals: a.renewals,
-            max_secs: a.max_secs,
-            work_ms: a.work_ms,
-        };
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .enable_all()
-            .build()
-            .context("starting the async runtime")?;
-        rt.block_on(uop_coordinator::simulate::serve(&cfg))?;
-        return Ok(ExitCode::SUCCESS);
-    }
     let tmp;
-    let state_dir = match &a.state_dir {
-        Some(d) => d.clone(),
-        None => {
+    let state_dir = match (&a.state_dir, a.serve) {
+        (Some(d), _) => d.clone(),
+        (None, true) => anyhow::bail!("--serve needs --state-dir"),
+        (None, false) => {
             tmp = tempfile::Builder::new()
                 .prefix("uop-bench-coordinator")
                 .tempdir()
@@ -315,6 +298,14 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         max_secs: a.max_secs,
         work_ms: a.work_ms,
     };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    if a.serve {
+        rt.block_on(uop_coordinator::simulate::serve(&cfg))?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let bar = indicatif::ProgressBar::new(a.shards as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -322,10 +313,6 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
     let exe = std::env::current_exe().context("finding this program, to start the coordinator")?;
     let (shards, shard_size, dir) = (a.shards, a.shard_size, cfg.state_dir.clone());
     let coordinator = move || {
@@ -364,6 +351,10 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         "  state {:.1} MiB, {:.0} bytes per shard ({:.0} compacted); coordinator peak memory {:.0} MiB",
         mib(report.state_bytes), report.state_bytes_per_shard,
         report.compacted_bytes_per_shard, mib(report.peak_rss_bytes)
+    );
+    println!(
+        "  group commit (second half): {} transactions, {:.1} calls' batches each",
+        report.commit_groups, report.batches_per_group
     );
     if report.lost_races > 0 {
         println!(

@@ -164,14 +164,16 @@ impl Catalog {
 
     /// The index of the entry with `object_id`, if one has it.
     pub fn find(&self, object_id: &str) -> Option<usize> {
-        if object_id.len() != 16 {
+        // Only the spelling the catalog gives out: 16 lower-case hex digits (no upper case, no
+        // sign), checked without making the id's text again (a run's record asks for every id).
+        let canonical = object_id.len() == 16
+            && object_id
+                .bytes()
+                .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b));
+        if !canonical {
             return None;
         }
         let id = u64::from_str_radix(object_id, 16).ok()?;
-        // An id in upper case (or with a sign) is not one the catalog gives out.
-        if id_text(id) != object_id {
-            return None;
-        }
         self.ids.binary_search(&id).ok()
     }
 }

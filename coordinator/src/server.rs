@@ -103,6 +103,28 @@ impl std::fmt::Debug for ServeConfig {
 }
 
 impl ServeConfig {
+    /// Serving `listen` (and metrics on `metrics_listen`) without a token, TLS or a health
+    /// listener, at the workers' message size: a farm on one machine (`uop farm local`, the
+    /// coordinator benchmark). A non-loopback `listen` is still refused by
+    /// [`check_exposure`](Self::check_exposure).
+    pub fn plain(
+        listen: SocketAddr,
+        metrics_listen: Option<SocketAddr>,
+        commits: Arc<dyn CommitStore>,
+    ) -> Self {
+        ServeConfig {
+            listen,
+            metrics_listen,
+            token: None,
+            max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
+            tls: None,
+            health_listen: None,
+            client_auth: false,
+            insecure: false,
+            commits,
+        }
+    }
+
     /// Refuses, on a non-loopback address, a listener without a token or client certificates,
     /// and a token in plain text (no TLS), unless `insecure` says it is meant.
     pub fn check_exposure(&self) -> Result<(), ServeError> {

@@ -15,6 +15,7 @@ use crate::catalog::{Catalog, CatalogEntry};
 use crate::commit::{CommitStore, ManifestError, RunRecord, StatError, StoredObject};
 use crate::jobs::{Coordinator, JobSpec};
 use crate::server::{Bound, ServeConfig};
+use prost::Message;
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -81,6 +82,10 @@ pub struct SimReport {
     pub state_bytes_per_shard: f64,
     /// The file's size per shard once compacted (pages packed, free space given back).
     pub compacted_bytes_per_shard: f64,
+    /// Transactions the restarted coordinator's group commit made (the second half).
+    pub commit_groups: u64,
+    /// Calls' batches per transaction, the same half.
+    pub batches_per_group: f64,
     /// Peak resident memory of the coordinator process (the simulated workers run in another).
     pub peak_rss_bytes: u64,
     /// Of the restart: making the catalog again (a real one reads its list or directory).
@@ -219,6 +224,8 @@ struct WorkerLog {
 /// what [`serve`] prints when it serves, and the process.
 struct Child {
     process: std::process::Child,
+    /// Its output, past the first line: the group commit's figures come last.
+    output: std::io::BufReader<std::process::ChildStdout>,
     addr: std::net::SocketAddr,
     /// Seconds the child took to make the catalog, and to open the job.
     catalog_s: f64,
@@ -239,7 +246,8 @@ impl Child {
             SimError::Coordinator("the coordinator's output is not readable".into())
         })?;
         let mut line = String::new();
-        std::io::BufReader::new(stdout)
+        let mut output = std::io::BufReader::new(stdout);
+        output
             .read_line(&mut line)
             .map_err(|e| SimError::Coordinator(format!("reading the coordinator: {e}")))?;
         let field = |name: &str| {
@@ -256,6 +264,7 @@ impl Child {
             catalog_s: secs("catalog_s"),
             open_s: secs("open_s"),
             process,
+            output,
         })
     }
 
@@ -264,14 +273,30 @@ impl Child {
         rss_of(&format!("/proc/{}/status", self.process.id()), "VmHWM:")
     }
 
-    /// Stops it: with `kill`, at once (SIGKILL, as a crash would); otherwise by closing its
-    /// input, on which it stops serving and exits.
-    fn stop(mut self, kill: bool) -> Result<(), SimError> {
-        if kill {
-            let _ = self.process.kill();
-        } else {
-            drop(self.process.stdin.take());
-        }
+    /// Kills it at once (SIGKILL), as a crash would.
+    fn kill(mut self) -> Result<(), SimError> {
+        let _ = self.process.kill();
+        self.wait()
+    }
+
+    /// Stops it by closing its input, on which it stops serving and exits; returns the
+    /// transactions its group commit made and the calls' batches they held.
+    fn stop(mut self) -> Result<(u64, u64), SimError> {
+        use std::io::BufRead;
+        drop(self.process.stdin.take());
+        let mut line = String::new();
+        let _ = self.output.read_line(&mut line);
+        self.wait()?;
+        let field = |name: &str| {
+            line.split_whitespace()
+                .find_map(|w| w.strip_prefix(name)?.strip_prefix('='))
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0)
+        };
+        Ok((field("groups"), field("batches")))
+    }
+
+    fn wait(&mut self) -> Result<(), SimError> {
         self.process
             .wait()
             .map_err(|e| SimError::Coordinator(format!("waiting for the coordinator: {e}")))?;
@@ -354,10 +379,10 @@ pub async fn run(
         .await
         .map_err(|e| SimError::Worker(format!("status: {}", e.message())))?
         .into_inner();
-    let status_bytes = prost::Message::encoded_len(&status) as u64;
+    let status_bytes = status.encoded_len() as u64;
     drop(client);
     let mut peak_rss_bytes = first.peak_rss();
-    first.stop(true)?;
+    first.kill()?;
 
     let t = Instant::now();
     let second = Child::start(coordinator())?;
@@ -374,7 +399,7 @@ pub async fn run(
     logs.extend(drive(&cfg, second.addr, &done, deadline, None, &progress).await?);
     secs += resumed.elapsed().as_secs_f64();
     peak_rss_bytes = peak_rss_bytes.max(second.peak_rss());
-    second.stop(false)?;
+    let (groups, batches) = second.stop()?;
     let state_bytes = std::fs::metadata(&state).map_err(io(&state))?.len();
     let compacted_bytes = {
         let mut s =
@@ -420,6 +445,8 @@ pub async fn run(
         restart_s,
         restart_catalog_s,
         restart_open_s,
+        commit_groups: groups,
+        batches_per_group: batches as f64 / groups.max(1) as f64,
         status_bytes,
         rpc_bytes_per_object: all.rpc_bytes as f64 / all.objects.max(1) as f64,
     })
@@ -446,7 +473,7 @@ async fn drive(
             simulated_worker(channel, w, renewals, work, &done, &stop, deadline).await
         }));
     }
-    let all = futures_join(tasks);
+    let all = join_all(tasks);
     tokio::pin!(all);
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     loop {
@@ -481,17 +508,8 @@ async fn start(
 > {
     let (bound_tx, bound_rx) = tokio::sync::oneshot::channel::<Bound>();
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
-    let cfg = ServeConfig {
-        listen: "127.0.0.1:0".parse().expect("a literal address"),
-        metrics_listen: None,
-        token: None,
-        max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
-        tls: None,
-        health_listen: None,
-        client_auth: false,
-        insecure: false,
-        commits: Arc::new(SimOutput),
-    };
+    let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
+    let cfg = ServeConfig::plain(loopback, None, Arc::new(SimOutput));
     let groups = Arc::new(std::sync::Mutex::new((0u64, 0u64)));
     let counted = groups.clone();
     let served = tokio::spawn(async move {
@@ -539,7 +557,7 @@ async fn connect(addr: std::net::SocketAddr) -> Result<Channel, SimError> {
         .map_err(|e| SimError::Worker(format!("connecting to {addr}: {e}")))
 }
 
-async fn futures_join(
+async fn join_all(
     tasks: Vec<tokio::task::JoinHandle<Result<WorkerLog, SimError>>>,
 ) -> Result<Vec<WorkerLog>, SimError> {
     let mut out = Vec::with_capacity(tasks.len());
@@ -563,21 +581,20 @@ async fn simulated_worker(
     let mut client = FarmClient::new(channel);
     let mut log = WorkerLog::default();
     let fail = |what: &str, s: tonic::Status| SimError::Worker(format!("{what}: {}", s.message()));
-    let size = |m: &dyn EncodedBytes| m.encoded_bytes() as u64;
     let t = Instant::now();
     let req = pb::RegisterRequest {
         name: format!("sim-{n}"),
         threads: 1,
         ..Default::default()
     };
-    log.rpc_bytes += size(&req);
+    log.rpc_bytes += req.encoded_len() as u64;
     let reg = client
         .register(req)
         .await
         .map_err(|s| fail("register", s))?
         .into_inner();
     log.register.add(t.elapsed());
-    log.rpc_bytes += size(&reg);
+    log.rpc_bytes += reg.encoded_len() as u64;
     let job = reg.job.unwrap_or_default();
     let worker_id = reg.worker_id;
     loop {
@@ -588,14 +605,14 @@ async fn simulated_worker(
         let req = pb::LeaseRequest {
             worker_id: worker_id.clone(),
         };
-        log.rpc_bytes += size(&req);
+        log.rpc_bytes += req.encoded_len() as u64;
         let l = client
             .lease(req)
             .await
             .map_err(|s| fail("lease", s))?
             .into_inner();
         log.lease.add(t.elapsed());
-        log.rpc_bytes += size(&l);
+        log.rpc_bytes += l.encoded_len() as u64;
         match l.outcome() {
             pb::lease_response::Outcome::Finished => return Ok(log),
             pb::lease_response::Outcome::Leased => {}
@@ -616,7 +633,7 @@ async fn simulated_worker(
                 attempt: l.attempt,
                 lease_secret: l.lease_secret.clone(),
             };
-            log.rpc_bytes += size(&req);
+            log.rpc_bytes += req.encoded_len() as u64;
             let r = client.renew(req).await;
             log.renew.add(t.elapsed());
             if !work.is_zero() {
@@ -655,7 +672,7 @@ async fn simulated_worker(
             lease_secret: l.lease_secret.clone(),
             ..Default::default()
         };
-        log.rpc_bytes += size(&req);
+        log.rpc_bytes += req.encoded_len() as u64;
         let t = Instant::now();
         match client.complete(req).await {
             Ok(_) => {
@@ -671,17 +688,6 @@ async fn simulated_worker(
             }
             Err(s) => return Err(fail("complete", s)),
         }
-    }
-}
-
-/// The encoded size of a message, without naming its type.
-trait EncodedBytes {
-    fn encoded_bytes(&self) -> usize;
-}
-
-impl<M: prost::Message> EncodedBytes for M {
-    fn encoded_bytes(&self) -> usize {
-        self.encoded_len()
     }
 }
 

@@ -2082,6 +2082,7 @@ fn the_coordinator_benchmark_runs_every_shard_once_across_its_restart() {
         "state_bytes_per_shard",
         "peak_rss_bytes",
         "status_bytes",
+        "batches_per_group",
     ] {
         assert!(r[key].as_f64().is_some_and(|v| v > 0.0), "{key}: {r}");
     }

@@ -143,20 +143,14 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let server = rt.spawn(async move {
         serve(
             coordinator,
-            ServeConfig {
-                listen: cargs.listen,
-                metrics_listen: cargs.metrics_listen,
-                token: None,
-                max_message_bytes: uop_proto::rpc::MAX_MESSAGE_BYTES,
-                tls: None,
-                health_listen: None,
-                client_auth: false,
-                insecure: false,
-                commits: Arc::new(OutputCommits {
+            ServeConfig::plain(
+                cargs.listen,
+                cargs.metrics_listen,
+                Arc::new(OutputCommits {
                     output: Output::Dir(out_dir),
                     license: cargs.license.clone(),
                 }),
-            },
+            ),
             move |b| {
                 let _ = bound_tx.send(b);
             },

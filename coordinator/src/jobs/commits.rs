@@ -30,9 +30,8 @@ impl Coordinator {
         } = req;
         let mut summary = summary.ok_or(CoordinatorError::NoSummary { shard })?;
         let mut failures = failures;
-        self.check_contents(shard, &summary, &mut failures)?;
+        let ids_planned = self.check_contents(shard, &summary, &mut failures)?;
         // What the plan and the job say already is not stored again (see `Commit::ids_planned`).
-        let ids_planned = summary.object_ids == self.planned_ids(shard, &failures);
         if ids_planned {
             summary.object_ids = Vec::new();
             summary.params_sha256 = String::new();
@@ -76,13 +75,14 @@ impl Coordinator {
     /// Holds a completion to the shard's plan, so the manifest and the failure report list only
     /// what the shard was to hold: every planned object exactly once, written (the summary's
     /// ids) or failed, under the job's parameters. A failure's path is the catalog's, whatever
-    /// the worker sent.
+    /// the worker sent. Returns whether the written ids are the planned ones less the failed,
+    /// in plan order (see `Commit::ids_planned`).
     fn check_contents(
         &self,
         shard: u32,
         summary: &ShardSummary,
         failures: &mut [ObjectFailure],
-    ) -> Result<(), CoordinatorError> {
+    ) -> Result<bool, CoordinatorError> {
         let refuse = |reason: String| Err(CoordinatorError::NotCommitted { shard, reason });
         if shard as usize >= self.shards.len() {
             return Err(CoordinatorError::UnknownShard(shard));
@@ -143,7 +143,17 @@ impl Coordinator {
                 planned.len()
             ));
         }
-        Ok(())
+        let failed: std::collections::HashSet<&str> =
+            failures.iter().map(|f| f.object_id.as_str()).collect();
+        let planned_less_failed = planned
+            .iter()
+            .map(|e| e.object_id.as_str())
+            .filter(|id| !failed.contains(id));
+        Ok(summary
+            .object_ids
+            .iter()
+            .map(String::as_str)
+            .eq(planned_less_failed))
     }
 
     /// A shard-level failure (the worker could not write or commit it).

@@ -51,7 +51,6 @@ pub(super) struct Index {
     pub(super) pending: BTreeSet<u32>,
     pub(super) leased: BTreeSet<u32>,
     pub(super) quarantined: BTreeSet<u32>,
-    counts: [u32; 4],
     pub(super) objects_done: u64,
     pub(super) objects_failed: u64,
     pub(super) objects_recent: u64,
@@ -85,7 +84,6 @@ impl Index {
             next_expiry_ms: u64::MAX,
             ..Index::default()
         };
-        ix.counts[Class::Pending as usize] = shards.len() as u32;
         ix.pending = (0..shards.len() as u32).collect();
         for (k, s) in shards.iter().enumerate() {
             ix.update(k as u32, s, objects(k as u32), opened_ms, max_life_ms);
@@ -115,8 +113,6 @@ impl Index {
             }
             self.set(was, k, false);
             self.set(now, k, true);
-            self.counts[was as usize] -= 1;
-            self.counts[now as usize] += 1;
             self.class[k as usize] = now;
         }
         let old = self.counted[k as usize];
@@ -178,11 +174,19 @@ impl Index {
 
     /// Shards in `class`.
     pub(super) fn count(&self, class: Class) -> u32 {
-        self.counts[class as usize]
+        let n = match class {
+            Class::Pending => self.pending.len(),
+            Class::Leased => self.leased.len(),
+            Class::Quarantined => self.quarantined.len(),
+            Class::Done => {
+                self.class.len() - self.pending.len() - self.leased.len() - self.quarantined.len()
+            }
+        };
+        n as u32
     }
 
     /// Whether every shard is done or quarantined.
     pub(super) fn finished(&self) -> bool {
-        self.count(Class::Pending) == 0 && self.count(Class::Leased) == 0
+        self.pending.is_empty() && self.leased.is_empty()
     }
 }
