@@ -32,6 +32,27 @@ pub enum BenchCommand {
     /// shard file is written or hashed); every check a completion passes in a real run is
     /// made. The figures are in the README; `docs/ARCHITECTURE.md` reads them.
     Coordinator(BenchCoordinatorArgs),
+    /// Open a list file of many meshes as the coordinator does, and print the seconds, the
+    /// memory per mesh and the restart's figures (the list hashed, its catalog read back from
+    /// the cache beside the job state).
+    ///
+    /// The meshes are real files: hard links to a few small meshes, in folders of 10,000,
+    /// made once in --dir and kept for the next run (10 M links take a few minutes and about
+    /// 1 GB of directory entries, and no inodes).
+    Catalog(BenchCatalogArgs),
+}
+
+#[derive(Args)]
+pub struct BenchCatalogArgs {
+    /// Meshes in the list.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub meshes: usize,
+    /// Where the meshes and the list go (kept) [default: a temporary directory, removed after].
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Print one JSON object instead of the lines.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]
@@ -121,6 +142,7 @@ pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
         BenchCommand::Train(a) => bench_train(a),
         BenchCommand::Infer(a) => bench_infer(a),
         BenchCommand::Coordinator(a) => bench_coordinator(a),
+        BenchCommand::Catalog(a) => bench_catalog(a),
     }
 }
 
@@ -367,5 +389,130 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         report.restart_s, report.restart_catalog_s, report.restart_open_s, report.status_bytes,
         report.rpc_bytes_per_object
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Hard links per mesh file: ext4 allows 65,000 links to one inode.
+const LINKS_PER_FILE: usize = 60_000;
+/// Meshes per folder of the catalog benchmark.
+const PER_FOLDER: usize = 10_000;
+
+/// Makes (once) `n` meshes under `dir` as hard links, and the list naming them; returns the
+/// list.
+fn catalog_fixture(dir: &std::path::Path, n: usize) -> Result<PathBuf> {
+    let list = dir.join(format!("meshes-{n}.txt"));
+    if list.exists() {
+        return Ok(list);
+    }
+    let files = dir.join("files");
+    std::fs::create_dir_all(&files).with_context(|| format!("making {}", files.display()))?;
+    let bar = indicatif::ProgressBar::new(n as u64);
+    bar.set_message("making the meshes (hard links, kept for the next run)");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let tmp = dir.join(format!("meshes-{n}.txt.tmp"));
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(&tmp).with_context(|| format!("writing {}", tmp.display()))?,
+    );
+    for i in 0..n {
+        let base = files.join(format!("base{:05}.obj", i / LINKS_PER_FILE));
+        if i % LINKS_PER_FILE == 0 && !base.exists() {
+            std::fs::write(
+                &base,
+                "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n",
+            )
+            .with_context(|| format!("writing {}", base.display()))?;
+        }
+        let rel = format!("files/d{:05}/{i:09}.obj", i / PER_FOLDER);
+        let link = dir.join(&rel);
+        if i % PER_FOLDER == 0 {
+            std::fs::create_dir_all(dir.join(format!("files/d{:05}", i / PER_FOLDER)))?;
+        }
+        match std::fs::hard_link(&base, &link) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+            Err(e) => return Err(e).with_context(|| format!("linking {}", link.display())),
+        }
+        use std::io::Write;
+        writeln!(out, "{rel}")?;
+        if i % 10_000 == 0 {
+            bar.set_position(i as u64);
+        }
+    }
+    use std::io::Write;
+    out.flush()?;
+    drop(out);
+    std::fs::rename(&tmp, &list)?;
+    bar.finish_and_clear();
+    Ok(list)
+}
+
+fn bench_catalog(a: BenchCatalogArgs) -> Result<ExitCode> {
+    use uop_coordinator::catalog_cache::{open_list, ListOpen};
+    use uop_coordinator::simulate::own_rss;
+    anyhow::ensure!(a.meshes > 0, "--meshes must be at least 1");
+    let tmp;
+    let dir = match &a.dir {
+        Some(d) => d.clone(),
+        None => {
+            tmp = tempfile::Builder::new()
+                .prefix("uop-bench-catalog")
+                .tempdir()
+                .context("making a temporary directory")?;
+            tmp.path().to_path_buf()
+        }
+    };
+    let list = catalog_fixture(&dir, a.meshes)?;
+    let list_bytes = std::fs::metadata(&list)?.len();
+    let cache = dir.join(format!("meshes-{}.catalog", a.meshes));
+    let _ = std::fs::remove_file(&cache);
+    let (_, before) = own_rss();
+    let t = Instant::now();
+    let (catalog, how) = open_list(&list, &cache, false)?;
+    let open_s = t.elapsed().as_secs_f64();
+    let (peak, _) = own_rss();
+    anyhow::ensure!(
+        how == ListOpen::Read && catalog.len() == a.meshes,
+        "the list read short"
+    );
+    let digest_t = Instant::now();
+    let digest = catalog.digest();
+    let digest_s = digest_t.elapsed().as_secs_f64();
+    drop(catalog);
+    let t = Instant::now();
+    let (again, how) = open_list(&list, &cache, true)?;
+    let cached_s = t.elapsed().as_secs_f64();
+    anyhow::ensure!(how == ListOpen::Cached, "the cache was not used");
+    anyhow::ensure!(
+        again.digest() == digest,
+        "the cached catalog differs from the list's"
+    );
+    let cache_bytes = std::fs::metadata(&cache)?.len();
+    let n = a.meshes as f64;
+    let report = serde_json::json!({
+        "meshes": a.meshes,
+        "list_bytes": list_bytes,
+        "open_s": open_s,
+        "meshes_per_s": n / open_s,
+        "peak_bytes_per_mesh": peak.saturating_sub(before) as f64 / n,
+        "digest_s": digest_s,
+        "cached_open_s": cached_s,
+        "cache_bytes_per_mesh": cache_bytes as f64 / n,
+    });
+    if a.json {
+        println!("{report}");
+    } else {
+        println!(
+            "list of {} meshes ({:.0} MiB): opened in {:.1} s ({:.0} meshes/s), {:.0} bytes of memory per mesh at the peak; digest {:.2} s",
+            a.meshes, list_bytes as f64 / (1 << 20) as f64, open_s, n / open_s,
+            peak.saturating_sub(before) as f64 / n, digest_s
+        );
+        println!(
+            "  restart: list hashed and its catalog read back from the cache in {:.2} s ({:.0} bytes per mesh on disk)",
+            cached_s, cache_bytes as f64 / n
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }

@@ -29,7 +29,7 @@ pub struct CatalogEntry {
 /// string, each source once. A catalog of ten million meshes is then 32 bytes per mesh plus its
 /// path, where one [`CatalogEntry`] of three strings each was about 180; entries are made when
 /// asked for (a shard's worth at a time).
-#[derive(Clone, PartialEq, Eq)]
+#[derive(Clone)]
 pub struct Catalog {
     /// Where relative paths resolve.
     pub root: PathBuf,
@@ -44,6 +44,20 @@ pub struct Catalog {
     sources: Vec<u32>,
     source_names: Vec<String>,
 }
+
+// Equal when they hold the same entries under the same root, wherever their paths sit in the
+// arena (a catalog read back from its cache has them in catalog order).
+impl PartialEq for Catalog {
+    fn eq(&self, other: &Catalog) -> bool {
+        self.root == other.root
+            && self.ids == other.ids
+            && self.bytes == other.bytes
+            && (0..self.len())
+                .all(|i| self.rel_path(i) == other.rel_path(i) && self.source(i) == other.source(i))
+    }
+}
+
+impl Eq for Catalog {}
 
 // Ten million entries are not for a debug print: where it is and how big.
 impl std::fmt::Debug for Catalog {
@@ -62,7 +76,7 @@ pub fn object_id(rel_path: &str) -> String {
 }
 
 /// The object id of a relative path as a number: the first 8 bytes of its SHA-256.
-fn id_number(rel_path: &str) -> u64 {
+pub(crate) fn id_number(rel_path: &str) -> u64 {
     let d = Sha256::digest(rel_path.as_bytes());
     let mut first = [0u8; 8];
     first.copy_from_slice(&d[..8]);
@@ -74,43 +88,75 @@ fn id_text(id: u64) -> String {
     format!("{id:016x}")
 }
 
-impl Catalog {
-    /// A catalog of `entries` under `root`, sorted by object id then path, each path once.
-    /// An entry's object id is its path's ([`object_id`]), whatever it says.
-    pub fn new(root: &Path, entries: impl IntoIterator<Item = CatalogEntry>) -> Catalog {
-        // Gathered into columns as they come, then put in order through a permutation, column
-        // by column: the entries are never all held as strings (ten million of them would be
-        // ~2 GB), and the paths are never copied again.
+/// A catalog's columns as they are gathered, in the order met, before [`Columns::finish`]
+/// sorts them: the entries are never all held as strings (ten million of them would be ~2 GB),
+/// and the paths are never copied again.
+#[derive(Default)]
+pub(crate) struct Columns {
+    ids: Vec<u64>,
+    bytes: Vec<u64>,
+    path_starts: Vec<u64>,
+    path_lens: Vec<u32>,
+    paths: String,
+    sources: Vec<u32>,
+    source_names: Vec<String>,
+    source_index: std::collections::HashMap<String, u32>,
+}
+
+impl Columns {
+    /// Adds a mesh (its id is its path's).
+    pub(crate) fn push(&mut self, rel_path: &str, source: &str, bytes: u64) {
+        self.ids.push(id_number(rel_path));
+        self.bytes.push(bytes);
+        self.path_starts.push(self.paths.len() as u64);
+        self.path_lens.push(rel_path.len() as u32);
+        self.paths.push_str(rel_path);
+        // Looked up by `&str`: a name is allocated once per source, not once per mesh.
+        let i = match self.source_index.get(source) {
+            Some(&i) => i,
+            None => {
+                let i = self.source_names.len() as u32;
+                self.source_names.push(source.to_string());
+                self.source_index.insert(source.to_string(), i);
+                i
+            }
+        };
+        self.sources.push(i);
+    }
+
+    /// The ids pushed so far, sorted: what a list's aliases are looked up in (by id alone, as
+    /// [`Catalog::find`] does: 64 bits of SHA-256 do not collide at this scale).
+    pub(crate) fn ids_sorted(&self) -> Vec<u64> {
+        let mut ids = self.ids.clone();
+        ids.sort_unstable();
+        ids
+    }
+
+    /// Sorted by object id then path, each path once, column by column through one
+    /// permutation.
+    pub(crate) fn finish(self, root: &Path) -> Catalog {
         let mut c = Catalog {
             root: root.to_path_buf(),
-            ids: Vec::new(),
-            bytes: Vec::new(),
-            path_starts: Vec::new(),
-            path_lens: Vec::new(),
-            paths: String::new(),
-            sources: Vec::new(),
-            source_names: Vec::new(),
+            ids: self.ids,
+            bytes: self.bytes,
+            path_starts: self.path_starts,
+            path_lens: self.path_lens,
+            paths: self.paths,
+            sources: self.sources,
+            source_names: self.source_names,
         };
-        let mut source_index: std::collections::HashMap<String, u32> = Default::default();
-        for e in entries {
-            c.ids.push(id_number(&e.rel_path));
-            c.bytes.push(e.bytes);
-            c.path_starts.push(c.paths.len() as u64);
-            c.path_lens.push(e.rel_path.len() as u32);
-            c.paths.push_str(&e.rel_path);
-            let next = c.source_names.len() as u32;
-            let i = *source_index.entry(e.source).or_insert_with_key(|name| {
-                c.source_names.push(name.clone());
-                next
-            });
-            c.sources.push(i);
-        }
-        let mut order: Vec<usize> = (0..c.len()).collect();
-        order.sort_unstable_by(|&a, &b| (c.ids[a], c.rel_path(a)).cmp(&(c.ids[b], c.rel_path(b))));
+        // u32 positions: half the memory of usize, and a catalog is far below 4 G meshes.
+        let mut order: Vec<u32> = (0..c.len() as u32).collect();
+        order.sort_unstable_by(|&a, &b| {
+            let (a, b) = (a as usize, b as usize);
+            c.ids[a]
+                .cmp(&c.ids[b])
+                .then_with(|| c.rel_path(a).cmp(c.rel_path(b)))
+        });
         // One entry per path: equal paths have equal ids, so they are neighbours now.
-        order.dedup_by(|a, b| c.rel_path(*a) == c.rel_path(*b));
-        fn permuted<T: Copy>(v: &[T], order: &[usize]) -> Vec<T> {
-            order.iter().map(|&i| v[i]).collect()
+        order.dedup_by(|a, b| c.rel_path(*a as usize) == c.rel_path(*b as usize));
+        fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
+            order.iter().map(|&i| v[i as usize]).collect()
         }
         c.ids = permuted(&c.ids, &order);
         c.bytes = permuted(&c.bytes, &order);
@@ -118,6 +164,18 @@ impl Catalog {
         c.path_lens = permuted(&c.path_lens, &order);
         c.sources = permuted(&c.sources, &order);
         c
+    }
+}
+
+impl Catalog {
+    /// A catalog of `entries` under `root`, sorted by object id then path, each path once.
+    /// An entry's object id is its path's ([`object_id`]), whatever it says.
+    pub fn new(root: &Path, entries: impl IntoIterator<Item = CatalogEntry>) -> Catalog {
+        let mut columns = Columns::default();
+        for e in entries {
+            columns.push(&e.rel_path, &e.source, e.bytes);
+        }
+        columns.finish(root)
     }
 
     /// Meshes in the catalog.
@@ -178,7 +236,7 @@ impl Catalog {
     }
 }
 
-fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
+pub(crate) fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
     CoordinatorError::Io {
         path: path.display().to_string(),
         source,
@@ -188,7 +246,11 @@ fn io(path: &Path, source: std::io::Error) -> CoordinatorError {
 /// Refuses a catalog path that resolves (through symlinks or `..`) outside `root`, which must
 /// already be resolved; returns what it resolves to. A path that does not exist is left to fail
 /// when it is read.
-fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<Option<PathBuf>, CoordinatorError> {
+pub(crate) fn keep_under(
+    root: &Path,
+    path: &Path,
+    shown: &str,
+) -> Result<Option<PathBuf>, CoordinatorError> {
     match path.canonicalize() {
         Ok(real) if !real.starts_with(root) => Err(CoordinatorError::Catalog {
             path: shown.to_string(),
@@ -206,7 +268,7 @@ fn keep_under(root: &Path, path: &Path, shown: &str) -> Result<Option<PathBuf>, 
 /// A relative path as the catalog writes it: `/`-separated, without `.` components or doubled
 /// separators, so `a.obj`, `./a.obj` and `.//a.obj` are one entry with one object id (`..` is
 /// refused before this).
-fn rel_string(rel: &Path) -> String {
+pub(crate) fn rel_string(rel: &Path) -> String {
     rel.components()
         .filter(|c| matches!(c, std::path::Component::Normal(_)))
         .map(|c| c.as_os_str().to_string_lossy().into_owned())
@@ -214,7 +276,12 @@ fn rel_string(rel: &Path) -> String {
         .join("/")
 }
 
-/// A mesh path a scan or a list found, before the names of one file are merged.
+/// The source data set of a relative path: its first folder, or the root's name.
+pub(crate) fn source_of<'a>(rel: &'a str, root_name: &'a str) -> &'a str {
+    rel.split_once('/').map_or(root_name, |(first, _)| first)
+}
+
+/// A mesh path a scan found, before the names of one file are merged.
 struct Found {
     rel: String,
     bytes: u64,
@@ -311,78 +378,12 @@ impl Catalog {
         Ok(Self::from_rel_paths(root, &root_name, rels))
     }
 
-    /// A list file: one mesh path per line, relative to the list file's folder and resolving
-    /// (through symlinks too) to a path under it; blank lines and `#` comments are ignored.
-    pub fn from_list(list: &Path) -> Result<Catalog, CoordinatorError> {
-        let text = std::fs::read_to_string(list).map_err(|e| io(list, e))?;
-        let base = list
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."))
-            .to_path_buf();
-        let real_base = base.canonicalize().map_err(|e| io(&base, e))?;
-        let mut rels = Vec::new();
-        for (n, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
-            if !is_mesh(Path::new(line)) {
-                return Err(CoordinatorError::Catalog {
-                    path: list.display().to_string(),
-                    reason: format!("line {}: {line:?} is not a mesh file name", n + 1),
-                });
-            }
-            let rel = Path::new(line);
-            if rel.is_absolute()
-                || rel
-                    .components()
-                    .any(|c| matches!(c, std::path::Component::ParentDir))
-            {
-                return Err(CoordinatorError::Catalog {
-                    path: list.display().to_string(),
-                    reason: format!(
-                        "line {}: {line:?} leaves the list's folder (paths are relative to it)",
-                        n + 1
-                    ),
-                });
-            }
-            let real = keep_under(
-                &real_base,
-                &base.join(rel),
-                &format!("{} line {}", list.display(), n + 1),
-            )?;
-            let bytes = std::fs::metadata(base.join(line))
-                .map(|m| m.len())
-                .unwrap_or(0);
-            rels.push(Found {
-                rel: rel_string(rel),
-                bytes,
-                real,
-            });
-        }
-        let rels = merge_aliases(&real_base, rels);
-        let name = real_base
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "meshes".into());
-        Ok(Self::from_rel_paths(&base, &name, rels))
-    }
-
     fn from_rel_paths(root: &Path, root_name: &str, rels: Vec<(String, u64)>) -> Catalog {
-        let entries = rels.into_iter().map(|(rel, bytes)| {
-            let source = match rel.split_once('/') {
-                Some((first, _)) => first.to_string(),
-                None => root_name.to_string(),
-            };
-            CatalogEntry {
-                object_id: String::new(),
-                rel_path: rel,
-                source,
-                bytes,
-            }
-        });
-        Catalog::new(root, entries)
+        let mut columns = Columns::default();
+        for (rel, bytes) in rels {
+            columns.push(&rel, source_of(&rel, root_name), bytes);
+        }
+        columns.finish(root)
     }
 
     /// Identifies the catalog's content (paths and ids), not where it lives.
@@ -399,6 +400,115 @@ impl Catalog {
             h.update([0]);
         }
         hex::encode(h.finalize())
+    }
+
+    /// Writes the columns a cached copy keeps, in catalog order: ids, sizes, path lengths,
+    /// sources, then the paths (as one string, so their starts are made again on reading).
+    pub(crate) fn write_columns(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        for &id in &self.ids {
+            w.write_all(&id.to_le_bytes())?;
+        }
+        for &b in &self.bytes {
+            w.write_all(&b.to_le_bytes())?;
+        }
+        for &l in &self.path_lens {
+            w.write_all(&l.to_le_bytes())?;
+        }
+        for &s in &self.sources {
+            w.write_all(&s.to_le_bytes())?;
+        }
+        for i in 0..self.len() {
+            w.write_all(self.rel_path(i).as_bytes())?;
+        }
+        Ok(())
+    }
+
+    /// The paths' total length in bytes (what [`Catalog::write_columns`] writes of them).
+    pub(crate) fn paths_len(&self) -> u64 {
+        self.path_lens.iter().map(|&l| l as u64).sum()
+    }
+
+    /// The source names, by index.
+    pub(crate) fn source_names(&self) -> &[String] {
+        &self.source_names
+    }
+
+    /// A catalog from columns [`Catalog::write_columns`] wrote, checked to hang together (the
+    /// caller checks the bytes' checksum; this refuses what would panic later).
+    pub(crate) fn read_columns(
+        root: &Path,
+        n: usize,
+        paths_len: usize,
+        source_names: Vec<String>,
+        r: &mut impl std::io::Read,
+    ) -> Result<Catalog, String> {
+        fn column<const W: usize>(
+            r: &mut impl std::io::Read,
+            n: usize,
+        ) -> Result<Vec<[u8; W]>, String> {
+            let mut raw = vec![0u8; n * W];
+            r.read_exact(&mut raw).map_err(|e| e.to_string())?;
+            Ok(raw
+                .chunks_exact(W)
+                .map(|c| {
+                    let mut a = [0u8; W];
+                    a.copy_from_slice(c);
+                    a
+                })
+                .collect())
+        }
+        let ids: Vec<u64> = column::<8>(r, n)?
+            .into_iter()
+            .map(u64::from_le_bytes)
+            .collect();
+        let bytes: Vec<u64> = column::<8>(r, n)?
+            .into_iter()
+            .map(u64::from_le_bytes)
+            .collect();
+        let path_lens: Vec<u32> = column::<4>(r, n)?
+            .into_iter()
+            .map(u32::from_le_bytes)
+            .collect();
+        let sources: Vec<u32> = column::<4>(r, n)?
+            .into_iter()
+            .map(u32::from_le_bytes)
+            .collect();
+        let mut raw = vec![0u8; paths_len];
+        r.read_exact(&mut raw).map_err(|e| e.to_string())?;
+        let paths = String::from_utf8(raw).map_err(|_| "paths are not UTF-8".to_string())?;
+        let mut path_starts = Vec::with_capacity(n);
+        let mut at = 0u64;
+        for &l in &path_lens {
+            path_starts.push(at);
+            at += l as u64;
+        }
+        if at != paths_len as u64 {
+            return Err("path lengths do not add up to the paths".into());
+        }
+        if sources.iter().any(|&s| s as usize >= source_names.len()) {
+            return Err("a source index past the source names".into());
+        }
+        if !ids.windows(2).all(|w| w[0] <= w[1]) {
+            return Err("ids out of order".into());
+        }
+        let c = Catalog {
+            root: root.to_path_buf(),
+            ids,
+            bytes,
+            path_starts,
+            path_lens,
+            paths,
+            sources,
+            source_names,
+        };
+        // A cut inside a character would panic when the path is sliced.
+        if (0..c.len()).any(|i| {
+            let s = c.path_starts[i] as usize;
+            !c.paths.is_char_boundary(s) || !c.paths.is_char_boundary(s + c.path_lens[i] as usize)
+        }) {
+            return Err("a path cut inside a character".into());
+        }
+        Ok(c)
     }
 
     /// Where `entry`'s file is on this machine (its relative path under the root).

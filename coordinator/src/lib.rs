@@ -2,6 +2,8 @@
 //! a labelling run. The gRPC service in `service` is a thin layer over [`Coordinator`].
 
 pub mod catalog;
+pub mod catalog_cache;
+pub mod catalog_list;
 pub mod clock;
 pub mod commit;
 pub mod error;

@@ -11,7 +11,6 @@
 //! attempt, the summary against the shard's plan, size and checksum against the stored
 //! object) is checked as in a real run.
 
-use crate::catalog::{Catalog, CatalogEntry};
 use crate::commit::{CommitStore, ManifestError, RunRecord, StatError, StoredObject};
 use crate::jobs::{Coordinator, JobSpec};
 use crate::server::{Bound, ServeConfig};
@@ -161,15 +160,27 @@ impl CommitStore for SimOutput {
     }
 }
 
-/// A catalog of `n` made-up meshes, sorted by object id as a scanned one is.
-pub fn sim_catalog(n: usize, root: &Path) -> Catalog {
-    let entries = (0..n).map(|i| CatalogEntry {
-        object_id: String::new(),
-        rel_path: format!("sim/{:02}/{i:09}.obj", i % 97),
-        source: "sim".into(),
-        bytes: 1 << 20,
-    });
-    Catalog::new(root, entries)
+/// The list file of `n` made-up meshes under `dir` (written once): the meshes do not exist,
+/// and their 97 folders neither, so it costs the coordinator what a list costs, less a stat a
+/// line (`uop bench catalog` measures that apart, on real files).
+pub fn sim_list(n: usize, dir: &Path) -> Result<PathBuf, SimError> {
+    let list = dir.join("sim-meshes.txt");
+    if list.exists() {
+        return Ok(list);
+    }
+    let fail =
+        |e: std::io::Error| SimError::Coordinator(format!("writing {}: {e}", list.display()));
+    let tmp = dir.join("sim-meshes.txt.tmp");
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(fail)?);
+    for i in 0..n {
+        use std::io::Write;
+        writeln!(out, "sim/{:02}/{i:09}.obj", i % 97).map_err(fail)?;
+    }
+    use std::io::Write;
+    out.flush().map_err(fail)?;
+    drop(out);
+    std::fs::rename(&tmp, &list).map_err(fail)?;
+    Ok(list)
 }
 
 /// The job a simulation runs.
@@ -308,12 +319,20 @@ impl Child {
 /// port: prints `grpc=ADDR catalog_s=S open_s=S` once serving, and serves until its input
 /// closes. The coordinator process of `uop bench coordinator`.
 pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
+    let state = cfg.state_dir.join(STATE_FILE);
+    let list = sim_list(cfg.shards as usize * cfg.shard_size, &cfg.state_dir)?;
     let t = Instant::now();
-    let catalog = sim_catalog(cfg.shards as usize * cfg.shard_size, &cfg.state_dir);
+    // As `uop coordinator --list` opens it: read on the first start, from the cache after.
+    let (catalog, _) = crate::catalog_cache::open_list(
+        &list,
+        &crate::catalog_cache::cache_path(&state),
+        state.exists(),
+    )
+    .map_err(|e| SimError::Coordinator(e.to_string()))?;
     let catalog_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let coordinator = Coordinator::open(
-        &cfg.state_dir.join(STATE_FILE),
+        &state,
         sim_spec(cfg.shard_size),
         catalog,
         crate::clock::now_ms(),
@@ -689,6 +708,14 @@ async fn simulated_worker(
             Err(s) => return Err(fail("complete", s)),
         }
     }
+}
+
+/// This process's peak and current resident memory, in bytes (0 where /proc has none).
+pub fn own_rss() -> (u64, u64) {
+    (
+        rss_of("/proc/self/status", "VmHWM:"),
+        rss_of("/proc/self/status", "VmRSS:"),
+    )
 }
 
 /// A field of a `/proc/PID/status` file, in bytes (0 where there is none).

@@ -5,12 +5,13 @@ use super::commits::OutputCommits;
 use super::runtime::{rt, shutdown_signal};
 use crate::params_args::ParamArgs;
 use crate::tls_args::ServerTlsArgs;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
+use uop_coordinator::catalog_cache::{cache_path, open_list, ListOpen};
 use uop_coordinator::server::{serve, ServeConfig};
 use uop_coordinator::{Catalog, Coordinator, JobSpec};
 use uop_worker::output::Output;
@@ -21,7 +22,10 @@ pub struct CoordinatorArgs {
     /// Directory of meshes to label (scanned recursively).
     #[arg(long, conflicts_with = "list", required_unless_present = "list")]
     pub meshes: Option<PathBuf>,
-    /// List file: one mesh path per line, relative to the file's folder.
+    /// List file: one mesh path per line, relative to the file's folder. Read as a stream
+    /// (ten million lines open in bounded memory, without walking the folders), and its
+    /// catalog kept beside the job state (STATE with the extension .catalog), so that a
+    /// resumed job whose list is byte for byte the same reads it back instead.
     #[arg(long)]
     pub list: Option<PathBuf>,
     /// Where workers put shards: a directory or s3://bucket/prefix.
@@ -93,12 +97,6 @@ pub const STATE_FILE: &str = "uop-job.redb";
 /// The coordinator the flags describe: catalog scanned, job state opened (or resumed).
 pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
     let params = a.params.resolve()?;
-    let catalog = match (&a.meshes, &a.list) {
-        (Some(dir), _) => Catalog::scan(dir)?,
-        (None, Some(list)) => Catalog::from_list(list)?,
-        (None, None) => bail!("give --meshes DIR or --list FILE"),
-    };
-    anyhow::ensure!(!catalog.is_empty(), "the catalog holds no mesh files");
     anyhow::ensure!(a.shard_size >= 1, "--shard-size must be at least 1");
     anyhow::ensure!(a.lease_secs >= 1, "--lease-secs must be at least 1");
     anyhow::ensure!(a.max_attempts >= 1, "--max-attempts must be at least 1");
@@ -108,6 +106,20 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
         Output::Dir(dir) => dir.join(STATE_FILE),
         Output::Store { .. } => PathBuf::from(STATE_FILE),
     });
+    let catalog = match (&a.meshes, &a.list) {
+        (Some(dir), _) => Catalog::scan(dir)?,
+        (None, Some(list)) => {
+            let cache = cache_path(&state);
+            let (catalog, how) = open_list(list, &cache, state.exists())
+                .with_context(|| format!("reading the list {}", list.display()))?;
+            if how == ListOpen::Cached {
+                tracing::info!(cache = %cache.display(), "catalog: the list is unchanged, its catalog read back from the cache");
+            }
+            catalog
+        }
+        (None, None) => bail!("give --meshes DIR or --list FILE"),
+    };
+    anyhow::ensure!(!catalog.is_empty(), "the catalog holds no mesh files");
     let spec = JobSpec {
         params_json: serde_json::to_string(&params)?,
         params_sha256: params.hash_hex(),
