@@ -375,8 +375,23 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         report.compacted_bytes_per_shard, mib(report.peak_rss_bytes)
     );
     println!(
-        "  group commit (second half): {} transactions, {:.1} calls' batches each",
-        report.commit_groups, report.batches_per_group
+        "  coordinator memory MiB: peak {:.0} before the kill, {:.0} after; restarted: {:.0} with its catalog, {:.0} with its job open",
+        mib(report.first_peak_rss_bytes), mib(report.second_peak_rss_bytes),
+        mib(report.restart_rss_catalog_bytes), mib(report.restart_rss_open_bytes)
+    );
+    let tenths: Vec<String> = report
+        .rss_by_tenth_bytes
+        .iter()
+        .map(|&b| format!("{:.0}", mib(b)))
+        .collect();
+    println!(
+        "  coordinator memory MiB at each tenth of the shards done (killed after the 5th): {}",
+        tenths.join(" ")
+    );
+    println!(
+        "  group commit (second half): {} transactions, {:.1} calls' batches each; a commit {:.1} ms on average, {:.1} ms at most, {} over 20 ms",
+        report.commit_groups, report.batches_per_group, report.mean_commit_ms,
+        report.max_commit_ms, report.slow_commits
     );
     if report.lost_races > 0 {
         println!(

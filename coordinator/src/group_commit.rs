@@ -43,13 +43,38 @@ pub struct GroupCommit {
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
-/// How many groups the committer made of how many batches.
+/// How many groups the committer made of how many batches, and how long their commits took.
 #[derive(Debug, Default)]
 pub struct GroupStats {
     /// Transactions committed.
     pub groups: AtomicU64,
     /// Batches they held.
     pub batches: AtomicU64,
+    /// Microseconds spent in the commits, in all and at most in one.
+    pub commit_us: AtomicU64,
+    /// See [`GroupStats::commit_us`].
+    pub commit_us_max: AtomicU64,
+    /// Commits that took longer than [`SLOW_COMMIT`]: a call waits for up to two commits (the
+    /// one under way when it queued and its own), so these make the latency's tail.
+    pub slow_commits: AtomicU64,
+}
+
+/// A commit slower than this counts in [`GroupStats::slow_commits`].
+pub const SLOW_COMMIT: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// A reading of [`GroupStats`].
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct GroupTally {
+    /// Transactions committed.
+    pub groups: u64,
+    /// Calls' batches they held.
+    pub batches: u64,
+    /// Microseconds spent committing, in all and at most in one.
+    pub commit_us: u64,
+    /// See [`GroupTally::commit_us`].
+    pub commit_us_max: u64,
+    /// Commits slower than [`SLOW_COMMIT`].
+    pub slow_commits: u64,
 }
 
 impl GroupCommit {
@@ -124,12 +149,16 @@ impl GroupCommit {
         self.durable.clone()
     }
 
-    /// Groups committed so far and the batches they held.
-    pub fn stats(&self) -> (u64, u64) {
-        (
-            self.stats.groups.load(Ordering::Relaxed),
-            self.stats.batches.load(Ordering::Relaxed),
-        )
+    /// Groups committed so far, the batches they held and the time their commits took.
+    pub fn stats(&self) -> GroupTally {
+        let s = &self.stats;
+        GroupTally {
+            groups: s.groups.load(Ordering::Relaxed),
+            batches: s.batches.load(Ordering::Relaxed),
+            commit_us: s.commit_us.load(Ordering::Relaxed),
+            commit_us_max: s.commit_us_max.load(Ordering::Relaxed),
+            slow_commits: s.slow_commits.load(Ordering::Relaxed),
+        }
     }
 }
 
@@ -168,13 +197,22 @@ fn commit_loop(
                 Err(_) => break,
             }
         }
-        if let Err(e) = store.commit(group) {
+        let t = std::time::Instant::now();
+        let committed = store.commit(group);
+        let took = t.elapsed();
+        if let Err(e) = committed {
             tracing::error!("the job state could not be stored: {e}; the coordinator stops");
             tell.send_replace(Durable::Failed(e.to_string()));
             return;
         }
         stats.groups.fetch_add(1, Ordering::Relaxed);
         stats.batches.fetch_add(n, Ordering::Relaxed);
+        let us = took.as_micros() as u64;
+        stats.commit_us.fetch_add(us, Ordering::Relaxed);
+        stats.commit_us_max.fetch_max(us, Ordering::Relaxed);
+        if took > SLOW_COMMIT {
+            stats.slow_commits.fetch_add(1, Ordering::Relaxed);
+        }
         tell.send_replace(Durable::Upto(seq));
     }
 }
@@ -200,8 +238,9 @@ mod tests {
         for i in 0..50u32 {
             assert_eq!(store.get_meta::<u32>(&format!("k{i}")).unwrap(), Some(i));
         }
-        let (groups, batches) = log.stats();
-        assert_eq!(batches, 50);
-        assert!((1..=50).contains(&groups));
+        let t = log.stats();
+        assert_eq!(t.batches, 50);
+        assert!((1..=50).contains(&t.groups));
+        assert!(t.commit_us_max <= t.commit_us && t.slow_commits <= t.groups);
     }
 }

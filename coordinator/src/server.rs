@@ -176,7 +176,7 @@ pub async fn serve_with(
     cfg: ServeConfig,
     on_bound: impl FnOnce(Bound),
     shutdown: impl Future<Output = ()> + Send + 'static,
-    on_stopped: impl FnOnce((u64, u64)),
+    on_stopped: impl FnOnce(crate::group_commit::GroupTally),
 ) -> Result<(), ServeError> {
     cfg.check_exposure()?;
     let metrics = Arc::new(Metrics::new());

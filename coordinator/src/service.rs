@@ -141,8 +141,8 @@ impl FarmService {
         self.log.watch()
     }
 
-    /// Transactions committed so far and the calls' batches they held.
-    pub fn group_stats(&self) -> (u64, u64) {
+    /// Transactions committed so far, the calls' batches they held and their commit times.
+    pub fn group_stats(&self) -> crate::group_commit::GroupTally {
         self.log.stats()
     }
 

@@ -12,6 +12,7 @@
 //! object) is checked as in a real run.
 
 use crate::commit::{CommitStore, ManifestError, RunRecord, StatError, StoredObject};
+use crate::group_commit::GroupTally;
 use crate::jobs::{Coordinator, JobSpec};
 use crate::server::{Bound, ServeConfig};
 use prost::Message;
@@ -85,12 +86,33 @@ pub struct SimReport {
     pub commit_groups: u64,
     /// Calls' batches per transaction, the same half.
     pub batches_per_group: f64,
+    /// The same half's commits: mean and longest time one took, ms, and how many took longer
+    /// than `group_commit::SLOW_COMMIT` (20 ms).
+    pub mean_commit_ms: f64,
+    /// See [`SimReport::mean_commit_ms`].
+    pub max_commit_ms: f64,
+    /// See [`SimReport::mean_commit_ms`].
+    pub slow_commits: u64,
     /// Peak resident memory of the coordinator process (the simulated workers run in another).
     pub peak_rss_bytes: u64,
     /// Of the restart: making the catalog again (a real one reads its list or directory).
     pub restart_catalog_s: f64,
     /// Of the restart: opening the stored job.
     pub restart_open_s: f64,
+    /// The restarted coordinator's resident memory once its catalog was made, and once its
+    /// job was open (before serving): where a coordinator's memory goes.
+    pub restart_rss_catalog_bytes: u64,
+    /// See [`SimReport::restart_rss_catalog_bytes`].
+    pub restart_rss_open_bytes: u64,
+    /// Peak resident memory of the first coordinator (the one killed half-way) and of its
+    /// successor: `peak_rss_bytes` is the larger.
+    pub first_peak_rss_bytes: u64,
+    /// See [`SimReport::first_peak_rss_bytes`].
+    pub second_peak_rss_bytes: u64,
+    /// The coordinator's resident memory as each tenth of the shards was done (the first
+    /// when 0 were, the 6th read from the restarted one): whether memory grows with the
+    /// shards committed or jumps.
+    pub rss_by_tenth_bytes: Vec<u64>,
     /// Completions refused because another copy of the shard (a speculative duplicate, or the
     /// original a duplicate beat) was committed first.
     pub lost_races: u64,
@@ -241,6 +263,9 @@ struct Child {
     /// Seconds the child took to make the catalog, and to open the job.
     catalog_s: f64,
     open_s: f64,
+    /// Its resident memory after the catalog and after the job's opening, bytes.
+    rss_catalog: u64,
+    rss_open: u64,
 }
 
 impl Child {
@@ -274,6 +299,8 @@ impl Child {
             addr,
             catalog_s: secs("catalog_s"),
             open_s: secs("open_s"),
+            rss_catalog: secs("rss_catalog") as u64,
+            rss_open: secs("rss_open") as u64,
             process,
             output,
         })
@@ -292,7 +319,7 @@ impl Child {
 
     /// Stops it by closing its input, on which it stops serving and exits; returns the
     /// transactions its group commit made and the calls' batches they held.
-    fn stop(mut self) -> Result<(u64, u64), SimError> {
+    fn stop(mut self) -> Result<GroupTally, SimError> {
         use std::io::BufRead;
         drop(self.process.stdin.take());
         let mut line = String::new();
@@ -304,7 +331,13 @@ impl Child {
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(0)
         };
-        Ok((field("groups"), field("batches")))
+        Ok(GroupTally {
+            groups: field("groups"),
+            batches: field("batches"),
+            commit_us: field("commit_us"),
+            commit_us_max: field("commit_us_max"),
+            slow_commits: field("slow_commits"),
+        })
     }
 
     fn wait(&mut self) -> Result<(), SimError> {
@@ -330,6 +363,7 @@ pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
     )
     .map_err(|e| SimError::Coordinator(e.to_string()))?;
     let catalog_s = t.elapsed().as_secs_f64();
+    let rss_catalog = own_rss().1;
     let t = Instant::now();
     let coordinator = Coordinator::open(
         &state,
@@ -339,8 +373,11 @@ pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
     )
     .map_err(|e| SimError::Coordinator(e.to_string()))?;
     let open_s = t.elapsed().as_secs_f64();
+    let rss_open = own_rss().1;
     let (addr, stop, served) = start(coordinator).await?;
-    println!("grpc={addr} catalog_s={catalog_s:.3} open_s={open_s:.3}");
+    println!(
+        "grpc={addr} catalog_s={catalog_s:.3} open_s={open_s:.3} rss_catalog={rss_catalog} rss_open={rss_open}"
+    );
     use std::io::Write;
     let _ = std::io::stdout().flush();
     // Until the parent closes its end (or is gone).
@@ -350,9 +387,17 @@ pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
         let _ = std::io::stdin().read_to_end(&mut sink);
     })
     .await;
-    let (groups, batches) = stop_server(stop, served).await?;
+    let t = stop_server(stop, served).await?;
     // The parent may have stopped reading: nothing to tell then.
-    let _ = writeln!(std::io::stdout(), "groups={groups} batches={batches}");
+    let _ = writeln!(
+        std::io::stdout(),
+        "groups={} batches={} commit_us={} commit_us_max={} slow_commits={}",
+        t.groups,
+        t.batches,
+        t.commit_us,
+        t.commit_us_max,
+        t.slow_commits
+    );
     Ok(())
 }
 
@@ -364,7 +409,7 @@ const STATE_FILE: &str = "coordinator.redb";
 pub async fn run(
     cfg: SimConfig,
     coordinator: impl Fn() -> std::process::Command,
-    progress: impl Fn(u64, u32) + Send,
+    progress: impl Fn(u64, u32) + Send + Sync,
 ) -> Result<SimReport, SimError> {
     let io = |path: &Path| {
         let path = path.display().to_string();
@@ -389,7 +434,21 @@ pub async fn run(
     let started = Instant::now();
     let deadline = (cfg.max_secs > 0).then(|| started + Duration::from_secs(cfg.max_secs));
     let half = (cfg.shards as u64).div_ceil(2);
-    let mut logs = drive(&cfg, first.addr, &done, deadline, Some(half), &progress).await?;
+    let tenths = std::sync::Mutex::new(vec![0u64; 11]);
+    let sample = |pid: u32, n: u64| {
+        let t = (n * 10 / u64::from(cfg.shards.max(1))).min(10) as usize;
+        if let Ok(mut v) = tenths.lock() {
+            if v[t] == 0 {
+                v[t] = rss_of(&format!("/proc/{pid}/status"), "VmRSS:");
+            }
+        }
+    };
+    let pid = first.process.id();
+    let watched = |n, of| {
+        sample(pid, n);
+        progress(n, of)
+    };
+    let mut logs = drive(&cfg, first.addr, &done, deadline, Some(half), &watched).await?;
     let mut secs = started.elapsed().as_secs_f64();
     // The status in the middle of the run, when every list has something in it.
     let mut client = FarmClient::new(connect(first.addr).await?);
@@ -400,7 +459,7 @@ pub async fn run(
         .into_inner();
     let status_bytes = status.encoded_len() as u64;
     drop(client);
-    let mut peak_rss_bytes = first.peak_rss();
+    let first_peak_rss_bytes = first.peak_rss();
     first.kill()?;
 
     let t = Instant::now();
@@ -412,13 +471,19 @@ pub async fn run(
         .map_err(|e| SimError::Worker(format!("status after the restart: {}", e.message())))?;
     let restart_s = t.elapsed().as_secs_f64();
     let (restart_catalog_s, restart_open_s) = (second.catalog_s, second.open_s);
+    let (restart_rss_catalog_bytes, restart_rss_open_bytes) = (second.rss_catalog, second.rss_open);
     drop(client);
 
     let resumed = Instant::now();
-    logs.extend(drive(&cfg, second.addr, &done, deadline, None, &progress).await?);
+    let pid = second.process.id();
+    let watched = |n, of| {
+        sample(pid, n);
+        progress(n, of)
+    };
+    logs.extend(drive(&cfg, second.addr, &done, deadline, None, &watched).await?);
     secs += resumed.elapsed().as_secs_f64();
-    peak_rss_bytes = peak_rss_bytes.max(second.peak_rss());
-    let (groups, batches) = second.stop()?;
+    let second_peak_rss_bytes = second.peak_rss();
+    let tally = second.stop()?;
     let state_bytes = std::fs::metadata(&state).map_err(io(&state))?.len();
     let compacted_bytes = {
         let mut s =
@@ -459,13 +524,21 @@ pub async fn run(
         state_bytes,
         state_bytes_per_shard: state_bytes as f64 / cfg.shards.max(1) as f64,
         compacted_bytes_per_shard: compacted_bytes as f64 / cfg.shards.max(1) as f64,
-        peak_rss_bytes,
+        peak_rss_bytes: first_peak_rss_bytes.max(second_peak_rss_bytes),
+        first_peak_rss_bytes,
+        second_peak_rss_bytes,
+        restart_rss_catalog_bytes,
+        restart_rss_open_bytes,
+        rss_by_tenth_bytes: tenths.into_inner().unwrap_or_default(),
         lost_races: all.lost_races,
         restart_s,
         restart_catalog_s,
         restart_open_s,
-        commit_groups: groups,
-        batches_per_group: batches as f64 / groups.max(1) as f64,
+        commit_groups: tally.groups,
+        batches_per_group: tally.batches as f64 / tally.groups.max(1) as f64,
+        mean_commit_ms: tally.commit_us as f64 / 1e3 / tally.groups.max(1) as f64,
+        max_commit_ms: tally.commit_us_max as f64 / 1e3,
+        slow_commits: tally.slow_commits,
         status_bytes,
         rpc_bytes_per_object: all.rpc_bytes as f64 / all.objects.max(1) as f64,
     })
@@ -512,7 +585,7 @@ async fn drive(
     }
 }
 
-type Served = tokio::task::JoinHandle<Result<(u64, u64), crate::server::ServeError>>;
+type Served = tokio::task::JoinHandle<Result<GroupTally, crate::server::ServeError>>;
 
 /// Serves `coordinator` on a free loopback port.
 async fn start(
@@ -529,7 +602,7 @@ async fn start(
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let loopback = std::net::SocketAddr::from(([127, 0, 0, 1], 0));
     let cfg = ServeConfig::plain(loopback, None, Arc::new(SimOutput));
-    let groups = Arc::new(std::sync::Mutex::new((0u64, 0u64)));
+    let groups = Arc::new(std::sync::Mutex::new(GroupTally::default()));
     let counted = groups.clone();
     let served = tokio::spawn(async move {
         crate::server::serve_with(
@@ -559,7 +632,7 @@ async fn start(
 async fn stop_server(
     stop: tokio::sync::oneshot::Sender<()>,
     served: Served,
-) -> Result<(u64, u64), SimError> {
+) -> Result<GroupTally, SimError> {
     let _ = stop.send(());
     served
         .await

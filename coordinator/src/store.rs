@@ -14,8 +14,8 @@ const WORKERS: TableDefinition<&str, &[u8]> = TableDefinition::new("workers");
 /// the store is read whole only when the job is opened and when the run's record is made.
 const CACHE_BYTES: usize = 128 << 20;
 
-/// The coordinator's durable state: a redb database of run metadata, shard records and worker
-/// records, each a JSON value.
+/// The coordinator's durable state: a redb database of run metadata and worker records, each a
+/// JSON value, and shard records in their own layout ([`ShardBytes`]).
 pub struct Store {
     db: Database,
     path: String,
@@ -27,6 +27,15 @@ impl std::fmt::Debug for Store {
             .field("path", &self.path)
             .finish_non_exhaustive()
     }
+}
+
+/// A shard record as the store keeps it: bytes of its own layout (the job's is
+/// `jobs::shard_binary`'s), so the store need not know it.
+pub trait ShardBytes: Sized {
+    /// The record's stored bytes.
+    fn to_stored(&self) -> Vec<u8>;
+    /// The record of stored bytes, or why they are not one.
+    fn from_stored(bytes: &[u8]) -> Result<Self, String>;
 }
 
 /// One batch of writes, committed atomically by [`Store::commit`].
@@ -67,9 +76,8 @@ impl Batch {
         self
     }
     /// Sets the record of shard `k`.
-    pub fn shard<T: Serialize>(&mut self, k: u32, v: &T) -> &mut Self {
-        self.shards
-            .push((k, serde_json::to_vec(v).unwrap_or_default()));
+    pub fn shard<T: ShardBytes>(&mut self, k: u32, v: &T) -> &mut Self {
+        self.shards.push((k, v.to_stored()));
         self
     }
     /// Sets the record of worker `id`.
@@ -180,7 +188,7 @@ impl Store {
 
     /// Calls `f` with every shard record in shard order, one decoded at a time (a run's record
     /// reads a million of them without holding them all).
-    pub fn each_shard<T: DeserializeOwned>(
+    pub fn each_shard<T: ShardBytes>(
         &self,
         mut f: impl FnMut(u32, T),
     ) -> Result<(), CoordinatorError> {
@@ -188,7 +196,7 @@ impl Store {
         let t = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
         for row in t.iter().map_err(|e| self.err(e))? {
             let (k, v) = row.map_err(|e| self.err(e))?;
-            let rec = serde_json::from_slice(v.value())
+            let rec = T::from_stored(v.value())
                 .map_err(|e| self.err(format!("corrupt shard {} record: {e}", k.value())))?;
             f(k.value(), rec);
         }

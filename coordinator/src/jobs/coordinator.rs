@@ -230,9 +230,9 @@ impl Coordinator {
                         created_ms: now_ms,
                     },
                 );
-                for (k, s) in shards.iter().enumerate() {
-                    b.shard(k as u32, s);
-                }
+                // No record for a shard no worker has seen: a missing one opens as pending
+                // (above), so a new job of a million shards writes none of them, and the
+                // records written later are not spread over pages filled with pending ones.
                 b.meta(ALIVE_KEY, &now_ms);
                 store.commit(b)?;
                 (shards, BTreeMap::new())

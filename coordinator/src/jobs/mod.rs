@@ -6,8 +6,8 @@
 //!
 //! One concept per file, the modules private and what users need re-exported here:
 //! - `spec`: what every worker needs to label a shard the same way ([`JobSpec`]);
-//! - `shard`: where one shard stands, as one enum whose variants carry their data, and how it
-//!   is stored;
+//! - `shard`: where one shard stands, as one enum whose variants carry their data, and the
+//!   JSON layout earlier versions stored it in; `shard_binary`: the layout it is stored in now;
 //! - `coordinator`: the state machine itself ([`Coordinator`]), opening and resuming it;
 //! - `lease`: handing out, renewing, releasing and expiring leases ([`Lease`], [`LeaseOutcome`]);
 //! - `crashes`: objects that crash the labeller, suspected, tried alone and isolated;
@@ -26,6 +26,7 @@ mod index;
 mod lease;
 mod secrets;
 mod shard;
+mod shard_binary;
 mod spec;
 mod status;
 mod workers;

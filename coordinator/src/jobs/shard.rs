@@ -233,6 +233,20 @@ impl ShardRecord {
     }
 }
 
+impl crate::store::ShardBytes for ShardRecord {
+    fn to_stored(&self) -> Vec<u8> {
+        super::shard_binary::encode(self)
+    }
+
+    /// Either layout: the binary one, or the JSON one of earlier versions.
+    fn from_stored(bytes: &[u8]) -> Result<Self, String> {
+        match bytes.split_first() {
+            Some((&super::shard_binary::TAG, rest)) => super::shard_binary::decode(rest),
+            _ => serde_json::from_slice(bytes).map_err(|e| e.to_string()),
+        }
+    }
+}
+
 /// The state's name as stored.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -388,6 +402,109 @@ mod tests {
         let text = serde_json::to_string(&rec).unwrap();
         assert!(text.contains(r#""audit":{"planes":3,"#), "{text}");
         assert_eq!(serde_json::from_str::<ShardRecord>(&text).unwrap(), rec);
+    }
+
+    /// A committed shard as a worker reports one: every field of the summary set.
+    fn committed() -> ShardRecord {
+        let mut rec = ShardRecord::new();
+        rec.attempts = 2;
+        rec.failed = 1;
+        rec.errors = vec!["lease expired at attempt 1".into()];
+        rec.fault_workers = vec!["w-9".into()];
+        rec.suspects = vec![Suspect {
+            object_id: "o3".into(),
+            crashes: vec![super::super::crashes::Crash {
+                worker: "w-9".into(),
+                alone: true,
+            }],
+            isolated: Some("crashed twice".into()),
+        }];
+        rec.state = ShardState::Done(Box::new(Commit {
+            attempt: 2,
+            worker: "worker-0017".into(),
+            at_ms: 1_766_000_000_123,
+            location: "/data/out/shard-0000123.mcap".into(),
+            etag: String::new(),
+            failures: vec![ObjectFailure {
+                object_id: "o9".into(),
+                rel_path: "a/o9.obj".into(),
+                reason: "no faces".into(),
+                kind: uop_proto::farm::v1::FailureKind::Mesh.into(),
+            }],
+            summary: ShardSummary {
+                file: "shard-0000123.mcap".into(),
+                sha256: "9f".repeat(32),
+                bytes: 1 << 20,
+                objects: 15,
+                views: 120,
+                object_ids: Vec::new(),
+                shard_index: 123,
+                params_sha256: String::new(),
+                generator_version: "uop-farm 0.1.0".into(),
+                audit: Some(uop_proto::farm::v1::LabelAudit {
+                    planes: 60,
+                    disagreements: 2,
+                    slid: 1,
+                    ..Default::default()
+                }),
+            },
+            stripped: false,
+            ids_planned: true,
+        }));
+        rec
+    }
+
+    #[test]
+    fn every_state_round_trips_in_the_binary_layout() {
+        use crate::store::ShardBytes;
+        let mut leased = ShardRecord::new();
+        leased.add_lease(ActiveLease {
+            attempt: 3,
+            worker: "w-1".into(),
+            started_ms: 5,
+            deadline_ms: 9,
+        });
+        leased.add_lease(ActiveLease {
+            attempt: 4,
+            worker: "w-2".into(),
+            started_ms: 6,
+            deadline_ms: 10,
+        });
+        let mut quarantined = ShardRecord::new();
+        quarantined.state = ShardState::Quarantined;
+        quarantined.failed = 3;
+        for rec in [ShardRecord::new(), leased, committed(), quarantined] {
+            let bytes = rec.to_stored();
+            assert_eq!(bytes[0], super::super::shard_binary::TAG);
+            assert_eq!(ShardRecord::from_stored(&bytes).unwrap(), rec);
+        }
+    }
+
+    #[test]
+    fn a_committed_shard_takes_under_half_its_json() {
+        use crate::store::ShardBytes;
+        let rec = committed();
+        let (binary, json) = (rec.to_stored(), serde_json::to_vec(&rec).unwrap());
+        assert!(
+            binary.len() * 2 < json.len(),
+            "{} vs {}",
+            binary.len(),
+            json.len()
+        );
+        // Both layouts load through the store's one entry point.
+        assert_eq!(ShardRecord::from_stored(&json).unwrap(), rec);
+    }
+
+    #[test]
+    fn a_damaged_binary_record_is_an_error_not_a_shard() {
+        use crate::store::ShardBytes;
+        let bytes = committed().to_stored();
+        assert!(ShardRecord::from_stored(&bytes[..bytes.len() / 2]).is_err());
+        // Done without its commit: a state no version writes.
+        let mut pending = ShardRecord::new().to_stored();
+        pending.extend([0x08, 2]); // field 1 (state) = 2, done
+        let e = ShardRecord::from_stored(&pending).unwrap_err();
+        assert!(e.contains("state 2 with 0 leases and no commit"), "{e}");
     }
 
     #[test]

@@ -634,6 +634,20 @@ fn old_done_record(failed: &CatalogEntry) -> String {
     )
 }
 
+/// A record in the JSON layout earlier versions wrote, stored as they stored it.
+struct OldJson(String);
+
+impl crate::store::ShardBytes for OldJson {
+    fn to_stored(&self) -> Vec<u8> {
+        self.0.clone().into_bytes()
+    }
+    fn from_stored(bytes: &[u8]) -> Result<Self, String> {
+        String::from_utf8(bytes.to_vec())
+            .map(OldJson)
+            .map_err(|e| e.to_string())
+    }
+}
+
 #[test]
 fn state_stored_before_summaries_resumes_with_the_manifest_it_had() {
     let dir = tempfile::tempdir().unwrap();
@@ -645,9 +659,8 @@ fn state_stored_before_summaries_resumes_with_the_manifest_it_had() {
     {
         // The shard record written as the earlier version wrote it.
         let store = crate::store::Store::open(&state).unwrap();
-        let old: serde_json::Value = serde_json::from_str(&old_done_record(&objects[1])).unwrap();
         let mut b = crate::store::Batch::default();
-        b.shard(0, &old);
+        b.shard(0, &OldJson(old_done_record(&objects[1])));
         store.commit(b).unwrap();
     }
     let c = Coordinator::open(&state, spec(), cat, 10).unwrap();
