@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 /// labeler, which reads exactly these formats).
 pub use uop_proto::catalog::{is_mesh, MESH_EXTENSIONS};
 
+pub mod s3;
+pub use s3::{Etag, StoreCatalog};
+
 /// One mesh of the catalog.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CatalogEntry {
@@ -43,6 +46,9 @@ pub struct Catalog {
     /// Each entry's source, as an index into `source_names`.
     sources: Vec<u32>,
     source_names: Vec<String>,
+    /// Set for a catalog listed from an object store ([`s3`]): where it lives, the signer of
+    /// its URLs and each object's ETag; `None` for a directory or a list file.
+    store: Option<std::sync::Arc<StoreCatalog>>,
 }
 
 // Equal when they hold the same entries under the same root, wherever their paths sit in the
@@ -54,6 +60,7 @@ impl PartialEq for Catalog {
             && self.bytes == other.bytes
             && (0..self.len())
                 .all(|i| self.rel_path(i) == other.rel_path(i) && self.source(i) == other.source(i))
+            && self.store == other.store
     }
 }
 
@@ -66,6 +73,7 @@ impl std::fmt::Debug for Catalog {
             .field("root", &self.root)
             .field("entries", &self.len())
             .field("sources", &self.source_names)
+            .field("store", &self.store)
             .finish_non_exhaustive()
     }
 }
@@ -135,6 +143,13 @@ impl Columns {
     /// Sorted by object id then path, each path once, column by column through one
     /// permutation.
     pub(crate) fn finish(self, root: &Path) -> Catalog {
+        self.finish_ordered(root).0
+    }
+
+    /// As [`Columns::finish`], with the permutation it applied: entry `i` of the catalog is
+    /// the `order[i]`-th pushed, so a column kept beside these (an object store's ETags) is
+    /// put in the same order.
+    pub(crate) fn finish_ordered(self, root: &Path) -> (Catalog, Vec<u32>) {
         let mut c = Catalog {
             root: root.to_path_buf(),
             ids: self.ids,
@@ -144,6 +159,7 @@ impl Columns {
             paths: self.paths,
             sources: self.sources,
             source_names: self.source_names,
+            store: None,
         };
         // u32 positions: half the memory of usize, and a catalog is far below 4 G meshes.
         let mut order: Vec<u32> = (0..c.len() as u32).collect();
@@ -155,16 +171,18 @@ impl Columns {
         });
         // One entry per path: equal paths have equal ids, so they are neighbours now.
         order.dedup_by(|a, b| c.rel_path(*a as usize) == c.rel_path(*b as usize));
-        fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
-            order.iter().map(|&i| v[i as usize]).collect()
-        }
         c.ids = permuted(&c.ids, &order);
         c.bytes = permuted(&c.bytes, &order);
         c.path_starts = permuted(&c.path_starts, &order);
         c.path_lens = permuted(&c.path_lens, &order);
         c.sources = permuted(&c.sources, &order);
-        c
+        (c, order)
     }
+}
+
+/// Column `v` put in `order` (positions into it, as [`Columns::finish_ordered`] gives).
+pub(crate) fn permuted<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
+    order.iter().map(|&i| v[i as usize]).collect()
 }
 
 impl Catalog {
@@ -500,6 +518,7 @@ impl Catalog {
             paths,
             sources,
             source_names,
+            store: None,
         };
         // A cut inside a character would panic when the path is sliced.
         if (0..c.len()).any(|i| {

@@ -2,6 +2,7 @@
 
 use crate::jobs::Status;
 use prometheus_client::encoding::text::encode;
+use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::registry::Registry;
@@ -24,6 +25,8 @@ pub struct Metrics {
     workers: Gauge,
     rate: Gauge<f64, AtomicU64>,
     eta: Gauge<f64, AtomicU64>,
+    rpc_bytes: Counter,
+    mesh_bytes: Counter,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -80,8 +83,24 @@ impl Metrics {
             "Estimated seconds to finish (-1 unknown)",
             eta.clone(),
         );
+        // What the coordinator carries, to tell a catalog it serves from one the workers read
+        // from an object store themselves (issue 27: bytes through the coordinator per object).
+        let rpc_bytes = Counter::default();
+        registry.register(
+            "rpc_bytes",
+            "Encoded bytes of the workers' calls and answers (mesh chunks included, Status not)",
+            rpc_bytes.clone(),
+        );
+        let mesh_bytes = Counter::default();
+        registry.register(
+            "mesh_bytes_served",
+            "Mesh bytes served to workers by FetchMesh (none for an object-store catalog)",
+            mesh_bytes.clone(),
+        );
         Self {
             registry,
+            rpc_bytes,
+            mesh_bytes,
             shards,
             objects_total,
             objects_done,
@@ -112,6 +131,21 @@ impl Metrics {
         self.workers.set(s.workers_total as i64);
         self.rate.set(s.objects_per_sec);
         self.eta.set(s.eta_secs.unwrap_or(-1.0));
+    }
+
+    /// Counts `n` encoded bytes of a worker's call or of its answer.
+    pub fn rpc(&self, n: usize) {
+        self.rpc_bytes.inc_by(n as u64);
+    }
+
+    /// Counts `n` mesh bytes served (they are in [`Metrics::rpc`]'s count too).
+    pub fn mesh_served(&self, n: usize) {
+        self.mesh_bytes.inc_by(n as u64);
+    }
+
+    /// Worker RPC bytes and mesh bytes served since this process started.
+    pub fn carried(&self) -> (u64, u64) {
+        (self.rpc_bytes.get(), self.mesh_bytes.get())
     }
 
     /// The metrics in the Prometheus text format.

@@ -1,10 +1,12 @@
 //! The gRPC face of the coordinator: the `uop.farm.v1.Farm` service, auth, health, metrics.
 
+use crate::catalog::StoreCatalog;
 use crate::commit::{self, CommitStore, StatError};
 use crate::error::CoordinatorError;
 use crate::group_commit::{Durable, GroupCommit};
 use crate::jobs::{Coordinator, LeaseOutcome, Page, DEFAULT_FAILURES_LISTED, DEFAULT_LISTED};
 use crate::metrics::Metrics;
+use prost::Message;
 use std::path::PathBuf;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
@@ -34,6 +36,11 @@ pub struct FarmService {
     commits: Arc<dyn CommitStore>,
     /// The catalog root, resolved: every mesh served must resolve to a path under it.
     root: Option<PathBuf>,
+    /// The object store the catalog was listed from, if it was: leases carry presigned URLs
+    /// of its meshes, and none is served here.
+    store: Option<Arc<StoreCatalog>>,
+    /// The job's lease time: how long past a lease's deadline its URLs stay valid.
+    lease_ms: u64,
     /// Whether this run's record (failures, manifest) is written, and when it was last tried.
     record: tokio::sync::Mutex<RecordState>,
     /// The largest request each RPC takes.
@@ -113,14 +120,21 @@ impl FarmService {
         metrics: Arc<Metrics>,
         commits: Arc<dyn CommitStore>,
     ) -> Self {
-        let (root, shard_size, log) = {
+        let (root, store, shard_size, lease_ms, log) = {
             // A poisoned lock is the caller's panic, before any call: its state is as opened.
             let mut c = inner.lock().unwrap_or_else(|p| p.into_inner());
             // Every call's changes go to the group committer from now on.
             c.defer_commits();
+            let store = c.catalog().store().cloned();
             (
-                c.catalog().root.canonicalize().ok(),
+                // An object store's URL is no path of this machine.
+                store
+                    .is_none()
+                    .then(|| c.catalog().root.canonicalize().ok())
+                    .flatten(),
+                store,
                 c.spec().shard_size,
+                c.spec().lease_ms,
                 GroupCommit::start(c.store()),
             )
         };
@@ -129,6 +143,8 @@ impl FarmService {
             metrics,
             commits,
             root,
+            store,
+            lease_ms,
             record: tokio::sync::Mutex::new(RecordState::default()),
             limits: RequestLimits::for_shard_size(shard_size),
             log,
@@ -378,6 +394,44 @@ impl FarmService {
     }
 }
 
+impl FarmService {
+    /// How long a URL signed now stays valid for a lease ending at `deadline_ms`: a lease time
+    /// past it (at least a minute), so that a worker whose renewal is on its way is not cut
+    /// off, and no longer than SigV4 allows (7 days).
+    fn url_lifetime(&self, deadline_ms: u64) -> std::time::Duration {
+        let grace = self.lease_ms.max(60_000);
+        let ms = deadline_ms
+            .saturating_sub(now_ms())
+            .saturating_add(grace)
+            .min(MAX_URL_MS);
+        std::time::Duration::from_millis(ms)
+    }
+
+    /// A presigned GET URL of each of `objects` (relative paths), valid for a lease ending at
+    /// `deadline_ms`. A URL that cannot be signed (credentials the store could not get) is
+    /// UNAVAILABLE, which the worker retries; a lease granted meanwhile runs out unused.
+    async fn sign_all<'a>(
+        &self,
+        store: &StoreCatalog,
+        objects: impl Iterator<Item = &'a str>,
+        deadline_ms: u64,
+    ) -> Result<Vec<String>, Status> {
+        let lifetime = self.url_lifetime(deadline_ms);
+        let mut urls = Vec::new();
+        for rel in objects {
+            let url = store.sign_get(rel, lifetime).await.map_err(|e| {
+                tracing::error!("{e}");
+                Status::unavailable(cap(&e.to_string(), MAX_REASON_BYTES))
+            })?;
+            urls.push(url);
+        }
+        Ok(urls)
+    }
+}
+
+/// The longest a SigV4 presigned URL may be valid.
+const MAX_URL_MS: u64 = 7 * 24 * 3600 * 1000;
+
 /// The most a status answer takes, whatever the job's size or the page asked for (unless
 /// every failure is asked for): the counts always, the lists as far as they fit.
 pub const STATUS_BYTES: usize = 64 << 10;
@@ -529,6 +583,7 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.register, "register", &r)?;
+        self.metrics.rpc(r.encoded_len());
         let (id, job) = self.with(|c| {
             let now = now_ms();
             let id = c.register_with_cert(&r.name, r.threads, cert.clone(), now)?;
@@ -570,10 +625,12 @@ impl Farm for FarmService {
             ))
         }).await?;
         tracing::info!(worker = %id, threads = r.threads, "worker registered");
-        Ok(Response::new(pb::RegisterResponse {
+        let resp = pb::RegisterResponse {
             worker_id: id,
             job: Some(job),
-        }))
+        };
+        self.metrics.rpc(resp.encoded_len());
+        Ok(Response::new(resp))
     }
 
     async fn lease(
@@ -583,11 +640,36 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "lease", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
-        let outcome = self.with(|c| c.lease(&r.worker_id, now_ms())).await?;
+        let (outcome, etags) = self
+            .with(|c| {
+                let outcome = c.lease(&r.worker_id, now_ms())?;
+                // A lease's objects are its shard's run of the catalog: their ETags are there.
+                let etags = match (&outcome, c.catalog().store()) {
+                    (LeaseOutcome::Lease(l), Some(store)) => c
+                        .plan()
+                        .range(c.catalog(), l.shard)
+                        .map(|i| store.etag(i))
+                        .collect(),
+                    _ => Vec::new(),
+                };
+                Ok((outcome, etags))
+            })
+            .await?;
         let resp = match outcome {
             LeaseOutcome::Lease(l) => {
+                // Signed outside the job's lock: no other call waits on it.
+                let urls = match &self.store {
+                    Some(store) => {
+                        let paths = l.objects.iter().map(|e| e.rel_path.as_str());
+                        self.sign_all(store, paths, l.deadline_ms).await?
+                    }
+                    None => Vec::new(),
+                };
+                let mut urls = urls.into_iter();
+                let mut etags = etags.into_iter();
                 tracing::info!(worker = %r.worker_id, shard = l.shard, attempt = l.attempt, duplicate = l.duplicate, "leased");
                 pb::LeaseResponse {
                     outcome: pb::lease_response::Outcome::Leased as i32,
@@ -608,6 +690,12 @@ impl Farm for FarmService {
                                 rel_path: e.rel_path,
                                 source: e.source,
                                 bytes: e.bytes,
+                                url: urls.next().unwrap_or_default(),
+                                etag: etags
+                                    .next()
+                                    .flatten()
+                                    .map(|t| t.quoted())
+                                    .unwrap_or_default(),
                             }
                         })
                         .collect(),
@@ -626,6 +714,7 @@ impl Farm for FarmService {
                 ..Default::default()
             },
         };
+        self.metrics.rpc(resp.encoded_len());
         Ok(Response::new(resp))
     }
 
@@ -636,17 +725,43 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "renew", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
-        let deadline = self
+        let refresh = r.refresh_urls && self.store.is_some();
+        let (deadline, objects) = self
             .with(|c| {
                 c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret)?;
-                c.renew(&r.worker_id, r.shard, r.attempt, now_ms())
+                let deadline = c.renew(&r.worker_id, r.shard, r.attempt, now_ms())?;
+                let objects = if refresh {
+                    c.plan().objects(c.catalog(), r.shard)
+                } else {
+                    Vec::new()
+                };
+                Ok((deadline, objects))
             })
             .await?;
-        Ok(Response::new(pb::RenewResponse {
+        let urls = match (&self.store, refresh) {
+            (Some(store), true) => {
+                let paths = objects.iter().map(|e| e.rel_path.as_str());
+                let signed = self.sign_all(store, paths, deadline).await?;
+                objects
+                    .into_iter()
+                    .zip(signed)
+                    .map(|(e, url)| pb::MeshUrl {
+                        object_id: e.object_id,
+                        url,
+                    })
+                    .collect()
+            }
+            _ => Vec::new(),
+        };
+        let resp = pb::RenewResponse {
             deadline_unix_ms: deadline,
-        }))
+            urls,
+        };
+        self.metrics.rpc(resp.encoded_len());
+        Ok(Response::new(resp))
     }
 
     async fn complete(
@@ -656,6 +771,7 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let mut r = req.into_inner();
         RequestLimits::check(self.limits.complete, "complete", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
         // Kept in the job state and listed in the status: bounded here, whatever was sent.
@@ -690,6 +806,7 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "release", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
         self.check(|c| c.check_secret(&r.worker_id, r.shard, r.attempt, &r.lease_secret))
@@ -729,6 +846,7 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "fail", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
         if r.name_taken {
@@ -759,8 +877,16 @@ impl Farm for FarmService {
         let cert = client_cert(&req);
         let r = req.into_inner();
         RequestLimits::check(self.limits.other, "fetch_mesh", &r)?;
+        self.metrics.rpc(r.encoded_len());
         self.check(|c| c.check_identity(&r.worker_id, cert.as_deref()))
             .await?;
+        if let Some(store) = &self.store {
+            return Err(Refusal::ReadFromStore.status(format!(
+                "the catalog is in an object store ({}): workers read its meshes from there, \
+                 with the presigned URLs their leases carry; this coordinator serves none",
+                store.url()
+            )));
+        }
         let (entry, path, max_bytes) = {
             let c = self
                 .inner
@@ -812,6 +938,7 @@ impl Farm for FarmService {
         }
         // Streamed from the file a chunk at a time: a large mesh is never held here whole.
         let (tx, rx) = tokio::sync::mpsc::channel(2);
+        let metrics = self.metrics.clone();
         tokio::spawn(async move {
             use tokio::io::AsyncReadExt;
             let mut first = true;
@@ -835,6 +962,8 @@ impl Farm for FarmService {
                     total_bytes: if first { total } else { 0 },
                 };
                 first = false;
+                metrics.rpc(chunk.encoded_len());
+                metrics.mesh_served(n);
                 if tx.send(Ok(chunk)).await.is_err() || n == 0 {
                     return;
                 }
@@ -928,6 +1057,8 @@ impl Farm for FarmService {
                 })
                 .collect(),
             lists_trimmed: false,
+            mesh_bytes_served: self.metrics.carried().1,
+            rpc_bytes: self.metrics.carried().0,
         };
         // Every failure was asked for by name (`--all-failures`, a failures file): that list
         // is sent whole, however large.

@@ -651,6 +651,7 @@ async fn simulated_worker(
                 shard: l.shard,
                 attempt: l.attempt,
                 lease_secret: l.lease_secret.clone(),
+                refresh_urls: false,
             };
             log.rpc_bytes += req.encoded_len() as u64;
             let r = client.renew(req).await;

@@ -71,6 +71,9 @@ pub enum Refusal {
     /// coordinator has already given the lease back as a fault of the worker, with no attempt
     /// counted against the shard.
     NotInOutput,
+    /// A FetchMesh for a catalog in an object store: the coordinator does not carry those
+    /// meshes; the lease's presigned URLs (`CatalogObject.url`) are where the worker reads them.
+    ReadFromStore,
 }
 
 impl Refusal {
@@ -78,6 +81,7 @@ impl Refusal {
     pub fn as_str(self) -> &'static str {
         match self {
             Refusal::NotInOutput => "not-in-output",
+            Refusal::ReadFromStore => "read-from-store",
         }
     }
 
@@ -94,8 +98,12 @@ impl Refusal {
     /// The refusal a status carries, if any.
     pub fn of(s: &tonic::Status) -> Option<Refusal> {
         let v = s.metadata().get(REFUSAL_KEY)?.to_str().ok()?;
-        (s.code() == tonic::Code::FailedPrecondition && v == Refusal::NotInOutput.as_str())
-            .then_some(Refusal::NotInOutput)
+        if s.code() != tonic::Code::FailedPrecondition {
+            return None;
+        }
+        [Refusal::NotInOutput, Refusal::ReadFromStore]
+            .into_iter()
+            .find(|r| r.as_str() == v)
     }
 }
 
@@ -121,6 +129,8 @@ mod tests {
         let s = Refusal::NotInOutput.status("shard 3 is not in /data/out");
         assert_eq!(s.code(), tonic::Code::FailedPrecondition);
         assert_eq!(Refusal::of(&s), Some(Refusal::NotInOutput));
+        let s = Refusal::ReadFromStore.status("read it from the store");
+        assert_eq!(Refusal::of(&s), Some(Refusal::ReadFromStore));
         assert_eq!(Refusal::of(&tonic::Status::failed_precondition("x")), None);
         // The key on another code is not this refusal.
         let mut other = tonic::Status::not_found("x");
@@ -178,6 +188,7 @@ impl FailureKind {
             FailureKind::Timeout => "timeout",
             FailureKind::Refused => "refused",
             FailureKind::Crashed => "crashed",
+            FailureKind::Changed => "changed",
         }
     }
 
@@ -192,6 +203,7 @@ impl FailureKind {
             FailureKind::Timeout,
             FailureKind::Refused,
             FailureKind::Crashed,
+            FailureKind::Changed,
         ]
         .into_iter()
         .find(|k| k.name() == name)

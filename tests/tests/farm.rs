@@ -760,6 +760,7 @@ fn a_complete_for_a_missing_file_or_a_stale_attempt_is_refused() {
             shard: lease.shard,
             attempt: lease.attempt,
             lease_secret: String::new(),
+            refresh_urls: false,
         }))
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::Unauthenticated, "{e}");
@@ -2099,4 +2100,197 @@ fn the_coordinator_benchmark_runs_every_shard_once_across_its_restart() {
         "{}",
         String::from_utf8_lossy(&again.stderr)
     );
+}
+
+/// Puts every file under `dir` into the moto bucket at `port` under `prefix`, by its path
+/// below `dir` (moto takes unsigned requests).
+fn upload(port: u16, dir: &std::path::Path, prefix: &str) {
+    use std::io::{Read, Write};
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let path = e.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+                continue;
+            }
+            let rel = path
+                .strip_prefix(dir)
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .to_string();
+            put_object(
+                port,
+                &format!("{prefix}/{rel}"),
+                &std::fs::read(&path).unwrap(),
+            );
+        }
+    }
+    fn put_object(port: u16, key: &str, body: &[u8]) {
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+        let head = format!(
+            "PUT /{key} HTTP/1.0\r\nHost: 127.0.0.1:{port}\r\nContent-Length: {}\r\n\r\n",
+            body.len()
+        );
+        s.write_all(head.as_bytes()).unwrap();
+        s.write_all(body).unwrap();
+        let mut resp = String::new();
+        s.read_to_string(&mut resp).unwrap();
+        assert!(resp.contains(" 200 "), "PUT {key}: {resp}");
+    }
+}
+
+/// moto's settings as the coordinator's environment carries them (the workers get none).
+fn moto_env(endpoint: &str) -> [(&'static str, &str); 5] {
+    [
+        ("AWS_ENDPOINT_URL", endpoint),
+        ("AWS_ALLOW_HTTP", "true"),
+        ("AWS_ACCESS_KEY_ID", "test"),
+        ("AWS_SECRET_ACCESS_KEY", "test"),
+        ("AWS_REGION", "us-east-1"),
+    ]
+}
+
+/// Runs one worker against a coordinator of `args` (with `env`) to the end of the run; returns
+/// the final status.
+fn run_farm(
+    work: &std::path::Path,
+    tag: &str,
+    args: &[&str],
+    env: &[(&str, &str)],
+) -> serde_json::Value {
+    let (_c, url, _) = coordinator_with_env(work, tag, args, env);
+    let mut w = worker(work, tag, &url, &[]);
+    assert!(
+        w.wait(Duration::from_secs(180)).unwrap().success(),
+        "{}",
+        w.log_text()
+    );
+    wait_for(&url, Duration::from_secs(30), "the run's record", |s| {
+        s["finished"] == true
+    })
+}
+
+#[test]
+fn a_catalog_on_s3_is_read_by_the_workers_and_gives_the_directorys_shards() {
+    let work = tempfile::tempdir().unwrap();
+    let Some((_moto, port)) = moto(work.path(), "uop") else {
+        return;
+    };
+    let meshes = work.path().join("meshes");
+    synth(&meshes, 6);
+    // The prefix ends in the directory's name: top-level meshes have the same source.
+    upload(port, &meshes, "uop/catalogs/meshes");
+    let endpoint = format!("http://127.0.0.1:{port}");
+    let env = moto_env(&endpoint);
+    let common = ["--shard-size", "2", "--lease-secs", "5", "--no-speculate"];
+    let (local, s3) = (work.path().join("local"), work.path().join("s3"));
+    let (l, s) = (local.to_str().unwrap(), s3.to_str().unwrap());
+    let mut args = vec!["--meshes", meshes.to_str().unwrap(), "--out", l];
+    args.extend_from_slice(&common);
+    args.extend_from_slice(&FAST);
+    let from_dir = run_farm(work.path(), "dir", &args, &[]);
+    let mut args = vec!["--catalog", "s3://uop/catalogs/meshes", "--out", s];
+    args.extend_from_slice(&common);
+    args.extend_from_slice(&FAST);
+    let from_s3 = run_farm(work.path(), "s3", &args, &env);
+
+    let (a, b) = (shard_files(&local), shard_files(&s3));
+    assert_eq!(a.len(), 3);
+    assert_eq!(b.len(), a.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(
+            std::fs::read(x).unwrap(),
+            std::fs::read(y).unwrap(),
+            "{} differs from the directory's",
+            y.display()
+        );
+    }
+    assert!(verify(&s3));
+    assert_eq!(from_s3["objects"]["failed"], 0, "{from_s3}");
+    // The data path: the directory's meshes all went through the coordinator, the store's
+    // none; the RPCs are what is left.
+    let bytes = |s: &serde_json::Value, k: &str| s["coordinator_bytes"][k].as_u64().unwrap();
+    let mesh_total: u64 = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| uop_proto::catalog::is_mesh(p))
+        .map(|p| std::fs::metadata(p).unwrap().len())
+        .sum();
+    assert_eq!(bytes(&from_dir, "mesh_served"), mesh_total, "{from_dir}");
+    assert_eq!(bytes(&from_s3, "mesh_served"), 0, "{from_s3}");
+    assert!(bytes(&from_s3, "rpc") > 0);
+    for (what, s) in [("directory", &from_dir), ("s3", &from_s3)] {
+        eprintln!(
+            "bytes through the coordinator per object, catalog in a {what}: {:.0} mesh, {:.0} RPC (mesh included)",
+            bytes(s, "mesh_served") as f64 / 6.0,
+            bytes(s, "rpc") as f64 / 6.0
+        );
+    }
+}
+
+#[test]
+fn an_object_overwritten_after_the_listing_fails_as_changed_and_is_not_labelled() {
+    let work = tempfile::tempdir().unwrap();
+    let Some((_moto, port)) = moto(work.path(), "uop") else {
+        return;
+    };
+    let meshes = work.path().join("meshes");
+    synth(&meshes, 4);
+    upload(port, &meshes, "uop/m");
+    let endpoint = format!("http://127.0.0.1:{port}");
+    let env = moto_env(&endpoint);
+    let out = work.path().join("out");
+    let mut args = vec!["--catalog", "s3://uop/m", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(&["--shard-size", "4", "--no-speculate"]);
+    args.extend_from_slice(&FAST);
+    // Listed by the coordinator, then overwritten before any worker reads it: the same size,
+    // other bytes (a still valid mesh, so only the listed ETag tells it from the one listed).
+    let (_c, url, _) = coordinator_with_env(work.path(), "c", &args, &env);
+    let mut names: Vec<String> = std::fs::read_dir(&meshes)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".obj"))
+        .collect();
+    names.sort();
+    let victim = names[0].clone();
+    let text = std::fs::read(meshes.join(&victim)).unwrap();
+    let mut changed = text.clone();
+    // One digit of the first vertex: the same size, still a mesh.
+    let at = text
+        .windows(2)
+        .position(|w| w == b"v ")
+        .and_then(|v| text[v..].iter().position(u8::is_ascii_digit).map(|d| v + d))
+        .expect("a vertex with a digit");
+    changed[at] = if text[at] == b'1' { b'2' } else { b'1' };
+    let tweaked = work.path().join("tweaked");
+    std::fs::create_dir_all(&tweaked).unwrap();
+    std::fs::write(tweaked.join(&victim), &changed).unwrap();
+    upload(port, &tweaked, "uop/m");
+    let mut w = worker(work.path(), "w", &url, &[]);
+    assert!(
+        w.wait(Duration::from_secs(180)).unwrap().success(),
+        "{}",
+        w.log_text()
+    );
+    let s = wait_for(&url, Duration::from_secs(30), "the run's record", |s| {
+        s["finished"] == true
+    });
+    assert_eq!(s["objects"]["failed"], 1, "{s}");
+    assert_eq!(s["objects"]["failed_by_kind"]["changed"], 1, "{s}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("failures.json")).unwrap()).unwrap();
+    let f = &report.as_array().unwrap()[0];
+    assert_eq!(f["path"], victim.as_str());
+    assert_eq!(f["kind"], "changed");
+    assert!(
+        f["reason"]
+            .as_str()
+            .unwrap()
+            .contains("overwritten since the catalog was listed"),
+        "{f}"
+    );
+    // Labelled: the other three, and not the changed one under its old id.
+    assert_eq!(object_ids(&out).len(), 3);
 }

@@ -30,6 +30,9 @@ pub enum WorkerError {
         /// What went wrong.
         reason: String,
     },
+    /// The client that reads meshes from an object store could not be made (its TLS setup).
+    #[error("HTTP client for the catalog's object store: {0}")]
+    Http(String),
     /// The coordinator answered with an error that retrying will not fix.
     #[error("coordinator refused: {0}")]
     Refused(String),

@@ -4,7 +4,8 @@
 //! meshes to a shard file, which `uop label --out FILE.mcap` takes too; [`transport`] the link
 //! to the coordinator; [`output`] where shards are published; [`lease`] a lease's deadline as
 //! the worker keeps it; [`journal`] the scratch slot a worker process holds and the journal that
-//! names what it was labelling should it die.
+//! names what it was labelling should it die; [`store_read`] a mesh read from an object-store
+//! catalog with its lease's presigned URL.
 
 pub mod error;
 pub mod journal;
@@ -12,6 +13,7 @@ pub mod lease;
 pub mod output;
 pub mod run;
 pub mod shard;
+pub mod store_read;
 pub mod transport;
 
 pub use error::WorkerError;

@@ -5,7 +5,9 @@ use crate::journal::Slot;
 use crate::lease::LeaseClock;
 use crate::output::{Claim, Output, OutputError};
 use crate::shard::{label_shard, shard_provenance, Input, MeshSource};
+use crate::store_read::{self, Read};
 use crate::transport::{client, with_retry, Client, Link, STREAM_STALL};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -138,6 +140,11 @@ pub async fn run(
             .build()
             .map_err(|source| WorkerError::Pool { threads, source })?,
     );
+    // One client for every mesh read from an object store: its connections are kept.
+    let http = reqwest::Client::builder()
+        .connect_timeout(Duration::from_secs(10))
+        .build()
+        .map_err(|e| WorkerError::Http(e.to_string()))?;
     tracing::info!(worker = %worker_id, output = %output.describe(), publish_to = %publish_to.describe(), "registered");
 
     let mut faults = 0u32;
@@ -201,6 +208,8 @@ pub async fn run(
                         shard,
                         attempt,
                         lease_secret: secret.clone(),
+                        // Fresh URLs are asked for when one is refused, not every renewal.
+                        refresh_urls: false,
                     };
                     let sent = Instant::now();
                     // A renewal that hangs (a partition) must not hold up the next one.
@@ -248,6 +257,7 @@ pub async fn run(
             job: &job,
             params: &params,
             pool: &pool,
+            http: &http,
             outputs: Outputs {
                 named: &output,
                 publish_to: &publish_to,
@@ -484,7 +494,7 @@ async fn acquire(
         return Ok(too_large(o.bytes));
     }
     let Some(root) = &cfg.mesh_root else {
-        return fetch(link, c, holder, o, max, cancel, STREAM_STALL).await;
+        return remote(link, c, holder, o, max, cancel).await;
     };
     let rel = Path::new(&o.rel_path);
     if rel.is_absolute()
@@ -504,7 +514,7 @@ async fn acquire(
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             // Missing here: the object's fault only if the coordinator has no such file either;
             // otherwise this worker's mesh root is wrong.
-            return match fetch(link, c, holder, o, max, cancel, STREAM_STALL).await? {
+            return match remote(link, c, holder, o, max, cancel).await? {
                 Acquired::Mesh(MeshSource::Bytes(_)) => Err(WorkerError::MeshRoot {
                     root: root.display().to_string(),
                     rel_path: o.rel_path.clone(),
@@ -527,7 +537,30 @@ async fn acquire(
 struct Holder<'a> {
     worker_id: &'a str,
     lease: &'a pb::LeaseResponse,
+    store: &'a StoreUrls<'a>,
 }
+
+/// How a lease's meshes are read from an object-store catalog: the client, and the URLs
+/// signed afresh since the lease was granted (by object id; the lease's own until then).
+struct StoreUrls<'a> {
+    http: &'a reqwest::Client,
+    urls: std::sync::Mutex<HashMap<String, String>>,
+}
+
+impl StoreUrls<'_> {
+    /// The latest URL of `o`.
+    fn url_of(&self, o: &pb::CatalogObject) -> String {
+        self.urls
+            .lock()
+            .ok()
+            .and_then(|u| u.get(&o.object_id).cloned())
+            .unwrap_or_else(|| o.url.clone())
+    }
+}
+
+/// Tries of a mesh read from the store that meets no answer, or a 5xx, before it is given up
+/// as a fault of this worker (its route to the store).
+const STORE_TRIES: u32 = 4;
 
 /// The job's output as the coordinator names it, and where this worker publishes into it.
 #[derive(Clone, Copy)]
@@ -547,6 +580,7 @@ struct Session<'a> {
     job: &'a pb::Job,
     params: &'a uop_labeler::Params,
     pool: &'a Arc<rayon::ThreadPool>,
+    http: &'a reqwest::Client,
     outputs: Outputs<'a>,
 }
 
@@ -573,6 +607,7 @@ async fn work_on(
         job,
         params,
         pool,
+        http,
         outputs,
     } = session;
     let Held {
@@ -606,6 +641,10 @@ async fn work_on(
         })
     };
     let mut stop: Option<Result<ShardEnd, WorkerError>> = None;
+    let store = StoreUrls {
+        http,
+        urls: std::sync::Mutex::new(HashMap::new()),
+    };
     for o in &lease.objects {
         if cancel.load(Ordering::Relaxed) {
             break;
@@ -618,7 +657,11 @@ async fn work_on(
         let acquired = match isolated {
             Some(m) => Ok(Acquired::Mesh(m)),
             None => {
-                let holder = Holder { worker_id, lease };
+                let holder = Holder {
+                    worker_id,
+                    lease,
+                    store: &store,
+                };
                 acquire(cfg, link, c, holder, job, o, cancel).await
             }
         };
@@ -728,6 +771,126 @@ async fn work_on(
     ))
 }
 
+/// A mesh from where the catalog keeps it: its object store, with the lease's URL, or else the
+/// coordinator.
+async fn remote(
+    link: &Link,
+    c: &mut Client,
+    holder: Holder<'_>,
+    o: &pb::CatalogObject,
+    max_bytes: u64,
+    cancel: &AtomicBool,
+) -> Result<Acquired, WorkerError> {
+    if o.url.is_empty() {
+        return fetch(link, c, holder, o, max_bytes, cancel, STREAM_STALL).await;
+    }
+    tokio::select! {
+        biased;
+        () = cancelled(cancel) => Ok(Acquired::Lost),
+        r = from_store(link, c, holder, o) => r,
+    }
+}
+
+/// A mesh read from the catalog's object store ([`store_read`]). A URL the store refuses
+/// (expired: the shard took longer than the lease's first URLs last) is signed again by the
+/// coordinator (a renewal with `refresh_urls`) and tried once more. An object gone or changed
+/// since the listing is the object's failure; a store this worker cannot reach, or that refuses
+/// a fresh URL too, is this worker's fault (another may do better, and a worker failing every
+/// shard so stops).
+async fn from_store(
+    link: &Link,
+    c: &mut Client,
+    holder: Holder<'_>,
+    o: &pb::CatalogObject,
+) -> Result<Acquired, WorkerError> {
+    let failed = |kind: FailureKind, reason: String| {
+        Acquired::Mesh(MeshSource::Unavailable {
+            kind,
+            reason: cap(&reason, MAX_REASON_BYTES),
+        })
+    };
+    let (mut refreshed, mut tries) = (false, 0);
+    let mut delay = Duration::from_millis(200);
+    loop {
+        let url = holder.store.url_of(o);
+        let read = store_read::read(
+            holder.store.http,
+            &url,
+            &o.rel_path,
+            o.bytes,
+            &o.etag,
+            STREAM_STALL,
+        )
+        .await;
+        match read {
+            Read::Bytes(b) => return Ok(Acquired::Mesh(MeshSource::Bytes(b))),
+            Read::Changed(why) => {
+                tracing::warn!(object = %o.object_id, "{why}");
+                return Ok(failed(FailureKind::Changed, why));
+            }
+            Read::Missing(why) => return Ok(failed(FailureKind::Missing, why)),
+            Read::Refused(why) if !refreshed => {
+                tracing::info!(object = %o.object_id, "{why}: asking for fresh URLs");
+                refreshed = true;
+                if !refresh_urls(link, c, holder).await? {
+                    return Ok(Acquired::Lost);
+                }
+            }
+            Read::Refused(why) => {
+                return Ok(Acquired::Fault(format!(
+                    "{why}, with a URL the coordinator had just signed too (can the \
+                     coordinator's credentials read the catalog's bucket?)"
+                )))
+            }
+            Read::Transient(why) if tries + 1 < STORE_TRIES => {
+                tries += 1;
+                tracing::warn!(object = %o.object_id, "{why}: retrying in {delay:?}");
+                tokio::time::sleep(delay).await;
+                delay *= 4;
+            }
+            Read::Transient(why) | Read::Failed(why) => {
+                return Ok(Acquired::Fault(format!(
+                    "reading the catalog's object store: {why}"
+                )))
+            }
+        }
+    }
+}
+
+/// Asks the coordinator to sign the lease's URLs again (renewing it); `false` when the lease
+/// is gone.
+async fn refresh_urls(
+    link: &Link,
+    c: &mut Client,
+    holder: Holder<'_>,
+) -> Result<bool, WorkerError> {
+    let r = with_retry(link, "renew (fresh URLs)", || {
+        let mut c = c.clone();
+        let req = pb::RenewRequest {
+            worker_id: holder.worker_id.to_string(),
+            shard: holder.lease.shard,
+            attempt: holder.lease.attempt,
+            lease_secret: holder.lease.lease_secret.clone(),
+            refresh_urls: true,
+        };
+        async move { c.renew(req).await.map(|r| r.into_inner()) }
+    })
+    .await;
+    match r {
+        Ok(resp) => {
+            if let Ok(mut urls) = holder.store.urls.lock() {
+                urls.extend(resp.urls.into_iter().map(|u| (u.object_id, u.url)));
+            }
+            Ok(true)
+        }
+        Err(WorkerError::Refused(e)) => {
+            tracing::warn!(shard = holder.lease.shard, "lease lost: {e}");
+            Ok(false)
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// A mesh's bytes from the coordinator. The status says what became of the object, as the
 /// coordinator decided it about a file in its own catalog: missing (NOT_FOUND), unreadable
 /// (DATA_LOSS: not a regular file, or an I/O error), over the size cap (RESOURCE_EXHAUSTED) or
@@ -797,6 +960,11 @@ async fn fetch_stream(
                 Code::ResourceExhausted => Ok(unavailable(FailureKind::TooLarge, m)),
                 Code::PermissionDenied => Ok(unavailable(FailureKind::Refused, m)),
                 Code::DataLoss => Ok(unavailable(FailureKind::Unreadable, m)),
+                // A lease of a store catalog without its URL: a coordinator this worker does
+                // not follow (older or newer). Not the shard's doing.
+                Code::FailedPrecondition if Refusal::of(&s) == Some(Refusal::ReadFromStore) => {
+                    Ok(Acquired::Fault(m))
+                }
                 Code::FailedPrecondition => Ok(Acquired::Lost),
                 _ => Err(s),
             }
@@ -917,9 +1085,15 @@ mod tests {
     }
 
     fn holder(lease: &pb::LeaseResponse) -> Holder<'_> {
+        // Leaked: a few bytes per test, for a holder that borrows like the worker's own.
+        let store: &'static StoreUrls<'static> = Box::leak(Box::new(StoreUrls {
+            http: Box::leak(Box::new(reqwest::Client::new())),
+            urls: Default::default(),
+        }));
         Holder {
             worker_id: "w",
             lease,
+            store,
         }
     }
 

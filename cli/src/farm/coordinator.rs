@@ -20,14 +20,23 @@ use uop_worker::output::Output;
 #[derive(Args, Clone)]
 pub struct CoordinatorArgs {
     /// Directory of meshes to label (scanned recursively).
-    #[arg(long, conflicts_with = "list", required_unless_present = "list")]
+    #[arg(long, conflicts_with_all = ["list", "catalog"], required_unless_present_any = ["list", "catalog"])]
     pub meshes: Option<PathBuf>,
     /// List file: one mesh path per line, relative to the file's folder. Read as a stream
     /// (ten million lines open in bounded memory, without walking the folders), and its
     /// catalog kept beside the job state (STATE with the extension .catalog), so that a
     /// resumed job whose list is byte for byte the same reads it back instead.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "catalog")]
     pub list: Option<PathBuf>,
+    /// Meshes in an object store: s3://BUCKET/PREFIX, every mesh file under the prefix (its
+    /// listing read page by page; ids from the paths below the prefix, as for a directory).
+    /// Reached with the usual AWS_* settings of this process's environment (AWS_ENDPOINT_URL
+    /// for an S3-compatible server, AWS_ALLOW_HTTP=true for a plain-HTTP one, AWS_REGION,
+    /// AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, or an instance role). Workers then read each
+    /// mesh from the store themselves, with a presigned URL their lease carries, and need no
+    /// credentials: only a route to the store.
+    #[arg(long, value_name = "URL")]
+    pub catalog: Option<String>,
     /// Where workers put shards: a directory or s3://bucket/prefix.
     #[arg(long)]
     pub out: String,
@@ -96,6 +105,16 @@ pub const STATE_FILE: &str = "uop-job.redb";
 
 /// The coordinator the flags describe: catalog scanned, job state opened (or resumed).
 pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
+    build_coordinator_in(a, &rt()?)
+}
+
+/// [`build_coordinator`], an object store's catalog listed on `runtime`: the one that then
+/// serves, so that the store's client (its connections, credentials fetched from a metadata
+/// service) lives on in it to sign the leases' URLs.
+pub fn build_coordinator_in(
+    a: &CoordinatorArgs,
+    runtime: &tokio::runtime::Runtime,
+) -> Result<Coordinator> {
     let params = a.params.resolve()?;
     anyhow::ensure!(a.shard_size >= 1, "--shard-size must be at least 1");
     anyhow::ensure!(a.lease_secs >= 1, "--lease-secs must be at least 1");
@@ -108,6 +127,23 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
     });
     let catalog = match (&a.meshes, &a.list) {
         (Some(dir), _) => Catalog::scan(dir)?,
+        (None, None) if a.catalog.is_some() => {
+            let url = a.catalog.as_deref().unwrap_or_default();
+            anyhow::ensure!(
+                uop_coordinator::catalog::s3::is_store_url(url),
+                "--catalog {url}: give an s3://BUCKET/PREFIX URL (a directory is --meshes, a list file --list)"
+            );
+            let started = std::time::Instant::now();
+            let catalog = runtime
+                .block_on(Catalog::list_s3(url))
+                .with_context(|| format!("listing the catalog {url}"))?;
+            tracing::info!(
+                objects = catalog.len(),
+                secs = started.elapsed().as_secs_f64(),
+                "catalog: {url} listed"
+            );
+            catalog
+        }
         (None, Some(list)) => {
             let cache = cache_path(&state);
             let (catalog, how) = open_list(list, &cache, state.exists())
@@ -117,7 +153,7 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
             }
             catalog
         }
-        (None, None) => bail!("give --meshes DIR or --list FILE"),
+        (None, None) => bail!("give --meshes DIR, --list FILE or --catalog s3://BUCKET/PREFIX"),
     };
     anyhow::ensure!(!catalog.is_empty(), "the catalog holds no mesh files");
     let spec = JobSpec {
@@ -146,7 +182,8 @@ pub fn build_coordinator(a: &CoordinatorArgs) -> Result<Coordinator> {
 pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     // Before the job state is opened: a bad certificate should leave nothing behind.
     let tls = a.tls.config()?;
-    let coordinator = build_coordinator(&a)?;
+    let runtime = rt()?;
+    let coordinator = build_coordinator_in(&a, &runtime)?;
     let objects = coordinator.catalog().len();
     let shards = coordinator.plan().shards;
     let cfg = ServeConfig {
@@ -163,7 +200,7 @@ pub fn run_coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
             license: a.license.clone(),
         }),
     };
-    rt()?.block_on(async move {
+    runtime.block_on(async move {
         serve(
             coordinator,
             cfg,

@@ -112,6 +112,7 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
     let cargs = CoordinatorArgs {
         meshes: Some(meshes),
         list: None,
+        catalog: None,
         out: a.out.display().to_string(),
         state: Some(a.out.join(STATE_FILE)),
         listen: "127.0.0.1:0".parse()?,
@@ -299,6 +300,16 @@ pub fn run(a: LocalArgs) -> Result<ExitCode> {
         final_status.done,
         started.elapsed().as_secs_f64(),
         manifest_path.display()
+    );
+    // Per object: what the coordinator carried for the run (issue 27: with the catalog in an
+    // object store it carries no mesh).
+    let per_object = |n: u64| n as f64 / final_status.objects_total.max(1) as f64;
+    eprintln!(
+        "through the coordinator: {} mesh bytes served ({:.0} per object), {} RPC bytes ({:.0} per object)",
+        final_status.mesh_bytes_served,
+        per_object(final_status.mesh_bytes_served),
+        final_status.rpc_bytes,
+        per_object(final_status.rpc_bytes),
     );
     if let Some(a) = final_status.audit {
         eprintln!(

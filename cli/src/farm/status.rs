@@ -174,6 +174,7 @@ pub fn status_json(s: &pb::StatusResponse) -> serde_json::Value {
             .collect::<Vec<_>>(),
         "shard_audits_total": s.shard_audits_total,
         "lists_trimmed": s.lists_trimmed,
+        "coordinator_bytes": {"rpc": s.rpc_bytes, "mesh_served": s.mesh_bytes_served},
     })
 }
 
@@ -198,6 +199,10 @@ fn print_status(s: &pb::StatusResponse, listing: Listing) {
         println!("labels   {}", uop_labeler::audit::summary(&a));
     }
     println!("output   {}", s.output);
+    println!(
+        "carried  {} RPC bytes, of which {} mesh bytes served (since the coordinator started)",
+        s.rpc_bytes, s.mesh_bytes_served
+    );
     println!("workers  {}", s.workers_total);
     let now = uop_coordinator::service::now_ms();
     for w in &s.workers {
