@@ -2102,10 +2102,20 @@ fn the_coordinator_benchmark_runs_every_shard_once_across_its_restart() {
     );
 }
 
-/// Puts every file under `dir` into the moto bucket at `port` under `prefix`, by its path
-/// below `dir` (moto takes unsigned requests).
+/// Puts every file under `dir` into bucket `uop` of the moto server at `port`, under
+/// `prefix`, by its path below `dir`.
 fn upload(port: u16, dir: &std::path::Path, prefix: &str) {
-    use std::io::{Read, Write};
+    use object_store::{ObjectStoreExt, PutPayload};
+    let store = object_store::aws::AmazonS3Builder::new()
+        .with_endpoint(format!("http://127.0.0.1:{port}"))
+        .with_allow_http(true)
+        .with_access_key_id("test")
+        .with_secret_access_key("test")
+        .with_region("us-east-1")
+        .with_bucket_name("uop")
+        .build()
+        .unwrap();
+    let rt = tokio::runtime::Runtime::new().unwrap();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
         for e in std::fs::read_dir(&d).unwrap() {
@@ -2114,30 +2124,11 @@ fn upload(port: u16, dir: &std::path::Path, prefix: &str) {
                 stack.push(path);
                 continue;
             }
-            let rel = path
-                .strip_prefix(dir)
-                .unwrap()
-                .to_str()
-                .unwrap()
-                .to_string();
-            put_object(
-                port,
-                &format!("{prefix}/{rel}"),
-                &std::fs::read(&path).unwrap(),
-            );
+            let rel = path.strip_prefix(dir).unwrap().to_str().unwrap();
+            let key = object_store::path::Path::from(format!("{prefix}/{rel}"));
+            let body = PutPayload::from(std::fs::read(&path).unwrap());
+            rt.block_on(store.put(&key, body)).unwrap();
         }
-    }
-    fn put_object(port: u16, key: &str, body: &[u8]) {
-        let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
-        let head = format!(
-            "PUT /{key} HTTP/1.0\r\nHost: 127.0.0.1:{port}\r\nContent-Length: {}\r\n\r\n",
-            body.len()
-        );
-        s.write_all(head.as_bytes()).unwrap();
-        s.write_all(body).unwrap();
-        let mut resp = String::new();
-        s.read_to_string(&mut resp).unwrap();
-        assert!(resp.contains(" 200 "), "PUT {key}: {resp}");
     }
 }
 
@@ -2181,7 +2172,7 @@ fn a_catalog_on_s3_is_read_by_the_workers_and_gives_the_directorys_shards() {
     let meshes = work.path().join("meshes");
     synth(&meshes, 6);
     // The prefix ends in the directory's name: top-level meshes have the same source.
-    upload(port, &meshes, "uop/catalogs/meshes");
+    upload(port, &meshes, "catalogs/meshes");
     let endpoint = format!("http://127.0.0.1:{port}");
     let env = moto_env(&endpoint);
     let common = ["--shard-size", "2", "--lease-secs", "5", "--no-speculate"];
@@ -2238,7 +2229,7 @@ fn an_object_overwritten_after_the_listing_fails_as_changed_and_is_not_labelled(
     };
     let meshes = work.path().join("meshes");
     synth(&meshes, 4);
-    upload(port, &meshes, "uop/m");
+    upload(port, &meshes, "m");
     let endpoint = format!("http://127.0.0.1:{port}");
     let env = moto_env(&endpoint);
     let out = work.path().join("out");
@@ -2267,7 +2258,7 @@ fn an_object_overwritten_after_the_listing_fails_as_changed_and_is_not_labelled(
     let tweaked = work.path().join("tweaked");
     std::fs::create_dir_all(&tweaked).unwrap();
     std::fs::write(tweaked.join(&victim), &changed).unwrap();
-    upload(port, &tweaked, "uop/m");
+    upload(port, &tweaked, "m");
     let mut w = worker(work.path(), "w", &url, &[]);
     assert!(
         w.wait(Duration::from_secs(180)).unwrap().success(),

@@ -29,7 +29,9 @@ pub struct WorkerArgs {
     /// Give up after the coordinator has been unreachable this long, seconds.
     #[arg(long, default_value_t = 300)]
     pub retry_secs: u64,
-    /// Read meshes from this directory instead of fetching them from the coordinator.
+    /// Read meshes from this directory instead of fetching them from the coordinator (or, for
+    /// a catalog in an object store, from the store with the lease's presigned URLs: no
+    /// credentials needed, only a route to the store).
     #[arg(long)]
     pub mesh_root: Option<PathBuf>,
     /// Where this machine mounts the job's directory output, when not at the path the
