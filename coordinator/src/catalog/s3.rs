@@ -267,7 +267,7 @@ impl Catalog {
                 md5: [0; 16],
                 parts: NO_ETAG,
             }));
-            if etags.len() % PROGRESS_OBJECTS == 0 {
+            if etags.len().is_multiple_of(PROGRESS_OBJECTS) {
                 tracing::info!(objects = etags.len(), "catalog: listing {url}");
             }
         }
