@@ -134,9 +134,8 @@ pub fn build_coordinator_in(
                 "--catalog {url}: give an s3://BUCKET/PREFIX URL (a directory is --meshes, a list file --list)"
             );
             let started = std::time::Instant::now();
-            let catalog = runtime
-                .block_on(Catalog::list_s3(url))
-                .with_context(|| format!("listing the catalog {url}"))?;
+            // The error names the catalog and the store's answer already.
+            let catalog = runtime.block_on(Catalog::list_s3(url))?;
             tracing::info!(
                 objects = catalog.len(),
                 secs = started.elapsed().as_secs_f64(),
