@@ -57,7 +57,9 @@ pub async fn read(
                 stall.as_secs()
             ))
         }
-        Ok(Err(e)) => return Read::Transient(format!("{rel_path}: {}", error_chain(&e))),
+        Ok(Err(e)) => {
+            return Read::Transient(format!("{rel_path}: {}", uop_proto::rpc::error_chain(&e)))
+        }
         Ok(Ok(r)) => r,
     };
     let status = resp.status();
@@ -97,7 +99,9 @@ pub async fn read(
                     body.len()
                 ))
             }
-            Ok(Err(e)) => return Read::Transient(format!("{rel_path}: {}", error_chain(&e))),
+            Ok(Err(e)) => {
+                return Read::Transient(format!("{rel_path}: {}", uop_proto::rpc::error_chain(&e)))
+            }
             Ok(Ok(None)) => break,
             Ok(Ok(Some(c))) => c,
         };
@@ -127,21 +131,6 @@ pub async fn read(
         }
     }
     Read::Bytes(body)
-}
-
-/// An error with its causes (reqwest's own display leaves out why a connection failed).
-fn error_chain(e: &reqwest::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = std::error::Error::source(e);
-    while let Some(s) = source {
-        let more = s.to_string();
-        if !text.contains(&more) {
-            text.push_str(": ");
-            text.push_str(&more);
-        }
-        source = s.source();
-    }
-    text
 }
 
 /// The gist of an S3 error body: its `<Code>` and `<Message>`, or its start.

@@ -303,16 +303,7 @@ const PROGRESS_OBJECTS: usize = 1_000_000;
 /// A failed listing, said so that an operator knows where to look: the store's answer with
 /// its causes (no credentials, a wrong endpoint or region, a bucket that is not there).
 fn listing_failed(e: &object_store::Error) -> String {
-    let mut text = format!("listing failed: {e}");
-    let mut source = std::error::Error::source(e);
-    while let Some(s) = source {
-        let more = s.to_string();
-        if !text.contains(&more) {
-            text.push_str(": ");
-            text.push_str(&more);
-        }
-        source = s.source();
-    }
+    let mut text = format!("listing failed: {}", uop_proto::rpc::error_chain(e));
     text.push_str(
         " (the store is reached with the AWS_* settings of the coordinator's environment: \
          AWS_ENDPOINT_URL, AWS_REGION, AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY)",
