@@ -460,10 +460,12 @@ impl Catalog {
         source_names: Vec<String>,
         r: &mut impl std::io::Read,
     ) -> Result<Catalog, String> {
-        fn column<const W: usize>(
+        // One column of `n` little-endian values of `W` bytes each.
+        fn column<T, const W: usize>(
             r: &mut impl std::io::Read,
             n: usize,
-        ) -> Result<Vec<[u8; W]>, String> {
+            from: fn([u8; W]) -> T,
+        ) -> Result<Vec<T>, String> {
             let mut raw = vec![0u8; n * W];
             r.read_exact(&mut raw).map_err(|e| e.to_string())?;
             Ok(raw
@@ -471,26 +473,14 @@ impl Catalog {
                 .map(|c| {
                     let mut a = [0u8; W];
                     a.copy_from_slice(c);
-                    a
+                    from(a)
                 })
                 .collect())
         }
-        let ids: Vec<u64> = column::<8>(r, n)?
-            .into_iter()
-            .map(u64::from_le_bytes)
-            .collect();
-        let bytes: Vec<u64> = column::<8>(r, n)?
-            .into_iter()
-            .map(u64::from_le_bytes)
-            .collect();
-        let path_lens: Vec<u32> = column::<4>(r, n)?
-            .into_iter()
-            .map(u32::from_le_bytes)
-            .collect();
-        let sources: Vec<u32> = column::<4>(r, n)?
-            .into_iter()
-            .map(u32::from_le_bytes)
-            .collect();
+        let ids = column(r, n, u64::from_le_bytes)?;
+        let bytes = column(r, n, u64::from_le_bytes)?;
+        let path_lens = column(r, n, u32::from_le_bytes)?;
+        let sources = column(r, n, u32::from_le_bytes)?;
         let mut raw = vec![0u8; paths_len];
         r.read_exact(&mut raw).map_err(|e| e.to_string())?;
         let paths = String::from_utf8(raw).map_err(|_| "paths are not UTF-8".to_string())?;

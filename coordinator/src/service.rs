@@ -1004,6 +1004,7 @@ impl Farm for FarmService {
                 ))
             })
             .await?;
+        let (rpc_bytes, mesh_bytes_served) = self.metrics.carried();
         let mut resp = pb::StatusResponse {
             shards_total: s.shards_total,
             pending: s.pending,
@@ -1057,8 +1058,8 @@ impl Farm for FarmService {
                 })
                 .collect(),
             lists_trimmed: false,
-            mesh_bytes_served: self.metrics.carried().1,
-            rpc_bytes: self.metrics.carried().0,
+            mesh_bytes_served,
+            rpc_bytes,
         };
         // Every failure was asked for by name (`--all-failures`, a failures file): that list
         // is sent whole, however large.

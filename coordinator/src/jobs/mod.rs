@@ -32,7 +32,7 @@ mod status;
 mod workers;
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 
 pub use commits::ObjectFailure;
 pub use coordinator::{resumed_deadline, Coordinator};

@@ -17,7 +17,7 @@ fn catalog(n: usize) -> Catalog {
     c
 }
 
-fn spec() -> JobSpec {
+pub(crate) fn spec() -> JobSpec {
     JobSpec {
         params_json: "{}".into(),
         params_sha256: "p".into(),

@@ -178,19 +178,11 @@ async fn a_listed_prefix_is_the_catalog_of_the_same_files_in_a_directory() {
     eprintln!("listed 1,250 keys (1,000 meshes) from moto in {secs:.2} s");
 }
 
+/// The job tests' spec, with a lease long enough for a listing and a signing round.
 fn spec() -> JobSpec {
     JobSpec {
-        params_json: "{}".into(),
-        params_sha256: "p".into(),
-        seed: 0,
-        shard_size: 4,
         lease_ms: 60_000,
-        max_attempts: 3,
-        speculate: false,
-        output: "/out".into(),
-        max_mesh_bytes: 0,
-        object_timeout_ms: 0,
-        max_lease_ms: 0,
+        ..crate::jobs::tests::spec()
     }
 }
 
