@@ -1,12 +1,16 @@
-//! A list's catalog kept beside the job state, so that a resumed job does not read and resolve
-//! ten million lines again: a restart then hashes the list (checking it is the one the job
-//! started with) and reads the columns back.
+//! A list's or an object store's catalog kept beside the job state, so that a resumed job does
+//! not read and resolve ten million lines again, nor list ten million keys again (ten thousand
+//! round trips): a restart then hashes the list (checking it is the one the job started with),
+//! or checks the store's URL, and reads the columns back.
 //!
 //! A resumed job keeps the catalog it started with: the list must be byte for byte the same,
 //! and sizes or symlinks changed on disk since are not looked at again (a mesh grown past the
-//! size cap is still refused when it is read). The cache is only a cache: a missing, stale or
-//! damaged one is logged and made again from the list.
+//! size cap is still refused when it is read); a store's keys added or removed since are not
+//! seen, and an object overwritten since fails as `changed` when a worker reads it (its size
+//! and ETag are the listing's). The cache is only a cache: a missing, stale or damaged one is
+//! logged and made again from the list or the store.
 
+use crate::catalog::s3::{Etag, ETAG_BYTES};
 use crate::catalog::{io, Catalog};
 use crate::catalog_list::read_list;
 use crate::error::CoordinatorError;
@@ -21,19 +25,41 @@ const MAGIC: &[u8; 12] = b"UOPCATALOG1\n";
 /// What precedes the columns.
 #[derive(Serialize, Deserialize)]
 struct Header {
-    /// SHA-256 of the list file's bytes, hex.
+    /// SHA-256 of the list file's bytes, hex; empty for a store's listing.
     list_sha256: String,
+    /// The `s3://BUCKET/PREFIX` listed, for a store's listing; its ETags follow the columns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    store_url: Option<String>,
     entries: u64,
     paths_len: u64,
     source_names: Vec<String>,
 }
 
-/// How [`open_list`] had the catalog.
+/// What a cache must have been made from to be used.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Made<'a> {
+    /// The list file whose bytes have this SHA-256 (hex).
+    List(&'a str),
+    /// The listing of this object-store URL.
+    Store(&'a str),
+}
+
+impl Made<'_> {
+    fn fields(self) -> (String, Option<String>) {
+        match self {
+            Made::List(sha) => (sha.to_string(), None),
+            Made::Store(url) => (String::new(), Some(url.to_string())),
+        }
+    }
+}
+
+/// How [`open_list`] (or `Catalog::open_s3`) had the catalog.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum ListOpen {
-    /// Read from the list (a new job, or no usable cache); the cache is written.
+    /// Read from the list or listed from the store (a new job, or no usable cache); the
+    /// cache is written.
     Read,
-    /// Read back from the cache, the list being unchanged.
+    /// Read back from the cache, the list being unchanged (a store's: its URL the same).
     Cached,
 }
 
@@ -55,8 +81,8 @@ pub fn open_list(
         .unwrap_or(Path::new("."));
     if resuming && cache.exists() {
         let list_sha256 = hash_file(list)?;
-        match load(cache, root, &list_sha256) {
-            Ok(catalog) => return Ok((catalog, ListOpen::Cached)),
+        match load(cache, root, Made::List(&list_sha256)) {
+            Ok((catalog, _)) => return Ok((catalog, ListOpen::Cached)),
             Err(why) => tracing::warn!(
                 cache = %cache.display(),
                 "catalog cache not used ({why}): reading the list again"
@@ -64,14 +90,20 @@ pub fn open_list(
         }
     }
     let (catalog, list_sha256) = read_list(list)?;
-    if let Err(e) = store(cache, &catalog, &hex::encode(list_sha256)) {
+    keep(cache, &catalog, Made::List(&hex::encode(list_sha256)), None);
+    Ok((catalog, ListOpen::Read))
+}
+
+/// Writes the cache of `catalog`, made from `made` (with its ETags, a store's); a failure is
+/// logged (a restart makes the catalog again), not an error.
+pub(crate) fn keep(cache: &Path, catalog: &Catalog, made: Made<'_>, etags: Option<&[Etag]>) {
+    if let Err(e) = store(cache, catalog, made, etags) {
         tracing::warn!(
             cache = %cache.display(),
-            "catalog cache not written ({e}): a restart will read the list again"
+            "catalog cache not written ({e}): a restart will make the catalog again"
         );
         let _ = std::fs::remove_file(cache);
     }
-    Ok((catalog, ListOpen::Read))
 }
 
 /// SHA-256 of a file's bytes, hex.
@@ -121,9 +153,16 @@ impl<R: Read> Read for CrcRead<R> {
 
 /// Writes the cache whole beside its name and renames it in, so that a crash leaves the old
 /// one or the new one, never half of one.
-fn store(cache: &Path, catalog: &Catalog, list_sha256: &str) -> std::io::Result<()> {
+fn store(
+    cache: &Path,
+    catalog: &Catalog,
+    made: Made<'_>,
+    etags: Option<&[Etag]>,
+) -> std::io::Result<()> {
+    let (list_sha256, store_url) = made.fields();
     let header = Header {
-        list_sha256: list_sha256.to_string(),
+        list_sha256,
+        store_url,
         entries: catalog.len() as u64,
         paths_len: catalog.paths_len(),
         source_names: catalog.source_names().to_vec(),
@@ -139,6 +178,9 @@ fn store(cache: &Path, catalog: &Catalog, list_sha256: &str) -> std::io::Result<
     w.write_all(&(header.len() as u64).to_le_bytes())?;
     w.write_all(&header)?;
     catalog.write_columns(&mut w)?;
+    for e in etags.unwrap_or_default() {
+        w.write_all(&e.to_bytes())?;
+    }
     let crc = w.crc.finalize();
     let mut file = w.inner.into_inner().map_err(|e| e.into_error())?;
     file.write_all(&crc.to_le_bytes())?;
@@ -146,8 +188,12 @@ fn store(cache: &Path, catalog: &Catalog, list_sha256: &str) -> std::io::Result<
     std::fs::rename(&tmp, cache)
 }
 
-/// The cached catalog, or why it cannot be used.
-fn load(cache: &Path, root: &Path, list_sha256: &str) -> Result<Catalog, String> {
+/// The cached catalog made from `made`, with its ETags if a store's, or why it cannot be used.
+pub(crate) fn load(
+    cache: &Path,
+    root: &Path,
+    made: Made<'_>,
+) -> Result<(Catalog, Option<Vec<Etag>>), String> {
     let file = std::fs::File::open(cache).map_err(|e| e.to_string())?;
     let mut r = CrcRead {
         inner: std::io::BufReader::with_capacity(1 << 20, file),
@@ -167,14 +213,22 @@ fn load(cache: &Path, root: &Path, list_sha256: &str) -> Result<Catalog, String>
     let mut header = vec![0u8; len as usize];
     r.read_exact(&mut header).map_err(|e| e.to_string())?;
     let header: Header = serde_json::from_slice(&header).map_err(|e| e.to_string())?;
-    if header.list_sha256 != list_sha256 {
-        return Err("the list changed since it was made".into());
+    if (header.list_sha256.clone(), header.store_url.clone()) != made.fields() {
+        return Err(match made {
+            Made::List(_) => "the list changed since it was made".into(),
+            Made::Store(_) => "made from another catalog".into(),
+        });
     }
+    let with_etags = header.store_url.is_some();
     // What the columns claim must fit in the file before it is allocated.
     let size = std::fs::metadata(cache).map_err(|e| e.to_string())?.len();
     header
         .entries
-        .checked_mul(24)
+        .checked_mul(if with_etags {
+            24 + ETAG_BYTES as u64
+        } else {
+            24
+        })
         .and_then(|b| b.checked_add(header.paths_len))
         .filter(|&b| b <= size)
         .ok_or("columns larger than the file")?;
@@ -185,6 +239,13 @@ fn load(cache: &Path, root: &Path, list_sha256: &str) -> Result<Catalog, String>
         header.source_names,
         &mut r,
     )?;
+    let etags = if with_etags {
+        let mut raw = vec![0u8; catalog.len() * ETAG_BYTES];
+        r.read_exact(&mut raw).map_err(|e| e.to_string())?;
+        Some(raw.chunks_exact(ETAG_BYTES).map(Etag::from_bytes).collect())
+    } else {
+        None
+    };
     let crc = r.crc.finalize();
     let mut stored = [0u8; 4];
     r.inner
@@ -193,7 +254,7 @@ fn load(cache: &Path, root: &Path, list_sha256: &str) -> Result<Catalog, String>
     if u32::from_le_bytes(stored) != crc {
         return Err("its checksum does not match (damaged)".into());
     }
-    Ok(catalog)
+    Ok((catalog, etags))
 }
 
 #[cfg(test)]

@@ -40,7 +40,8 @@ pub trait CommitStore: Send + Sync {
     /// What is stored under `name`, or whether it is missing or unreadable.
     async fn stat(&self, name: &str) -> Result<StoredObject, StatError>;
     /// Writes the record of a finished run into the output: its failures (`failures.json`),
-    /// its dataset card, and last its manifest, which marks the record whole; returns where the
+    /// its dataset card, and last its manifest (a copy of the local file `record.manifest`,
+    /// which the caller removes afterwards), which marks the record whole; returns where the
     /// manifest went.
     async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError>;
 }
@@ -48,8 +49,9 @@ pub trait CommitStore: Send + Sync {
 /// What a finished run leaves beside its shards, from the coordinator's committed state.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RunRecord {
-    /// Every committed shard as its writer summarised it: the manifest's entries.
-    pub shards: Vec<ShardSummary>,
+    /// The manifest of every committed shard as its writer summarised it, written to a local
+    /// file (the output gets a copy of it: see [`CommitStore::write_record`]).
+    pub manifest: ManifestFile,
     /// The failed objects of the committed shards.
     pub failures: Vec<ObjectFailure>,
     /// How many objects failed, by kind's name.
@@ -62,6 +64,18 @@ pub struct RunRecord {
     pub params_json: String,
     /// The job's seed.
     pub seed: u64,
+}
+
+/// A run's `manifest.json`, written beside the coordinator's state: a million shards make
+/// about a gigabyte of it, more than memory should hold at once.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ManifestFile {
+    /// Where it is.
+    pub path: std::path::PathBuf,
+    /// Its size.
+    pub bytes: u64,
+    /// What it says of the shards together (the dataset card's figures).
+    pub totals: uop_proto::manifest::ManifestTotals,
 }
 
 /// A shard out of the run (it failed too often): its objects, which no shard holds, and the

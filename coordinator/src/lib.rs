@@ -14,8 +14,8 @@ pub mod store;
 
 pub use catalog::{Catalog, CatalogEntry};
 pub use commit::{
-    CommitMismatch, CommitStore, ManifestError, QuarantinedShard, RunRecord, StatError,
-    StoredObject,
+    CommitMismatch, CommitStore, ManifestError, ManifestFile, QuarantinedShard, RunRecord,
+    StatError, StoredObject,
 };
 pub use error::{CoordinatorError, StaleReason};
 pub use jobs::{Coordinator, JobSpec, Lease, LeaseOutcome, ObjectFailure, Status};

@@ -189,24 +189,30 @@ impl FarmService {
         self.with(|_| Ok(()))
             .await
             .map_err(|e| e.message().to_string())?;
+        // At a million shards this reads the store twice and writes a gigabyte of manifest:
+        // seconds in which calls wait, once, when the run has ended.
         let record = self
-            .with(|c| c.run_record(|k| commits.shard_name(k)))
+            .with(|c| c.run_record(|k| commits.shard_name(k), &c.manifest_path()))
             .await
             .map_err(|e| e.message().to_string())?;
-        let (n, failed, out) = (
-            record.shards.len(),
+        let (n, failed, out, local) = (
+            record.manifest.totals.total_shards,
             record.failures.len(),
             record.quarantined.len(),
+            record.manifest.path.clone(),
         );
-        let at = self
-            .commits
-            .write_record(record)
-            .await
-            .map_err(|e| e.to_string())?;
+        let bytes = record.manifest.bytes;
+        let written = self.commits.write_record(record).await;
+        // The local copy served its turn, written or not: a retry makes it again.
+        if let Err(e) = std::fs::remove_file(&local) {
+            tracing::warn!("{}: {e}", local.display());
+        }
+        let at = written.map_err(|e| e.to_string())?;
         tracing::info!(
             shards = n,
             failed,
             quarantined = out,
+            manifest_bytes = bytes,
             "failures, dataset card and manifest of the committed shards written to {at}"
         );
         Ok(())

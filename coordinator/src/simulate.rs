@@ -175,9 +175,10 @@ impl CommitStore for SimOutput {
         })
     }
     async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
+        // The manifest was made as a run's is (what the benchmark measures); it goes nowhere.
         Ok(format!(
-            "sim:// ({} shards, not written)",
-            record.shards.len()
+            "sim:// ({} shards, a {}-byte manifest not kept)",
+            record.manifest.totals.total_shards, record.manifest.bytes
         ))
     }
 }

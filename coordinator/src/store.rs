@@ -19,6 +19,7 @@ const CACHE_BYTES: usize = 128 << 20;
 pub struct Store {
     db: Database,
     path: String,
+    file: std::path::PathBuf,
 }
 
 impl std::fmt::Debug for Store {
@@ -120,7 +121,11 @@ impl Store {
                 .map_err(|e| CoordinatorError::store(&p, e))?;
         }
         tx.commit().map_err(|e| CoordinatorError::store(&p, e))?;
-        Ok(Store { db, path: p })
+        Ok(Store {
+            db,
+            path: p,
+            file: path.to_path_buf(),
+        })
     }
 
     /// Compacts the file (pages packed, free space at its end given back); returns whether
@@ -140,6 +145,11 @@ impl Store {
     /// The database file, as errors name it.
     pub fn path(&self) -> &str {
         &self.path
+    }
+
+    /// The database file.
+    pub fn file(&self) -> &Path {
+        &self.file
     }
 
     fn err(&self, e: impl std::fmt::Display) -> CoordinatorError {
@@ -203,6 +213,14 @@ impl Store {
         Ok(())
     }
 
+    /// A reader of single shard records, all of one snapshot (the run's record reads the
+    /// committed shards back in the manifest's order, which is not the store's).
+    pub fn shard_reader(&self) -> Result<ShardReader<'_>, CoordinatorError> {
+        let tx = self.db.begin_read().map_err(|e| self.err(e))?;
+        let table = tx.open_table(SHARDS).map_err(|e| self.err(e))?;
+        Ok(ShardReader { store: self, table })
+    }
+
     /// Every worker record, by worker id.
     pub fn all_workers<T: DeserializeOwned>(&self) -> Result<Vec<(String, T)>, CoordinatorError> {
         let tx = self.db.begin_read().map_err(|e| self.err(e))?;
@@ -215,5 +233,33 @@ impl Store {
             out.push((k.value().to_string(), rec));
         }
         Ok(out)
+    }
+}
+
+/// Shard records read one at a time from one snapshot of the store: see
+/// [`Store::shard_reader`].
+pub struct ShardReader<'a> {
+    store: &'a Store,
+    table: redb::ReadOnlyTable<u32, &'static [u8]>,
+}
+
+impl std::fmt::Debug for ShardReader<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShardReader")
+            .field("store", self.store)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ShardReader<'_> {
+    /// Shard `k`'s record, if one is stored.
+    pub fn get<T: ShardBytes>(&self, k: u32) -> Result<Option<T>, CoordinatorError> {
+        let s = self.store;
+        let Some(v) = self.table.get(k).map_err(|e| s.err(e))? else {
+            return Ok(None);
+        };
+        T::from_stored(v.value())
+            .map(Some)
+            .map_err(|e| s.err(format!("corrupt shard {k} record: {e}")))
     }
 }

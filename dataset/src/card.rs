@@ -2,7 +2,7 @@
 //! hub reads, then prose a person reads), written from what the run knows, so a directory or a
 //! bucket handed on says what it holds without this project's code.
 
-use crate::Manifest;
+use crate::ManifestTotals;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -45,8 +45,8 @@ fn yaml_str(s: &str) -> String {
     serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into())
 }
 
-/// The card of a run whose committed shards `manifest` lists.
-pub fn render_card(manifest: &Manifest, info: &CardInfo) -> String {
+/// The card of a run whose committed shards' manifest says `manifest` of them together.
+pub fn render_card(manifest: &ManifestTotals, info: &CardInfo) -> String {
     let mut y = String::from("---\n");
     if let Some(l) = &info.license {
         let _ = writeln!(y, "license: {}", yaml_str(l));
@@ -152,7 +152,7 @@ fn pretty(json: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{LabelAudit, ShardSummary};
+    use crate::{LabelAudit, Manifest, ShardSummary};
 
     fn manifest(objects: u64) -> Manifest {
         Manifest::from_shards(vec![ShardSummary {
@@ -185,7 +185,7 @@ mod tests {
             failures_by_kind: [("mesh".to_string(), 2), ("quarantined".to_string(), 4)].into(),
             license: Some("CC-BY-4.0".into()),
         };
-        let card = render_card(&manifest(1503), &info);
+        let card = render_card(&manifest(1503).totals(), &info);
         let header = card
             .strip_prefix("---\n")
             .and_then(|r| r.split_once("\n---\n"))
@@ -212,7 +212,7 @@ mod tests {
 
     #[test]
     fn without_a_licence_or_failures_the_card_says_so() {
-        let card = render_card(&manifest(5), &CardInfo::default());
+        let card = render_card(&manifest(5).totals(), &CardInfo::default());
         assert!(!card.contains("license:"), "{card}");
         assert!(card.contains("size_categories:\n- n<1K"));
         assert!(card.contains("every object of the catalog is labelled"));

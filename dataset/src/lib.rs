@@ -30,7 +30,7 @@ mod writer;
 
 pub use card::{render_card, CardInfo, CARD_FILE};
 pub use error::{DatasetError, Result};
-pub use manifest::{Manifest, MANIFEST_FORMAT};
+pub use manifest::{Manifest, ManifestTotals, MANIFEST_FORMAT};
 pub use reader::{
     par_shards, read_annotations_dir, shard_paths, Annotations, Objects, Recovered, ShardReader,
     ShardResult,

@@ -8,9 +8,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use uop_proto::farm::v1::{LabelAudit, ShardSummary};
-
-/// Value of [`Manifest::format`].
-pub const MANIFEST_FORMAT: &str = "uop-sim-manifest/1";
+pub use uop_proto::manifest::{ManifestTotals, MANIFEST_FORMAT};
 
 /// The `manifest.json` of a dataset directory: every shard with its counts and checksum.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,26 +35,35 @@ pub struct Manifest {
     pub total_audit: Option<LabelAudit>,
 }
 
-fn common<'a>(mut values: impl Iterator<Item = &'a str>) -> Option<String> {
-    let first = values.next()?;
-    values.all(|v| v == first).then(|| first.to_string())
-}
-
 impl Manifest {
     /// A manifest over the given shards, sorted by file name so the JSON does not depend on
     /// the order shards finished in.
     pub fn from_shards(mut shards: Vec<ShardSummary>) -> Self {
         shards.sort_by(|a, b| a.file.cmp(&b.file));
+        let t = ManifestTotals::of(&shards);
         Manifest {
             format: MANIFEST_FORMAT.into(),
-            generator_version: common(shards.iter().map(|s| s.generator_version.as_str())),
-            params_sha256: common(shards.iter().map(|s| s.params_sha256.as_str())),
-            total_shards: shards.len() as u64,
-            total_objects: shards.iter().map(|s| s.objects).sum(),
-            total_views: shards.iter().map(|s| s.views).sum(),
-            total_bytes: shards.iter().map(|s| s.bytes).sum(),
-            total_audit: LabelAudit::sum(shards.iter().filter_map(|s| s.audit.as_ref())),
+            generator_version: t.generator_version,
+            params_sha256: t.params_sha256,
+            total_shards: t.total_shards,
+            total_objects: t.total_objects,
+            total_views: t.total_views,
+            total_bytes: t.total_bytes,
+            total_audit: t.total_audit,
             shards,
+        }
+    }
+
+    /// What it says of all its shards together.
+    pub fn totals(&self) -> ManifestTotals {
+        ManifestTotals {
+            generator_version: self.generator_version.clone(),
+            params_sha256: self.params_sha256.clone(),
+            total_shards: self.total_shards,
+            total_objects: self.total_objects,
+            total_views: self.total_views,
+            total_bytes: self.total_bytes,
+            total_audit: self.total_audit,
         }
     }
 
@@ -94,10 +101,14 @@ impl Manifest {
 
     /// The JSON text written by [`write`](Self::write).
     pub fn to_json(&self) -> String {
-        // A struct of strings and integers always serialises.
-        let mut s = serde_json::to_string_pretty(self).unwrap_or_default();
-        s.push('\n');
-        s
+        let mut out = Vec::new();
+        // Into memory, of entries that are all there: nothing can fail.
+        let _ = uop_proto::manifest::write_manifest(
+            &mut out,
+            &self.totals(),
+            self.shards.iter().map(Ok::<_, std::convert::Infallible>),
+        );
+        String::from_utf8(out).unwrap_or_default()
     }
 
     /// Writes `dir/manifest.json` atomically; returns its path.

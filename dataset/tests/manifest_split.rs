@@ -50,6 +50,9 @@ fn scanned_manifest_matches_the_writers_and_round_trips() {
     assert_eq!(Manifest::load(&path).unwrap(), scanned);
     // Deterministic: scanning again writes the same bytes.
     assert_eq!(Manifest::scan(dir.path()).unwrap().to_json(), text);
+    // The text written entry by entry is the one the manifest's own JSON always was, so
+    // manifests of earlier versions and the coordinator's (written as it reads its store) agree.
+    assert_eq!(text, serde_json::to_string_pretty(&scanned).unwrap() + "\n");
 
     assert_eq!(verify_dir(dir.path()).unwrap(), Vec::<Problem>::new());
     assert_eq!(verify(dir.path()).unwrap(), Vec::<Problem>::new());
@@ -329,6 +332,10 @@ fn shards_and_manifests_sum_the_label_audit() {
     assert_eq!(m.total_audit, Some(expect));
     assert_eq!(m, Manifest::from_shards(vec![info]));
     assert!(m.to_json().contains("\"held_but_tips\": 1"));
+    assert_eq!(
+        m.to_json(),
+        serde_json::to_string_pretty(&m).unwrap() + "\n"
+    );
     // The records read back carry no per-object audit: the shard's metadata holds the sum.
     let reader = ShardReader::open(dir.path().join(shard_file_name(0))).unwrap();
     assert!(reader.objects().all(|r| r.unwrap().audit.is_none()));

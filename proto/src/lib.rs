@@ -38,6 +38,7 @@ pub mod foxglove {
 
 pub mod audit;
 pub mod catalog;
+pub mod manifest;
 pub mod record;
 pub mod rpc;
 

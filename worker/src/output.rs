@@ -145,6 +145,13 @@ fn unique() -> String {
     format!("{}-{nanos}", std::process::id())
 }
 
+/// The part size of a multipart upload: S3's smallest is 5 MiB; larger parts mean fewer
+/// requests for a run's manifest.
+pub const UPLOAD_PART_BYTES: usize = 16 << 20;
+
+/// Parts of one upload in flight at once, each [`UPLOAD_PART_BYTES`] of memory.
+const UPLOADS_IN_FLIGHT: usize = 4;
+
 /// Where a run's shards are published.
 #[derive(Clone)]
 pub enum Output {
@@ -456,6 +463,85 @@ impl Output {
                         location: location.clone(),
                         source,
                     })?;
+            }
+        }
+        Ok(location)
+    }
+
+    /// Writes `name` as a copy of the local file `local`, replacing it, streamed (a run's
+    /// manifest can be a gigabyte): a directory gets a copy fsynced under a temporary name and
+    /// renamed, an object store one put, or a multipart upload of [`UPLOAD_PART_BYTES`] parts
+    /// when the file is larger than one part.
+    pub async fn write_file(&self, name: &str, local: &Path) -> Result<String, OutputError> {
+        let location = self.location(name);
+        let io = |source| OutputError::Io {
+            location: location.clone(),
+            source,
+        };
+        match self {
+            Output::Dir(dir) => {
+                let (dir, name, local) = (dir.clone(), name.to_string(), local.to_path_buf());
+                blocking(move || {
+                    std::fs::create_dir_all(&dir)?;
+                    let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
+                    let copied = std::fs::copy(&local, &tmp)
+                        .and_then(|_| std::fs::File::open(&tmp)?.sync_all())
+                        .and_then(|()| std::fs::rename(&tmp, dir.join(&name)));
+                    if copied.is_err() {
+                        let _ = std::fs::remove_file(&tmp);
+                    }
+                    copied?;
+                    sync_dir(&dir)
+                })
+                .await
+                .map_err(io)?;
+            }
+            Output::Store { store, prefix, .. } => {
+                let key = Self::key(prefix, name);
+                let store_err = |source| OutputError::Store {
+                    location: location.clone(),
+                    source,
+                };
+                let mut file = tokio::fs::File::open(local).await.map_err(io)?;
+                let size = file.metadata().await.map_err(io)?.len();
+                if size <= UPLOAD_PART_BYTES as u64 {
+                    let bytes = tokio::fs::read(local).await.map_err(io)?;
+                    store
+                        .put(&key, PutPayload::from(bytes))
+                        .await
+                        .map_err(store_err)?;
+                } else {
+                    use tokio::io::AsyncReadExt as _;
+                    let upload = store.put_multipart(&key).await.map_err(store_err)?;
+                    let mut w = object_store::WriteMultipart::new_with_chunk_size(
+                        upload,
+                        UPLOAD_PART_BYTES,
+                    );
+                    let mut buf = vec![0u8; 1 << 20];
+                    let sent: Result<(), OutputError> = async {
+                        loop {
+                            let n = file.read(&mut buf).await.map_err(io)?;
+                            if n == 0 {
+                                return Ok(());
+                            }
+                            // Parts in flight are memory: a few, not the file.
+                            w.wait_for_capacity(UPLOADS_IN_FLIGHT)
+                                .await
+                                .map_err(store_err)?;
+                            w.write(&buf[..n]);
+                        }
+                    }
+                    .await;
+                    match sent {
+                        Ok(()) => {
+                            w.finish().await.map_err(store_err)?;
+                        }
+                        Err(e) => {
+                            let _ = w.abort().await;
+                            return Err(e);
+                        }
+                    }
+                }
             }
         }
         Ok(location)
@@ -1195,5 +1281,34 @@ mod tests {
         assert_eq!(std::fs::read(loc).unwrap(), b"{}");
         out.write("manifest.json", b"[]".to_vec()).await.unwrap();
         assert_eq!(out.read("manifest.json").await.unwrap(), b"[]");
+    }
+
+    #[tokio::test]
+    async fn a_file_is_copied_into_a_directory_whole_and_replaces_the_name() {
+        let d = tempfile::tempdir().unwrap();
+        let out = Output::parse(d.path().join("out").to_str().unwrap()).unwrap();
+        let local = d.path().join("m.json");
+        std::fs::write(&local, b"[1]").unwrap();
+        let at = out.write_file("manifest.json", &local).await.unwrap();
+        assert_eq!(std::fs::read(&at).unwrap(), b"[1]");
+        std::fs::write(&local, b"[1, 2]").unwrap();
+        out.write_file("manifest.json", &local).await.unwrap();
+        assert_eq!(out.read("manifest.json").await.unwrap(), b"[1, 2]");
+        assert!(
+            std::fs::exists(&local).unwrap(),
+            "the local copy is the caller's"
+        );
+        // A missing local file leaves the name as it was and no temporary file behind.
+        let e = out
+            .write_file("manifest.json", &d.path().join("gone"))
+            .await
+            .unwrap_err();
+        assert!(e.to_string().contains("manifest.json"), "{e}");
+        assert_eq!(out.read("manifest.json").await.unwrap(), b"[1, 2]");
+        let names: Vec<_> = std::fs::read_dir(d.path().join("out"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["manifest.json"]);
     }
 }

@@ -156,4 +156,23 @@ async fn publish_and_read_back_through_s3() {
         .unwrap();
     assert_eq!(again.etag, p.etag);
     assert!(again.adopted);
+
+    // A run's manifest, larger than one part, goes up as a multipart upload and comes back
+    // byte for byte; a small one in one put; either replaces what was there.
+    let big: Vec<u8> = (0..uop_worker::output::UPLOAD_PART_BYTES * 2 + 12_345)
+        .map(|i| (i % 251) as u8)
+        .collect();
+    std::fs::write(&local, &big).unwrap();
+    let at = out.write_file("manifest.json", &local).await.unwrap();
+    assert_eq!(at, "s3://shards/run-1/manifest.json");
+    assert!(out.read("manifest.json").await.unwrap() == big);
+    std::fs::write(&local, b"{}\n").unwrap();
+    out.write_file("manifest.json", &local).await.unwrap();
+    assert_eq!(out.read("manifest.json").await.unwrap(), b"{}\n");
+    // A local file that is not there is an error naming the manifest's location.
+    let e = out
+        .write_file("manifest.json", &dir.path().join("gone"))
+        .await
+        .unwrap_err();
+    assert!(e.to_string().contains("manifest.json"), "{e}");
 }

@@ -5,7 +5,7 @@
 use uop_coordinator::{
     CommitStore, ManifestError, ObjectFailure, QuarantinedShard, RunRecord, StatError, StoredObject,
 };
-use uop_dataset::{render_card, CardInfo, Manifest, CARD_FILE, MANIFEST_FILE};
+use uop_dataset::{render_card, CardInfo, CARD_FILE, MANIFEST_FILE};
 use uop_worker::output::Output;
 
 /// A directory or object-store output, as the coordinator uses it.
@@ -43,7 +43,7 @@ impl CommitStore for OutputCommits {
 
     async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
         let RunRecord {
-            shards,
+            manifest,
             failures,
             failures_by_kind,
             quarantined,
@@ -54,9 +54,8 @@ impl CommitStore for OutputCommits {
         let json =
             failures_json(&failures, &quarantined).map_err(|e| ManifestError(Box::new(e)))?;
         self.put(FAILURES_FILE, json).await?;
-        let manifest = Manifest::from_shards(shards);
         let card = render_card(
-            &manifest,
+            &manifest.totals,
             &CardInfo {
                 sources,
                 params_json,
@@ -67,7 +66,10 @@ impl CommitStore for OutputCommits {
         );
         self.put(CARD_FILE, card).await?;
         // Last: a manifest present means the record is whole.
-        self.put(MANIFEST_FILE, manifest.to_json()).await
+        self.output
+            .write_file(MANIFEST_FILE, &manifest.path)
+            .await
+            .map_err(|e| ManifestError(Box::new(e)))
     }
 }
 

@@ -34,7 +34,9 @@ pub struct CoordinatorArgs {
     /// for an S3-compatible server, AWS_ALLOW_HTTP=true for a plain-HTTP one, AWS_REGION,
     /// AWS_ACCESS_KEY_ID, AWS_SECRET_ACCESS_KEY, or an instance role). Workers then read each
     /// mesh from the store themselves, with a presigned URL their lease carries, and need no
-    /// credentials: only a route to the store.
+    /// credentials: only a route to the store. The listing is kept beside the job state
+    /// (STATE with the extension .catalog): a resumed job reads it back instead of listing
+    /// again, and keeps the objects it started with.
     #[arg(long, value_name = "URL")]
     pub catalog: Option<String>,
     /// Where workers put shards: a directory or s3://bucket/prefix.
@@ -134,12 +136,17 @@ pub fn build_coordinator_in(
                 "--catalog {url}: give an s3://BUCKET/PREFIX URL (a directory is --meshes, a list file --list)"
             );
             let started = std::time::Instant::now();
+            let cache = cache_path(&state);
             // The error names the catalog and the store's answer already.
-            let catalog = runtime.block_on(Catalog::list_s3(url))?;
+            let (catalog, how) = runtime.block_on(Catalog::open_s3(url, &cache, state.exists()))?;
+            let done = match how {
+                ListOpen::Read => "listed",
+                ListOpen::Cached => "read back from the cache, as the job started with it",
+            };
             tracing::info!(
                 objects = catalog.len(),
                 secs = started.elapsed().as_secs_f64(),
-                "catalog: {url} listed"
+                "catalog: {url} {done}"
             );
             catalog
         }

@@ -17,6 +17,7 @@
 //! lease's deadline, with the size and ETag listed here for the worker to check.
 
 use super::{is_mesh, permuted, source_of, Catalog, Columns};
+use crate::catalog_cache::{self, ListOpen, Made};
 use crate::error::CoordinatorError;
 use object_store::aws::{AmazonS3, AmazonS3Builder};
 use object_store::path::Path as StorePath;
@@ -40,6 +41,9 @@ pub struct Etag {
 /// own): its size alone is checked.
 const NO_ETAG: u32 = u32::MAX;
 
+/// An [`Etag`]'s bytes in a catalog cache.
+pub(crate) const ETAG_BYTES: usize = 20;
+
 impl std::fmt::Debug for Etag {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(&self.quoted())
@@ -58,6 +62,26 @@ impl Etag {
         let mut md5 = [0u8; 16];
         hex::decode_to_slice(hex_part, &mut md5).ok()?;
         Some(Etag { md5, parts })
+    }
+
+    /// Its bytes in a catalog cache: the MD5, then the part count (little-endian).
+    pub(crate) fn to_bytes(self) -> [u8; ETAG_BYTES] {
+        let mut b = [0u8; ETAG_BYTES];
+        b[..16].copy_from_slice(&self.md5);
+        b[16..].copy_from_slice(&self.parts.to_le_bytes());
+        b
+    }
+
+    /// The ETag of [`Etag::to_bytes`]'s bytes (`b` is [`ETAG_BYTES`] long).
+    pub(crate) fn from_bytes(b: &[u8]) -> Etag {
+        let mut md5 = [0u8; 16];
+        md5.copy_from_slice(&b[..16]);
+        let mut parts = [0u8; 4];
+        parts.copy_from_slice(&b[16..ETAG_BYTES]);
+        Etag {
+            md5,
+            parts: u32::from_le_bytes(parts),
+        }
     }
 
     /// Whether it is the MD5 of the object's bytes (not a multipart upload's).
@@ -198,6 +222,13 @@ pub fn store_for(
         .map_err(|e| bad(e.to_string()))
 }
 
+/// The store of `url` with the `AWS_*` settings of this process's environment.
+fn env_store(url: &str) -> Result<AmazonS3, CoordinatorError> {
+    let vars = std::env::vars_os()
+        .filter_map(|(k, v)| Some((k.into_string().ok()?, v.into_string().ok()?)));
+    store_for(url, vars)
+}
+
 /// The settings any of which gives object_store credentials without the metadata service.
 const CREDENTIAL_VARS: [&str; 4] = [
     "AWS_ACCESS_KEY_ID",
@@ -219,10 +250,55 @@ impl Catalog {
 
     /// Lists `s3://BUCKET/PREFIX` with the `AWS_*` settings of this process's environment.
     pub async fn list_s3(url: &str) -> Result<Catalog, CoordinatorError> {
-        let vars = std::env::vars_os()
-            .filter_map(|(k, v)| Some((k.into_string().ok()?, v.into_string().ok()?)));
-        let store = store_for(url, vars)?;
-        Self::list_store(url, Arc::new(store)).await
+        Self::list_store(url, Arc::new(env_store(url)?)).await
+    }
+
+    /// The catalog of `s3://BUCKET/PREFIX` for a job whose state is beside `cache`: when
+    /// `resuming`, the listing the job started with, read back from `cache` (see
+    /// `catalog_cache`: keys added or removed since are not seen); else, or without a usable
+    /// cache, listed from the store with the `AWS_*` settings of this process's environment,
+    /// and the cache written for the next restart.
+    pub async fn open_s3(
+        url: &str,
+        cache: &Path,
+        resuming: bool,
+    ) -> Result<(Catalog, ListOpen), CoordinatorError> {
+        Self::open_store(url, Arc::new(env_store(url)?), cache, resuming).await
+    }
+
+    /// [`Catalog::open_s3`] with the store given.
+    pub async fn open_store(
+        url: &str,
+        store: Arc<AmazonS3>,
+        cache: &Path,
+        resuming: bool,
+    ) -> Result<(Catalog, ListOpen), CoordinatorError> {
+        if resuming && cache.exists() {
+            match catalog_cache::load(cache, Path::new(url), Made::Store(url)) {
+                Ok((mut c, Some(etags))) => {
+                    let (_, prefix) = parse_url(url).unwrap_or_default();
+                    c.store = Some(Arc::new(StoreCatalog {
+                        url: url.to_string(),
+                        prefix: prefix.to_string(),
+                        store,
+                        etags,
+                    }));
+                    return Ok((c, ListOpen::Cached));
+                }
+                Ok((_, None)) => tracing::warn!(
+                    cache = %cache.display(),
+                    "catalog cache not used (a list's, not a store's): listing {url} again"
+                ),
+                Err(why) => tracing::warn!(
+                    cache = %cache.display(),
+                    "catalog cache not used ({why}): listing {url} again"
+                ),
+            }
+        }
+        let c = Self::list_store(url, store).await?;
+        let etags = c.store.as_ref().map(|s| s.etags.as_slice());
+        catalog_cache::keep(cache, &c, Made::Store(url), etags);
+        Ok((c, ListOpen::Read))
     }
 
     /// Every mesh under the prefix of `url` in `store` (its bucket), listed page by page;
@@ -336,6 +412,10 @@ mod tests {
             assert_eq!(Etag::parse(odd), None, "{odd}");
         }
         assert_eq!(std::mem::size_of::<Etag>(), 20);
+        // As a catalog cache keeps them.
+        for e in [plain, multi] {
+            assert_eq!(Etag::from_bytes(&e.to_bytes()), e);
+        }
     }
 
     #[test]

@@ -230,62 +230,6 @@ impl Coordinator {
             .collect();
         (ix.audit_sum, listed, ix.audited.len() as u32)
     }
-
-    /// Every committed shard as the manifest lists it: its writer's summary, as checked at
-    /// commit.
-    ///
-    /// A commit stored by a coordinator older than `ShardSummary` has no summary of its own
-    /// (its `file` is empty): only for those, the file name comes from `file_name` and the
-    /// object ids from the plan less the failures, as that version listed them.
-    ///
-    /// Read from the store, where each commit was stored whole when it was made (memory keeps
-    /// a stripped copy, see `Commit::strip`): with commits deferred, the caller waits until
-    /// every commit is durable first.
-    pub fn summaries(
-        &self,
-        file_name: impl Fn(u32) -> String,
-    ) -> Result<Vec<ShardSummary>, CoordinatorError> {
-        let mut out = Vec::with_capacity(self.index.count(super::index::Class::Done) as usize);
-        self.store.each_shard::<ShardRecord>(|k, s| {
-            if let Some(c) = s.commit() {
-                out.push(if c.summary.file.is_empty() {
-                    self.legacy_summary(k, c, file_name(k))
-                } else if c.ids_planned {
-                    ShardSummary {
-                        object_ids: self.planned_ids(k, &c.failures),
-                        params_sha256: self.spec.params_sha256.clone(),
-                        ..c.summary.clone()
-                    }
-                } else {
-                    c.summary.clone()
-                });
-            }
-        })?;
-        Ok(out)
-    }
-
-    /// The ids of `shard`'s planned objects less `failures`, in plan order.
-    fn planned_ids(&self, shard: u32, failures: &[ObjectFailure]) -> Vec<String> {
-        let failed: std::collections::HashSet<&str> =
-            failures.iter().map(|f| f.object_id.as_str()).collect();
-        self.plan
-            .objects(&self.catalog, shard)
-            .into_iter()
-            .map(|e| e.object_id)
-            .filter(|id| !failed.contains(id.as_str()))
-            .collect()
-    }
-
-    /// The summary of a commit stored before summaries existed: see [`Self::summaries`].
-    fn legacy_summary(&self, shard: u32, c: &Commit, file: String) -> ShardSummary {
-        ShardSummary {
-            file,
-            object_ids: self.planned_ids(shard, &c.failures),
-            shard_index: shard as u64,
-            params_sha256: self.spec.params_sha256.clone(),
-            ..c.summary.clone()
-        }
-    }
 }
 
 /// How the error of a shard quarantined by [`Coordinator::name_taken`] starts, so that a

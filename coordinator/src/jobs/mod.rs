@@ -16,6 +16,8 @@
 //! - `commits`: recording what a worker reports when a shard is committed (the wire's
 //!   `CompleteRequest`, with the writer's `ShardSummary`) and what the committed shards hold;
 //! - `status`: the run at a glance ([`Status`]);
+//! - `record`: what a finished run leaves beside its shards, its manifest written entry by
+//!   entry from the store;
 //! - `index`: the shards by state, the counts and the next expiry, kept up to date shard by
 //!   shard, so that no call scans every shard.
 
@@ -24,6 +26,7 @@ mod coordinator;
 mod crashes;
 mod index;
 mod lease;
+mod record;
 mod secrets;
 mod shard;
 mod shard_binary;

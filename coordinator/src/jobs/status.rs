@@ -95,38 +95,6 @@ impl Coordinator {
         (listed, self.index.failure_kinds.clone())
     }
 
-    /// What the finished run leaves beside its shards (see [`crate::CommitStore::write_record`]);
-    /// `file_name` names a shard whose summary lacks its file (a commit stored before summaries).
-    pub fn run_record(
-        &self,
-        file_name: impl Fn(u32) -> String,
-    ) -> Result<crate::commit::RunRecord, crate::error::CoordinatorError> {
-        let shards = self.summaries(file_name)?;
-        let mut sources = BTreeMap::new();
-        for id in shards.iter().flat_map(|s| &s.object_ids) {
-            let s = self
-                .catalog
-                .find(id)
-                .map_or("unknown", |i| self.catalog.source(i));
-            *sources.entry(s.to_string()).or_insert(0) += 1;
-        }
-        let (failures, mut failures_by_kind) = self.failures(None);
-        let quarantined = self.quarantined_shards();
-        let lost: u64 = quarantined.iter().map(|q| q.objects.len() as u64).sum();
-        if lost > 0 {
-            failures_by_kind.insert("quarantined".into(), lost);
-        }
-        Ok(crate::commit::RunRecord {
-            shards,
-            failures,
-            failures_by_kind,
-            quarantined,
-            sources,
-            params_json: self.spec.params_json.clone(),
-            seed: self.spec.seed,
-        })
-    }
-
     /// Every quarantined shard with its objects and errors, in shard order.
     pub fn quarantined_shards(&self) -> Vec<crate::commit::QuarantinedShard> {
         self.index

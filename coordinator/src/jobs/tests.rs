@@ -547,6 +547,65 @@ fn committed_shards_are_listed_by_their_writers_summaries() {
 }
 
 #[test]
+fn the_run_record_writes_the_manifest_by_file_name_with_its_totals() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(10), 0).unwrap();
+    let a = c.register("a", 3, 0).unwrap();
+    // Names out of the shards' order, as `shard-{:05}` names are past shard 99,999.
+    let names = ["shard-c.mcap", "shard-a.mcap", "shard-b.mcap"];
+    for t in 0..3u64 {
+        let l = lease(&mut c, &a, t);
+        let objects = l.objects.len() as u64;
+        let d = CompleteRequest {
+            summary: Some(ShardSummary {
+                file: names[l.shard as usize].into(),
+                objects,
+                views: 2 * objects,
+                bytes: 100 + l.shard as u64,
+                generator_version: "g".into(),
+                ..done().summary.unwrap()
+            }),
+            ..done()
+        };
+        c.complete(report(&c, &a, l.shard, l.attempt, d), 10 + t)
+            .unwrap();
+    }
+    let path = dir.path().join("manifest.json");
+    let record = c.run_record(|_| unreachable!(), &path).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert_eq!(record.manifest.bytes, text.len() as u64);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let files: Vec<&str> = v["shards"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["file"].as_str().unwrap())
+        .collect();
+    assert_eq!(files, ["shard-a.mcap", "shard-b.mcap", "shard-c.mcap"]);
+    // The entries are the commits as listed one by one, in the manifest's order.
+    let mut listed = c.summaries(|_| unreachable!()).unwrap();
+    listed.sort_by(|x, y| x.file.cmp(&y.file));
+    for (entry, s) in v["shards"].as_array().unwrap().iter().zip(&listed) {
+        assert_eq!(entry, &serde_json::to_value(s).unwrap());
+    }
+    let t = &record.manifest.totals;
+    assert_eq!(
+        (t.total_shards, t.total_objects, t.total_views),
+        (3, 10, 20)
+    );
+    assert_eq!(t.total_bytes, 303);
+    assert_eq!(t.generator_version.as_deref(), Some("g"));
+    assert_eq!(v["total_objects"], 10);
+    assert_eq!(v["params_sha256"], "p");
+    // Every object is counted under its source once.
+    assert_eq!(record.sources.values().sum::<u64>(), 10);
+    // A record made again replaces the file, byte for byte.
+    let again = c.run_record(|_| unreachable!(), &path).unwrap();
+    assert_eq!(again, record);
+    assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+}
+
+#[test]
 fn a_completion_must_account_for_exactly_the_shards_objects() {
     let dir = tempfile::tempdir().unwrap();
     let mut c = Coordinator::open(&dir.path().join("s.redb"), spec(), catalog(6), 0).unwrap();

@@ -178,6 +178,66 @@ async fn a_listed_prefix_is_the_catalog_of_the_same_files_in_a_directory() {
     eprintln!("listed 1,250 keys (1,000 meshes) from moto in {secs:.2} s");
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_resumed_job_reads_its_listing_back_from_the_cache() {
+    let Some(m) = moto() else { return };
+    let store = store(m.1);
+    let work = tempfile::tempdir().unwrap();
+    let files: Vec<_> = files().into_iter().take(40).collect();
+    put_both(&store, &work.path().join("meshes"), "x/meshes", &files).await;
+    let url = "s3://cat/x/meshes";
+    let cache = work.path().join("job.catalog");
+    let (listed, how) = Catalog::open_store(url, store.clone(), &cache, false)
+        .await
+        .unwrap();
+    assert_eq!(how, ListOpen::Read);
+    assert!(cache.exists());
+    // A key removed after the start: the resumed job keeps the catalog it started with, ETags
+    // and all (a worker reading the missing key fails on it, as for any object gone).
+    let (gone, _) = &files[1];
+    store
+        .delete(&StorePath::from(format!("x/meshes/{gone}")))
+        .await
+        .unwrap();
+    let (again, how) = Catalog::open_store(url, store.clone(), &cache, true)
+        .await
+        .unwrap();
+    assert_eq!(how, ListOpen::Cached);
+    assert_eq!(again, listed, "entries and ETags");
+    assert_eq!(again.digest(), listed.digest());
+    let s = again.store().unwrap();
+    assert_eq!(s.url(), url);
+    let url0 = s
+        .sign_get(&again.entry(0).rel_path, std::time::Duration::from_secs(60))
+        .await
+        .unwrap();
+    assert!(url0.contains("/x/meshes/"), "{url0}");
+    // A new job, another prefix's cache or a damaged one: listed again.
+    let (fresh, how) = Catalog::open_store(url, store.clone(), &cache, false)
+        .await
+        .unwrap();
+    assert_eq!((fresh.len(), how), (listed.len() - 1, ListOpen::Read));
+    let other = "s3://cat/x";
+    let (_, how) = Catalog::open_store(other, store.clone(), &cache, true)
+        .await
+        .unwrap();
+    assert_eq!(how, ListOpen::Read, "a cache of another URL is not used");
+    let (_, how) = Catalog::open_store(url, store.clone(), &cache, true)
+        .await
+        .unwrap();
+    assert_eq!(how, ListOpen::Read, "the cache was the other URL's");
+    let mut bytes = std::fs::read(&cache).unwrap();
+    let last = bytes.len() - 30;
+    bytes[last] ^= 1;
+    std::fs::write(&cache, &bytes).unwrap();
+    let (c, how) = Catalog::open_store(url, store, &cache, true).await.unwrap();
+    assert_eq!(
+        (how, c.len()),
+        (ListOpen::Read, fresh.len()),
+        "a damaged ETag column"
+    );
+}
+
 /// The job tests' spec, with a lease long enough for a listing and a signing round.
 fn spec() -> JobSpec {
     JobSpec {
