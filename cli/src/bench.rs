@@ -393,6 +393,10 @@ fn bench_coordinator(a: BenchCoordinatorArgs) -> Result<ExitCode> {
         report.commit_groups, report.batches_per_group, report.mean_commit_ms,
         report.max_commit_ms, report.slow_commits
     );
+    println!(
+        "  the run's record: a {:.1} MiB manifest, written entry by entry; the last Complete, which waits for it, took {:.0} ms",
+        mib(report.manifest_bytes), report.max_complete_ms
+    );
     if report.lost_races > 0 {
         println!(
             "  {} completions lost to another copy of their shard (speculation at the end)",

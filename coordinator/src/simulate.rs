@@ -72,6 +72,8 @@ pub struct SimReport {
     pub p50_complete_ms: f64,
     /// Complete latency, 99th percentile, ms.
     pub p99_complete_ms: f64,
+    /// The longest Complete, ms: the last one waits for the run's record to be made.
+    pub max_complete_ms: f64,
     /// Register latency, median, ms.
     pub p50_register_ms: f64,
     /// Register latency, 99th percentile, ms.
@@ -120,6 +122,8 @@ pub struct SimReport {
     pub restart_s: f64,
     /// A default Status answer, encoded, at the end of the run.
     pub status_bytes: u64,
+    /// The run's `manifest.json`, as the coordinator wrote it beside its state at the end.
+    pub manifest_bytes: u64,
     /// Bytes through the coordinator per object: mesh bytes it served (none here: the
     /// simulated workers fetch nothing) plus every RPC's encoded request and answer, divided
     /// by the objects committed.
@@ -150,9 +154,13 @@ const SIM_SHARD_BYTES: u64 = 1 << 20;
 
 /// The output of a simulated run: it holds, under each shard's name, the shard a simulated
 /// worker would have written (its size and checksum follow from the name), and keeps no
-/// record.
+/// record (the record is made as a run's is, and its manifest's size noted in
+/// [`MANIFEST_BYTES`]).
 #[derive(Debug, Default)]
 pub struct SimOutput;
+
+/// The size of the last manifest a simulated run made, in this process (the coordinator's).
+static MANIFEST_BYTES: AtomicU64 = AtomicU64::new(0);
 
 /// The checksum a simulated shard file `name` has.
 fn sim_sha256(name: &str) -> String {
@@ -176,6 +184,7 @@ impl CommitStore for SimOutput {
     }
     async fn write_record(&self, record: RunRecord) -> Result<String, ManifestError> {
         // The manifest was made as a run's is (what the benchmark measures); it goes nowhere.
+        MANIFEST_BYTES.store(record.manifest.bytes, Ordering::Relaxed);
         Ok(format!(
             "sim:// ({} shards, a {}-byte manifest not kept)",
             record.manifest.totals.total_shards, record.manifest.bytes
@@ -320,7 +329,8 @@ impl Child {
 
     /// Stops it by closing its input, on which it stops serving and exits; returns the
     /// transactions its group commit made and the calls' batches they held.
-    fn stop(mut self) -> Result<GroupTally, SimError> {
+    /// Stops it; returns its group commit's figures and the size of the manifest it made.
+    fn stop(mut self) -> Result<(GroupTally, u64), SimError> {
         use std::io::BufRead;
         drop(self.process.stdin.take());
         let mut line = String::new();
@@ -332,13 +342,14 @@ impl Child {
                 .and_then(|v| v.parse().ok())
                 .unwrap_or(0)
         };
-        Ok(GroupTally {
+        let tally = GroupTally {
             groups: field("groups"),
             batches: field("batches"),
             commit_us: field("commit_us"),
             commit_us_max: field("commit_us_max"),
             slow_commits: field("slow_commits"),
-        })
+        };
+        Ok((tally, field("manifest_bytes")))
     }
 
     fn wait(&mut self) -> Result<(), SimError> {
@@ -392,12 +403,13 @@ pub async fn serve(cfg: &SimConfig) -> Result<(), SimError> {
     // The parent may have stopped reading: nothing to tell then.
     let _ = writeln!(
         std::io::stdout(),
-        "groups={} batches={} commit_us={} commit_us_max={} slow_commits={}",
+        "groups={} batches={} commit_us={} commit_us_max={} slow_commits={} manifest_bytes={}",
         t.groups,
         t.batches,
         t.commit_us,
         t.commit_us_max,
-        t.slow_commits
+        t.slow_commits,
+        MANIFEST_BYTES.load(Ordering::Relaxed)
     );
     Ok(())
 }
@@ -484,7 +496,7 @@ pub async fn run(
     logs.extend(drive(&cfg, second.addr, &done, deadline, None, &watched).await?);
     secs += resumed.elapsed().as_secs_f64();
     let second_peak_rss_bytes = second.peak_rss();
-    let tally = second.stop()?;
+    let (tally, manifest_bytes) = second.stop()?;
     let state_bytes = std::fs::metadata(&state).map_err(io(&state))?.len();
     let compacted_bytes = {
         let mut s =
@@ -520,6 +532,7 @@ pub async fn run(
         p99_renew_ms: p(&mut all.renew, 0.99),
         p50_complete_ms: p(&mut all.complete, 0.5),
         p99_complete_ms: p(&mut all.complete, 0.99),
+        max_complete_ms: p(&mut all.complete, 1.0),
         p50_register_ms: p(&mut all.register, 0.5),
         p99_register_ms: p(&mut all.register, 0.99),
         state_bytes,
@@ -541,6 +554,7 @@ pub async fn run(
         max_commit_ms: tally.commit_us_max as f64 / 1e3,
         slow_commits: tally.slow_commits,
         status_bytes,
+        manifest_bytes,
         rpc_bytes_per_object: all.rpc_bytes as f64 / all.objects.max(1) as f64,
     })
 }

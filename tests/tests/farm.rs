@@ -2084,6 +2084,8 @@ fn the_coordinator_benchmark_runs_every_shard_once_across_its_restart() {
         "peak_rss_bytes",
         "status_bytes",
         "batches_per_group",
+        // The run's record was made, its manifest written entry by entry.
+        "manifest_bytes",
     ] {
         assert!(r[key].as_f64().is_some_and(|v| v > 0.0), "{key}: {r}");
     }
