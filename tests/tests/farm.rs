@@ -2287,3 +2287,121 @@ fn an_object_overwritten_after_the_listing_fails_as_changed_and_is_not_labelled(
     // Labelled: the other three, and not the changed one under its old id.
     assert_eq!(object_ids(&out).len(), 3);
 }
+
+/// What [`expiring_proxy`] did with each signed GET: the key, and whether it was refused.
+type ProxyLog = std::sync::Arc<std::sync::Mutex<Vec<(String, bool)>>>;
+
+/// A proxy in front of moto on `upstream` that refuses the first presigned GET of each key
+/// with the 403 S3 gives an expired URL (moto does not expire presigned URLs) and passes every
+/// other request through, one request a connection (it asks both ends for `Connection:
+/// close`, so each request is seen). Returns its port and its log.
+fn expiring_proxy(upstream: u16) -> (u16, ProxyLog) {
+    use std::io::{Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let log: ProxyLog = Default::default();
+    let seen = log.clone();
+    std::thread::spawn(move || {
+        for client in listener.incoming() {
+            let Ok(mut client) = client else { continue };
+            let log = seen.clone();
+            std::thread::spawn(move || {
+                // The request's head, and what came after it in the same reads.
+                let mut buf = Vec::new();
+                let mut chunk = [0u8; 8192];
+                let end = loop {
+                    if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+                        break i + 4;
+                    }
+                    match client.read(&mut chunk) {
+                        Ok(0) | Err(_) => return,
+                        Ok(n) => buf.extend_from_slice(&chunk[..n]),
+                    }
+                };
+                let head = String::from_utf8_lossy(&buf[..end]).into_owned();
+                let mut line = head.lines().next().unwrap_or("").split(' ');
+                let (method, target) = (line.next().unwrap_or(""), line.next().unwrap_or(""));
+                if method == "GET" && target.contains("X-Amz-Signature=") {
+                    let key = target.split('?').next().unwrap_or("").to_string();
+                    let mut log = log.lock().unwrap();
+                    let first = !log.iter().any(|(k, _)| *k == key);
+                    log.push((key, first));
+                    drop(log);
+                    if first {
+                        let body = "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<Error><Code>AccessDenied</Code><Message>Request has expired</Message></Error>";
+                        let _ = write!(
+                            client,
+                            "HTTP/1.1 403 Forbidden\r\nContent-Type: application/xml\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+                            body.len()
+                        );
+                        return;
+                    }
+                }
+                let mut rewritten: String = head
+                    .trim_end_matches("\r\n")
+                    .split("\r\n")
+                    .filter(|l| !l.to_ascii_lowercase().starts_with("connection:"))
+                    .map(|l| format!("{l}\r\n"))
+                    .collect();
+                rewritten.push_str("Connection: close\r\n\r\n");
+                let Ok(mut up) = std::net::TcpStream::connect(("127.0.0.1", upstream)) else {
+                    return;
+                };
+                if up.write_all(rewritten.as_bytes()).is_err() || up.write_all(&buf[end..]).is_err()
+                {
+                    return;
+                }
+                // The rest of a body upstream, the answer back until moto closes.
+                let (mut from, mut to) = (client.try_clone().unwrap(), up.try_clone().unwrap());
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut from, &mut to);
+                });
+                let _ = std::io::copy(&mut up, &mut client);
+                let _ = client.shutdown(std::net::Shutdown::Both);
+            });
+        }
+    });
+    (port, log)
+}
+
+#[test]
+fn a_url_the_store_refuses_as_expired_is_signed_again_and_the_mesh_read() {
+    let work = tempfile::tempdir().unwrap();
+    let Some((_moto, port)) = moto(work.path(), "uop") else {
+        return;
+    };
+    let meshes = work.path().join("meshes");
+    synth(&meshes, 4);
+    upload(port, &meshes, "m");
+    let (proxy, log) = expiring_proxy(port);
+    // The coordinator lists and signs through the proxy, so the workers read through it too.
+    let endpoint = format!("http://127.0.0.1:{proxy}");
+    let env = moto_env(&endpoint);
+    let out = work.path().join("out");
+    let mut args = vec!["--catalog", "s3://uop/m", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(&["--shard-size", "2", "--no-speculate"]);
+    args.extend_from_slice(&FAST);
+    let s = run_farm(work.path(), "expired", &args, &env);
+    assert_eq!(s["objects"]["failed"], 0, "{s}");
+    assert_eq!(s["shards"]["done"], 2, "{s}");
+    assert!(verify(&out));
+    assert_eq!(object_ids(&out).len(), 4);
+    // Each mesh's first URL was refused, and each was then read with another GET (the URLs a
+    // renewal signed again).
+    let log = log.lock().unwrap().clone();
+    let refused: Vec<&String> = log.iter().filter(|(_, r)| *r).map(|(k, _)| k).collect();
+    assert_eq!(refused.len(), 4, "{log:?}");
+    for k in refused {
+        assert!(
+            log.iter().any(|(k2, r)| k2 == k && !r),
+            "{k} was not read again: {log:?}"
+        );
+    }
+    // ... after asking the coordinator to sign them again, once a mesh.
+    let worker_log = std::fs::read_to_string(work.path().join("worker-expired.log")).unwrap();
+    assert_eq!(
+        worker_log.matches("asking for fresh URLs").count(),
+        4,
+        "{worker_log}"
+    );
+}
