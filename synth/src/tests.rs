@@ -552,3 +552,177 @@ fn translate_mesh(m: &Mesh, d: [f64; 3]) -> Mesh {
     }
     m
 }
+
+/// SHA-256 (FIPS 180-4), in the tests so that pinning bytes needs no new dependency.
+pub(crate) fn sha256_hex(data: &[u8]) -> String {
+    const K: [u32; 64] = [
+        0x428a2f98, 0x71374491, 0xb5c0fbcf, 0xe9b5dba5, 0x3956c25b, 0x59f111f1, 0x923f82a4,
+        0xab1c5ed5, 0xd807aa98, 0x12835b01, 0x243185be, 0x550c7dc3, 0x72be5d74, 0x80deb1fe,
+        0x9bdc06a7, 0xc19bf174, 0xe49b69c1, 0xefbe4786, 0x0fc19dc6, 0x240ca1cc, 0x2de92c6f,
+        0x4a7484aa, 0x5cb0a9dc, 0x76f988da, 0x983e5152, 0xa831c66d, 0xb00327c8, 0xbf597fc7,
+        0xc6e00bf3, 0xd5a79147, 0x06ca6351, 0x14292967, 0x27b70a85, 0x2e1b2138, 0x4d2c6dfc,
+        0x53380d13, 0x650a7354, 0x766a0abb, 0x81c2c92e, 0x92722c85, 0xa2bfe8a1, 0xa81a664b,
+        0xc24b8b70, 0xc76c51a3, 0xd192e819, 0xd6990624, 0xf40e3585, 0x106aa070, 0x19a4c116,
+        0x1e376c08, 0x2748774c, 0x34b0bcb5, 0x391c0cb3, 0x4ed8aa4a, 0x5b9cca4f, 0x682e6ff3,
+        0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
+        0xc67178f2,
+    ];
+    let mut h: [u32; 8] = [
+        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab,
+        0x5be0cd19,
+    ];
+    let mut msg = data.to_vec();
+    msg.push(0x80);
+    while msg.len() % 64 != 56 {
+        msg.push(0);
+    }
+    msg.extend_from_slice(&(data.len() as u64 * 8).to_be_bytes());
+    for block in msg.chunks_exact(64) {
+        let mut w = [0u32; 64];
+        for (i, word) in block.chunks_exact(4).enumerate() {
+            w[i] = u32::from_be_bytes([word[0], word[1], word[2], word[3]]);
+        }
+        for i in 16..64 {
+            let s0 = w[i - 15].rotate_right(7) ^ w[i - 15].rotate_right(18) ^ (w[i - 15] >> 3);
+            let s1 = w[i - 2].rotate_right(17) ^ w[i - 2].rotate_right(19) ^ (w[i - 2] >> 10);
+            w[i] = w[i - 16]
+                .wrapping_add(s0)
+                .wrapping_add(w[i - 7])
+                .wrapping_add(s1);
+        }
+        let mut s = h;
+        for i in 0..64 {
+            let s1 = s[4].rotate_right(6) ^ s[4].rotate_right(11) ^ s[4].rotate_right(25);
+            let ch = (s[4] & s[5]) ^ (!s[4] & s[6]);
+            let t1 = s[7]
+                .wrapping_add(s1)
+                .wrapping_add(ch)
+                .wrapping_add(K[i])
+                .wrapping_add(w[i]);
+            let s0 = s[0].rotate_right(2) ^ s[0].rotate_right(13) ^ s[0].rotate_right(22);
+            let maj = (s[0] & s[1]) ^ (s[0] & s[2]) ^ (s[1] & s[2]);
+            let t2 = s0.wrapping_add(maj);
+            s = [
+                t1.wrapping_add(t2),
+                s[0],
+                s[1],
+                s[2],
+                s[3].wrapping_add(t1),
+                s[4],
+                s[5],
+                s[6],
+            ];
+        }
+        for (a, b) in h.iter_mut().zip(s) {
+            *a = a.wrapping_add(b);
+        }
+    }
+    h.iter().map(|x| format!("{x:08x}")).collect()
+}
+
+#[test]
+fn sha256_matches_the_standard_vectors() {
+    assert_eq!(
+        sha256_hex(b""),
+        "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855"
+    );
+    assert_eq!(
+        sha256_hex(b"abc"),
+        "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    );
+    // Two blocks: the padding spills into a second one.
+    assert_eq!(
+        sha256_hex(b"abcdbcdecdefdefgefghfghighijhijkijkljklmklmnlmnomnopnopq"),
+        "248d6a61d20638b8e5c026930c3e6039a33ce45964ff2167f6ecedd419db06c1"
+    );
+}
+
+/// The default dataset (`uop synth`, `uop farm local`) byte for byte: these hashes were taken
+/// from `write_dataset` before the category generators were added, so any change to the kind
+/// schedule, a kind's sampling or the OBJ/manifest format shows up here.
+#[test]
+fn default_dataset_bytes_are_pinned() {
+    let dir = tempfile::tempdir().unwrap();
+    let s0 = dir.path().join("s0");
+    let s7 = dir.path().join("s7");
+    write_dataset(&s0, 15, 0).unwrap();
+    write_dataset(&s7, 15, 7).unwrap();
+    let pinned = [
+        (
+            "s0/000000_table.obj",
+            "25291527cb428697a5c430c14aff72e8514c678d0f0432a59aa285c12ea31106",
+        ),
+        (
+            "s0/000001_bowl.obj",
+            "5bc129e78c6d1a4ab28818fe4097ea7bae6b85c8911415a877787a4d8edc2dc2",
+        ),
+        (
+            "s0/000002_cone.obj",
+            "b24ee8ae05cec0f6437aa70d79e1a02622ab94163b77e4a9bbca6d20358d73a2",
+        ),
+        (
+            "s0/000003_prism.obj",
+            "c3b113f241e9757f2cf3d58c4c6beb16526df8107269bca079f6f9b49eb78932",
+        ),
+        (
+            "s0/000004_mug.obj",
+            "16f4599b2d078cb393dc0f02c3a0f6b40080e6e89b6f7f5b39236874be22b183",
+        ),
+        (
+            "s0/000005_box.obj",
+            "9946820fb5145cee1463d13099e7f7dfc6c25259f7b2746eb9b2d9a58edc5007",
+        ),
+        (
+            "s0/000006_cylinder.obj",
+            "1ef8ca06fdfde48150340cefe33251679e3183aa8cd1b7a28cb959d3bea6bb0c",
+        ),
+        (
+            "s0/000007_torus.obj",
+            "3981147528760d777ec816f88c654c99db19b52ea90df78e780a881ef6e2d38e",
+        ),
+        (
+            "s0/000008_chair.obj",
+            "7c0d8a5fb9913ce9248d770a7a2a3fe4bf7ee04c61d9f3b6f32165036b2aff90",
+        ),
+        (
+            "s0/000009_hemisphere.obj",
+            "5dc9fd19fff6297e254f91e27a88f95d258db4440b4e2588204862065da81a85",
+        ),
+        (
+            "s0/000010_l_block.obj",
+            "6e01a498e37150391aaeb04b9b1c971eafcf23957d3b8c06aa5ed6b34113f325",
+        ),
+        (
+            "s0/000011_sphere.obj",
+            "cd5e1490bb8580cf92e40081d7e8d8f321f329073f0d8c1e55f234ae002af755",
+        ),
+        (
+            "s0/000012_superquadric.obj",
+            "53c4a57cffd915a3802c0ee8c61fcc8cb8bf308ce1dc572fcd0c3c2a6c9f7533",
+        ),
+        (
+            "s0/000013_convex_polytope.obj",
+            "a8363af5d1ba65bd04fbfee41922b68df11d7fe52189a2c56bc9a526b9678b8c",
+        ),
+        (
+            "s0/000014_bottle.obj",
+            "05765718a4e964c5f994304b1a03c77519fd837584b3c09447894ed9b2579d2b",
+        ),
+        (
+            "s0/synth.json",
+            "0e95d0208768a9291c84e00b4fdf780cebdd7ef87aa2e578fae4e0e3f15ac9e6",
+        ),
+        (
+            "s7/000003_bowl.obj",
+            "5ba98fb31167c782ae0202853cc67580e3fa0d8f99ddc013f80be20957924e91",
+        ),
+        (
+            "s7/synth.json",
+            "42af27f3791dbebbea9d44baef7ea9920b7952991cc9620332748b689da4f2ce",
+        ),
+    ];
+    for (file, hash) in pinned {
+        let bytes = std::fs::read(dir.path().join(file)).unwrap();
+        assert_eq!(sha256_hex(&bytes), hash, "{file} changed");
+    }
+}
