@@ -20,31 +20,31 @@ pub(crate) fn unit<R: RngCore + ?Sized>(rng: &mut R) -> f64 {
     (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-fn uniform<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
+pub(crate) fn uniform<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * unit(rng)
 }
 
 /// Integer in `lo..=hi`; the modulo bias (< 2^-50 here) is irrelevant.
-fn int<R: RngCore + ?Sized>(rng: &mut R, lo: usize, hi: usize) -> usize {
+pub(crate) fn int<R: RngCore + ?Sized>(rng: &mut R, lo: usize, hi: usize) -> usize {
     lo + (rng.next_u64() % (hi - lo + 1) as u64) as usize
 }
 
-fn chance<R: RngCore + ?Sized>(rng: &mut R, p: f64) -> bool {
+pub(crate) fn chance<R: RngCore + ?Sized>(rng: &mut R, p: f64) -> bool {
     unit(rng) < p
 }
 
 /// Rounded to 0.1 mm.
-fn len(x: f64) -> f64 {
+pub(crate) fn len(x: f64) -> f64 {
     (x * 1e4).round() / 1e4
 }
 
 /// A length uniform in `lo..hi` metres, rounded to 0.1 mm.
-fn length<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
+pub(crate) fn length<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
     len(uniform(rng, lo, hi))
 }
 
 /// A dimensionless ratio uniform in `lo..hi`, rounded to 1e-3.
-fn ratio<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
+pub(crate) fn ratio<R: RngCore + ?Sized>(rng: &mut R, lo: f64, hi: f64) -> f64 {
     (uniform(rng, lo, hi) * 1e3).round() / 1e3
 }
 

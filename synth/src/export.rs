@@ -79,7 +79,7 @@ pub fn write_dataset(dir: &Path, count: u64, seed: u64) -> io::Result<Vec<PathBu
     Ok(paths)
 }
 
-fn write_atomically(
+pub(crate) fn write_atomically(
     path: &Path,
     body: impl FnOnce(&mut BufWriter<fs::File>) -> io::Result<()>,
 ) -> io::Result<()> {

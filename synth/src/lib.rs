@@ -10,20 +10,38 @@
 //! `superquadric`, `torus`, `l_block`, `convex_polytope*`) are centred on their bounding box
 //! at the origin; `hemisphere` has its flat face on z = 0; everyday objects (bowl, mug,
 //! bottle, table, chair) stand on z = 0 centred on the z axis. Units are metres.
+//!
+//! Besides the default dataset ([`generate`], [`write_dataset`]), [`Category`] lists the 22
+//! object categories of Upright-Net's scheme used by the UOP paper's Table III, with a
+//! generator of real-world size for each ([`sample_category`]) and a writer for the
+//! train/eval split ([`write_category_split`]).
 
+mod buildings;
 mod catalog;
+mod category;
+#[cfg(test)]
+mod category_tests;
 mod check;
+mod containers;
+mod devices;
 mod export;
+mod furniture;
+mod headwear;
 mod hull;
+mod lighting;
+mod parts;
 mod primitives;
 mod shapes;
+mod split;
 #[cfg(test)]
 mod tests;
+mod vehicles;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use uop_geometry::mesh::Mesh;
 
+pub use category::{sample_category, Category, Group};
 pub use check::{check_closed, NotClosed, PartDefect, PartStats};
 pub use export::{write_dataset, write_obj};
 pub use hull::{convex_hull, convex_polytope, convex_polytope_fit};
@@ -31,6 +49,11 @@ pub use primitives::{box_mesh, cone, hemisphere, l_block, prism, superquadric, t
 pub use shapes::{
     bottle, bowl, chair, mug, table, table_with_inset, BottleParams, BowlParams, ChairParams,
     MugParams,
+};
+pub use split::{
+    category_object, category_rng, table_iii_counts, write_category_split, write_split,
+    CategoryCount, CategorySplit, Split, SplitError, SplitObject, EVAL_PER_CATEGORY,
+    SPLIT_MANIFEST, TRAIN_PER_CATEGORY,
 };
 
 /// The families of generated objects.

@@ -388,7 +388,7 @@ fn kind_names_match_serde() {
 }
 
 /// Minimal OBJ reader: `v`, `f` (1-based, triangles) and `o` lines.
-fn parse_obj(text: &str) -> Mesh {
+pub(crate) fn parse_obj(text: &str) -> Mesh {
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     let mut starts = Vec::new();
