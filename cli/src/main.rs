@@ -59,7 +59,27 @@ enum Command {
     Bench(bench::BenchCommand),
 }
 
+// glibc's malloc was a fifth of the coordinator's CPU at a thousand workers (`perf` on `uop
+// bench coordinator`: `_int_malloc`, `malloc_consolidate`, `_int_free`): every RPC allocates
+// its messages, strings and buffers. mimalloc's thread-local free lists make that small.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+/// mimalloc's `mi_option_purge_delay`: its index in `mi_option_e`, the same in the v2 and v3
+/// headers (`libmimalloc-sys` names no constant for it).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
+/// Freed memory goes back to the system at once instead of a second later (mimalloc v3's
+/// default): a training step frees and allocates tensors of hundreds of megabytes within
+/// milliseconds, and the delay kept both mapped (peak 2.07 GB against 1.74 GB at once, `uop bench train --batch-size 8 --points
+/// 2048 --k 40`).
+fn purge_at_once() {
+    // SAFETY: sets an integer option of the allocator; any value is valid for it.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, 0) }
+}
+
 fn main() -> ExitCode {
+    purge_at_once();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -86,6 +106,23 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_purge_delay_option_is_the_one_set() {
+        use libmimalloc_sys::{mi_option_get, mi_option_set};
+        // SAFETY: reads and sets integer options of the allocator.
+        unsafe {
+            // Its default in the mimalloc built (v3: 1,000 ms, `src/options.c`; no neighbour
+            // of index 15 has it), then what `purge_at_once` sets, read back.
+            assert_eq!(mi_option_get(super::MI_OPTION_PURGE_DELAY), 1000);
+            super::purge_at_once();
+            assert_eq!(mi_option_get(super::MI_OPTION_PURGE_DELAY), 0);
+            mi_option_set(super::MI_OPTION_PURGE_DELAY, 1000);
         }
     }
 }

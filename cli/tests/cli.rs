@@ -206,6 +206,60 @@ fn synth_is_deterministic_and_labels() {
 }
 
 #[test]
+fn synth_writes_the_table_iii_category_split() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("split");
+    let o = out.to_str().unwrap();
+    let r = uop(&[
+        "synth",
+        "--categories",
+        "--train",
+        "2",
+        "--eval",
+        "1",
+        "--out",
+        o,
+    ]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let split: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("split.json")).unwrap()).unwrap();
+    let text = split.to_string();
+    // 22 categories of 3; each file there and a mesh the labeller reads.
+    let mut files = Vec::new();
+    for o in split["objects"].as_array().expect("objects") {
+        files.push(o["file"].as_str().unwrap().to_string());
+    }
+    assert_eq!(files.len(), 66, "{text}");
+    for f in [
+        "bed/bed_000.obj",
+        "helicopter/helicopter_002.obj",
+        "mug/mug_001.obj",
+    ] {
+        assert!(files.iter().any(|x| x == f), "{f}: {files:?}");
+    }
+    let label = uop(&[
+        "label",
+        out.join("sofa/sofa_000.obj").to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        label.status.success(),
+        "{}",
+        String::from_utf8_lossy(&label.stderr)
+    );
+    // Wrong flags are said, not guessed at.
+    let both = uop(&["synth", "--categories", "--count", "5", "--out", o]);
+    assert!(!both.status.success());
+    let alone = uop(&["synth", "--train", "5", "--out", o]);
+    assert!(!alone.status.success());
+    assert!(
+        String::from_utf8_lossy(&alone.stderr).contains("--categories"),
+        "{}",
+        String::from_utf8_lossy(&alone.stderr)
+    );
+}
+
+#[test]
 fn output_bytes_do_not_depend_on_the_thread_count() {
     let dir = tempfile::tempdir().unwrap();
     let meshes = dir.path().join("m");
