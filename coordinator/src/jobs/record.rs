@@ -100,7 +100,9 @@ impl Coordinator {
             source,
         };
         let reader = self.store.shard_reader()?;
-        let entries = order.iter().map(|&(_, k)| {
+        // An entry's error, kept whole to be returned as it is (the writer only says it).
+        let failed = std::cell::RefCell::new(None);
+        let entry = |k: u32| {
             let rec: Option<ShardRecord> = reader.get(k)?;
             match rec.as_ref().and_then(ShardRecord::commit) {
                 Some(c) => Ok(self.summary_of(k, c, file_name)),
@@ -111,10 +113,21 @@ impl Coordinator {
                     format!("shard {k} was committed and is not any more"),
                 )),
             }
+        };
+        let entries = order.iter().map(|&(_, k)| {
+            entry(k).map_err(|e| {
+                let said = e.to_string();
+                failed.borrow_mut().get_or_insert(e);
+                said
+            })
         });
         let file = std::fs::File::create(path).map_err(io)?;
         let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
-        write_manifest(&mut out, totals, entries).map_err(|e| match e {
+        let written = write_manifest(&mut out, totals, entries);
+        if let Some(e) = failed.into_inner() {
+            return Err(e);
+        }
+        written.map_err(|e| match e {
             uop_proto::manifest::ManifestWriteError::Io(source) => io(source),
             other => CoordinatorError::store(self.store.path(), other),
         })?;
