@@ -109,30 +109,19 @@ impl Category {
     ];
 
     /// All 22 categories: the seen ones, then the unseen ones.
-    pub const ALL: [Category; 22] = [
-        Category::Bed,
-        Category::Bench,
-        Category::Bottle,
-        Category::Bowl,
-        Category::Bus,
-        Category::Cabinet,
-        Category::Camera,
-        Category::Cap,
-        Category::Car,
-        Category::Chair,
-        Category::Jar,
-        Category::Laptop,
-        Category::Mug,
-        Category::Printer,
-        Category::Table,
-        Category::Basket,
-        Category::Helicopter,
-        Category::Lamp,
-        Category::Pot,
-        Category::Skateboard,
-        Category::Sofa,
-        Category::Tower,
-    ];
+    pub const ALL: [Category; 22] = {
+        let mut all = [Category::Bed; 22];
+        let mut i = 0;
+        while i < Self::SEEN.len() {
+            all[i] = Self::SEEN[i];
+            i += 1;
+        }
+        while i < all.len() {
+            all[i] = Self::UNSEEN[i - Self::SEEN.len()];
+            i += 1;
+        }
+        all
+    };
 
     /// The snake_case name, identical to the serde representation.
     pub fn name(&self) -> &'static str {
