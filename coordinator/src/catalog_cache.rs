@@ -188,12 +188,13 @@ fn store(
     std::fs::rename(&tmp, cache)
 }
 
-/// The cached catalog made from `made`, with its ETags if a store's, or why it cannot be used.
+/// The cached catalog made from `made`, with its ETags (a store's; none for a list's), or why
+/// it cannot be used.
 pub(crate) fn load(
     cache: &Path,
     root: &Path,
     made: Made<'_>,
-) -> Result<(Catalog, Option<Vec<Etag>>), String> {
+) -> Result<(Catalog, Vec<Etag>), String> {
     let file = std::fs::File::open(cache).map_err(|e| e.to_string())?;
     let mut r = CrcRead {
         inner: std::io::BufReader::with_capacity(1 << 20, file),
@@ -242,9 +243,9 @@ pub(crate) fn load(
     let etags = if with_etags {
         let mut raw = vec![0u8; catalog.len() * ETAG_BYTES];
         r.read_exact(&mut raw).map_err(|e| e.to_string())?;
-        Some(raw.chunks_exact(ETAG_BYTES).map(Etag::from_bytes).collect())
+        raw.chunks_exact(ETAG_BYTES).map(Etag::from_bytes).collect()
     } else {
-        None
+        Vec::new()
     };
     let crc = r.crc.finalize();
     let mut stored = [0u8; 4];

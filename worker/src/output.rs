@@ -145,6 +145,31 @@ fn unique() -> String {
     format!("{}-{nanos}", std::process::id())
 }
 
+/// Puts a file `name` into `dir` whole, replacing it: `fill` writes it under a temporary name
+/// of this process's, which is fsynced and renamed in (removed if anything fails), then the
+/// directory is fsynced: without that a power cut can leave the previous file, or none, after
+/// a run said it ended.
+async fn replace_in_dir(
+    dir: &Path,
+    name: &str,
+    fill: impl FnOnce(&Path) -> io::Result<()> + Send + 'static,
+) -> io::Result<()> {
+    let (dir, name) = (dir.to_path_buf(), name.to_string());
+    blocking(move || {
+        std::fs::create_dir_all(&dir)?;
+        let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
+        let placed = fill(&tmp)
+            .and_then(|()| std::fs::File::open(&tmp)?.sync_all())
+            .and_then(|()| std::fs::rename(&tmp, dir.join(&name)));
+        if placed.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        placed?;
+        sync_dir(&dir)
+    })
+    .await
+}
+
 /// The part size of a multipart upload: S3's smallest is 5 MiB; larger parts mean fewer
 /// requests for a run's manifest.
 pub const UPLOAD_PART_BYTES: usize = 16 << 20;
@@ -436,24 +461,12 @@ impl Output {
         let location = self.location(name);
         match self {
             Output::Dir(dir) => {
-                let (dir, name) = (dir.clone(), name.to_string());
-                let written = blocking(move || {
-                    std::fs::create_dir_all(&dir)?;
-                    let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
-                    std::fs::write(&tmp, &bytes)?;
-                    std::fs::File::open(&tmp)?.sync_all()?;
-                    std::fs::rename(&tmp, dir.join(&name)).inspect_err(|_| {
-                        let _ = std::fs::remove_file(&tmp);
+                replace_in_dir(dir, name, move |tmp| std::fs::write(tmp, &bytes))
+                    .await
+                    .map_err(|source| OutputError::Io {
+                        location: location.clone(),
+                        source,
                     })?;
-                    // The rename is durable only once the directory is: without this a power
-                    // cut can leave the previous manifest, or none, after a run said it ended.
-                    sync_dir(&dir)
-                })
-                .await;
-                written.map_err(|source| OutputError::Io {
-                    location: location.clone(),
-                    source,
-                })?;
             }
             Output::Store { store, prefix, .. } => {
                 store
@@ -480,21 +493,10 @@ impl Output {
         };
         match self {
             Output::Dir(dir) => {
-                let (dir, name, local) = (dir.clone(), name.to_string(), local.to_path_buf());
-                blocking(move || {
-                    std::fs::create_dir_all(&dir)?;
-                    let tmp = dir.join(format!(".{name}.{}.tmp", unique()));
-                    let copied = std::fs::copy(&local, &tmp)
-                        .and_then(|_| std::fs::File::open(&tmp)?.sync_all())
-                        .and_then(|()| std::fs::rename(&tmp, dir.join(&name)));
-                    if copied.is_err() {
-                        let _ = std::fs::remove_file(&tmp);
-                    }
-                    copied?;
-                    sync_dir(&dir)
-                })
-                .await
-                .map_err(io)?;
+                let local = local.to_path_buf();
+                replace_in_dir(dir, name, move |tmp| std::fs::copy(&local, tmp).map(|_| ()))
+                    .await
+                    .map_err(io)?;
             }
             Output::Store { store, prefix, .. } => {
                 let key = Self::key(prefix, name);
@@ -502,16 +504,17 @@ impl Output {
                     location: location.clone(),
                     source,
                 };
+                use tokio::io::AsyncReadExt as _;
                 let mut file = tokio::fs::File::open(local).await.map_err(io)?;
                 let size = file.metadata().await.map_err(io)?.len();
                 if size <= UPLOAD_PART_BYTES as u64 {
-                    let bytes = tokio::fs::read(local).await.map_err(io)?;
+                    let mut bytes = Vec::with_capacity(size as usize);
+                    file.read_to_end(&mut bytes).await.map_err(io)?;
                     store
                         .put(&key, PutPayload::from(bytes))
                         .await
                         .map_err(store_err)?;
                 } else {
-                    use tokio::io::AsyncReadExt as _;
                     let upload = store.put_multipart(&key).await.map_err(store_err)?;
                     let mut w = object_store::WriteMultipart::new_with_chunk_size(
                         upload,

@@ -275,7 +275,8 @@ impl Catalog {
     ) -> Result<(Catalog, ListOpen), CoordinatorError> {
         if resuming && cache.exists() {
             match catalog_cache::load(cache, Path::new(url), Made::Store(url)) {
-                Ok((mut c, Some(etags))) => {
+                // A store's cache (its URL matched) has an ETag an entry.
+                Ok((mut c, etags)) => {
                     let (_, prefix) = parse_url(url).unwrap_or_default();
                     c.store = Some(Arc::new(StoreCatalog {
                         url: url.to_string(),
@@ -285,10 +286,6 @@ impl Catalog {
                     }));
                     return Ok((c, ListOpen::Cached));
                 }
-                Ok((_, None)) => tracing::warn!(
-                    cache = %cache.display(),
-                    "catalog cache not used (a list's, not a store's): listing {url} again"
-                ),
                 Err(why) => tracing::warn!(
                     cache = %cache.display(),
                     "catalog cache not used ({why}): listing {url} again"
