@@ -11,8 +11,21 @@ use uop_trainer::infer::{Prediction, Predictor};
 use uop_trainer::run::{calibrate_checkpoint, train_dir, DeviceKind};
 use uop_trainer::train::{RunOptions, TrainConfig};
 
+/// The networks `uop train` fits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ArchArg {
+    /// UOP-Net: stable points and their planes, from the shards' physics labels.
+    UopNet,
+    /// Upright-Net (Pang et al. 2022): the points of the object's natural base, labelled from
+    /// the mesh's own upright pose (its bottom 5 %), for `uop eval --methods upright`.
+    UprightNet,
+}
+
 #[derive(Args)]
 pub struct TrainArgs {
+    /// Which network to train.
+    #[arg(long, value_enum, default_value = "uop-net")]
+    pub arch: ArchArg,
     /// Dataset directory of MCAP shards (uses its split.json, else the default 8:2 split).
     #[arg(long)]
     pub data: PathBuf,
@@ -74,6 +87,10 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     cfg.data.synth_views = a.synth_views;
     cfg.infer.points = a.points;
     cfg.model.k = a.k;
+    if a.arch == ArchArg::UprightNet {
+        cfg.model.arch = uop_trainer::model::Arch::UprightNet;
+        cfg.data.labels = uop_trainer::data::Labels::UPRIGHT;
+    }
     if a.no_augment {
         cfg.data.augment = uop_trainer::data::AugmentConfig::none();
     }
@@ -93,8 +110,12 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     )
     .with_context(|| format!("training on {}", a.data.display()))?;
     if let Some(last) = summary.history.last() {
+        let what = match a.arch {
+            ArchArg::UopNet => "stable",
+            ArchArg::UprightNet => "base",
+        };
         println!(
-            "epoch {}: train loss {:.4}, val loss {:.4}, stable accuracy {:.3}, IoU {:.3}, normal error {:.1}°",
+            "epoch {}: train loss {:.4}, val loss {:.4}, {what} accuracy {:.3}, IoU {:.3}, normal error {:.1}°",
             last.epoch,
             last.train_loss,
             last.val_loss,

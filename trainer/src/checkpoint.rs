@@ -9,11 +9,22 @@ use burn_store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
 use crate::infer::params::{InferParams, ThresholdCalibration};
-use crate::model::{ModelConfig, UopNet};
+use crate::model::{Arch, ModelConfig, Network, UopNet};
 use crate::TrainerError;
 
-/// The `format` a checkpoint's metadata must carry; bumped when the tensor layout changes.
+/// The `format` a UOP-Net checkpoint's metadata must carry; bumped when the tensor layout
+/// changes.
 pub const CHECKPOINT_FORMAT: &str = "uop-net/1";
+/// The `format` of an Upright-Net checkpoint.
+pub const UPRIGHT_FORMAT: &str = "upright-net/1";
+
+/// The `format` a checkpoint of `arch` carries.
+pub fn format_of(arch: Arch) -> &'static str {
+    match arch {
+        Arch::UopNet => CHECKPOINT_FORMAT,
+        Arch::UprightNet => UPRIGHT_FORMAT,
+    }
+}
 /// Metadata key holding [`CheckpointMeta`] as JSON.
 const META_KEY: &str = "uop_net";
 
@@ -62,8 +73,8 @@ pub struct Provenance {
 }
 
 /// Writes `model` to `path` (atomically: a temporary file renamed into place).
-pub fn save_model<B: Backend>(
-    model: &UopNet<B>,
+pub fn save_model<B: Backend, M: Module<B>>(
+    model: &M,
     meta: &CheckpointMeta,
     path: &Path,
 ) -> Result<(), TrainerError> {
@@ -102,10 +113,15 @@ pub fn meta_of_bytes(bytes: &[u8], label: &Path) -> Result<CheckpointMeta, Train
         })?;
     let meta: CheckpointMeta =
         serde_json::from_str(json).map_err(|e| TrainerError::checkpoint(label, e))?;
-    if meta.format != CHECKPOINT_FORMAT {
+    let expected = format_of(meta.model.arch);
+    if meta.format != expected {
         return Err(TrainerError::checkpoint(
             label,
-            format!("format {:?}, expected {CHECKPOINT_FORMAT:?}", meta.format),
+            format!(
+                "format {:?}, expected {expected:?} for a {} checkpoint",
+                meta.format,
+                meta.model.arch.name()
+            ),
         ));
     }
     Ok(meta)
@@ -127,8 +143,28 @@ pub fn load_model_bytes<B: Backend>(
     label: &Path,
     device: &B::Device,
 ) -> Result<(UopNet<B>, CheckpointMeta), TrainerError> {
+    load_network::<B, UopNet<B>>(bytes, label, device)
+}
+
+/// Loads checkpoint bytes of the network `M` onto `device`; a checkpoint of another
+/// architecture is refused by name.
+pub fn load_network<B: Backend, M: Network<B>>(
+    bytes: Vec<u8>,
+    label: &Path,
+    device: &B::Device,
+) -> Result<(M, CheckpointMeta), TrainerError> {
     let meta = meta_of_bytes(&bytes, label)?;
-    let mut model = meta.model.init::<B>(device);
+    if meta.model.arch != M::ARCH {
+        return Err(TrainerError::checkpoint(
+            label,
+            format!(
+                "it holds a network of architecture {}; this needs {}",
+                meta.model.arch.name(),
+                M::ARCH.name()
+            ),
+        ));
+    }
+    let mut model = M::fresh(&meta.model, device);
     let mut store = SafetensorsStore::from_bytes(Some(bytes));
     let result = model
         .load_from(&mut store)

@@ -5,6 +5,9 @@ use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use serde::{Deserialize, Serialize};
 
+pub mod upright;
+pub use upright::{upright_loss, BaseTargets, UprightLossConfig};
+
 /// Weights and margins; defaults are the paper's.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LossConfig {
@@ -22,6 +25,9 @@ pub struct LossConfig {
     pub dist_weight: f64,
     /// Weight of the regulariser that keeps cluster centres near the origin.
     pub reg_weight: f64,
+    /// Upright-Net's weights (that architecture uses these instead of the ones above).
+    #[serde(default)]
+    pub upright: UprightLossConfig,
 }
 
 impl Default for LossConfig {
@@ -34,6 +40,7 @@ impl Default for LossConfig {
             var_weight: 1.0,
             dist_weight: 1.0,
             reg_weight: 0.001,
+            upright: UprightLossConfig::default(),
         }
     }
 }

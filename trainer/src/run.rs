@@ -16,7 +16,7 @@ use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
 use crate::infer::calibrate::{calibrate_threshold, threshold_grid, LabelledView};
 use crate::infer::ThresholdCalibration;
-use crate::model::UopBackend;
+use crate::model::{Arch, UopBackend, UopNet, UprightNet};
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
 };
@@ -74,20 +74,32 @@ pub fn train_dir(
         "objects loaded"
     );
     match device {
-        DeviceKind::Cpu => {
-            train::<crate::CpuTrainBackend>(train_set, val_set, cfg, out, opts, &Default::default())
-        }
+        DeviceKind::Cpu => train_arch::<crate::CpuTrainBackend>(train_set, val_set, cfg, out, opts),
         #[cfg(feature = "cuda")]
-        DeviceKind::Cuda => train::<crate::CudaTrainBackend>(
-            train_set,
-            val_set,
-            cfg,
-            out,
-            opts,
-            &Default::default(),
-        ),
+        DeviceKind::Cuda => {
+            train_arch::<crate::CudaTrainBackend>(train_set, val_set, cfg, out, opts)
+        }
         #[cfg(not(feature = "cuda"))]
         DeviceKind::Cuda => Err(TrainerError::DeviceUnavailable("cuda".into())),
+    }
+}
+
+/// [`train`] of the recipe's architecture on backend `B`'s default device.
+fn train_arch<B>(
+    train_set: Vec<crate::data::ObjectData>,
+    val_set: Vec<crate::data::ObjectData>,
+    cfg: &TrainConfig,
+    out: &Path,
+    opts: &RunOptions,
+) -> Result<TrainSummary, TrainerError>
+where
+    B: AutodiffBackend + UopBackend,
+    B::InnerBackend: UopBackend,
+{
+    let device = Default::default();
+    match cfg.model.arch {
+        Arch::UopNet => train::<B, UopNet<B>>(train_set, val_set, cfg, out, opts, &device),
+        Arch::UprightNet => train::<B, UprightNet<B>>(train_set, val_set, cfg, out, opts, &device),
     }
 }
 
@@ -206,6 +218,7 @@ pub fn random_batch(b: usize, n: usize, seed: u64) -> Batch {
             .collect(),
         instance,
         plane_normals: vec![Vec::new(); b],
+        base_planes: vec![None; b],
     }
 }
 

@@ -71,11 +71,12 @@ pub fn gaussian(rng: &mut impl Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Applies the configured transforms, in place. `cloud` is already normalised.
-pub fn augment(cloud: &mut Cloud, cfg: &AugmentConfig, rng: &mut impl Rng) {
+/// Applies the configured transforms, in place. `cloud` is already normalised. Returns the
+/// linear part (rotation and shear) applied to every point, for what moves with the cloud.
+pub fn augment(cloud: &mut Cloud, cfg: &AugmentConfig, rng: &mut impl Rng) -> DMat3 {
     let n = cloud.len();
     if n == 0 {
-        return;
+        return DMat3::IDENTITY;
     }
     let mut m = DMat3::IDENTITY;
     if cfg.shear > 0.0 {
@@ -126,4 +127,5 @@ pub fn augment(cloud: &mut Cloud, cfg: &AugmentConfig, rng: &mut impl Rng) {
             }
         }
     }
+    m
 }

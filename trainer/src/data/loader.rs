@@ -4,6 +4,7 @@
 use std::sync::mpsc::{sync_channel, Receiver};
 use std::sync::Arc;
 
+use glam::DVec3;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -30,6 +31,33 @@ pub struct DataConfig {
     pub augment: AugmentConfig,
     /// Batches prepared ahead of the training step.
     pub prefetch: usize,
+    /// What each point's label says (the stable labels of the shards in every recipe before
+    /// this field).
+    #[serde(default)]
+    pub labels: Labels,
+}
+
+/// What the per-point label of a training cloud is.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Labels {
+    /// The shards' labels: support points of stable planes, with their plane instances.
+    #[default]
+    Stable,
+    /// The object's natural base, as Upright-Net's paper labels it: the points of the
+    /// upright pose's bottom. The meshes' own frame is that pose (the labeller keeps the
+    /// orientation; generated meshes stand on z = 0), so a point is on the base when its height
+    /// above the surface's lowest point is within `fraction` of the surface's height, the
+    /// support rule of the stable labels (paper: bottom 5 %) applied to the upright pose.
+    UprightBase {
+        /// Fraction of the object's height.
+        fraction: f64,
+    },
+}
+
+impl Labels {
+    /// The upright base at the stable labels' 5 %.
+    pub const UPRIGHT: Labels = Labels::UprightBase { fraction: 0.05 };
 }
 
 impl Default for DataConfig {
@@ -41,6 +69,7 @@ impl Default for DataConfig {
             synth_views: 2,
             augment: AugmentConfig::default(),
             prefetch: 4,
+            labels: Labels::Stable,
         }
     }
 }
@@ -61,6 +90,10 @@ pub struct Batch {
     /// Per cloud: the object's plane normals (index = instance label), in the cloud's
     /// (normalised, augmented) frame.
     pub plane_normals: Vec<Vec<[f64; 3]>>,
+    /// Per cloud, with upright-base labels: the base plane in the cloud's (normalised,
+    /// augmented) frame as an outward (downward) unit normal `n` and offset `d`, the plane
+    /// `n · x = d`; `None` with stable labels.
+    pub base_planes: Vec<Option<[f64; 4]>>,
 }
 
 impl Batch {
@@ -79,6 +112,7 @@ impl Batch {
                     stable: self.stable[start..end].to_vec(),
                     instance: self.instance[start..end].to_vec(),
                     plane_normals: self.plane_normals[start..end].to_vec(),
+                    base_planes: self.base_planes[start..end].to_vec(),
                 }
             })
             .collect()
@@ -149,13 +183,16 @@ pub fn epoch_len(objects: &[ObjectData], cfg: &DataConfig) -> usize {
     items(objects, cfg, 0, 0, false).len()
 }
 
+/// One training sample: the cloud, the object's plane normals, the base plane (upright labels).
+type Sample = (Cloud, Vec<[f64; 3]>, Option<[f64; 4]>);
+
 fn sample(
     obj: &ObjectData,
     item: Item,
     cfg: &DataConfig,
     augment_cfg: &AugmentConfig,
     seed: u64,
-) -> (Cloud, Vec<[f64; 3]>) {
+) -> Sample {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut cloud = match item.view {
         ViewRef::Stored(v) => obj.views[v].clone(),
@@ -166,12 +203,45 @@ fn sample(
     }
     let idx = resample(cloud.len(), cfg.points, mix(seed, 1, 0));
     let mut cloud = cloud.pick(&idx);
-    normalise(&mut cloud.points);
+    let base = match cfg.labels {
+        Labels::Stable => None,
+        Labels::UprightBase { fraction } => Some(upright_base(obj, &mut cloud, fraction)),
+    };
+    let norm = normalise(&mut cloud.points);
     // Normals transform with the points' linear part; recover it from the augmentation by
     // augmenting unit vectors alongside the cloud is overkill for a metric, so normals are
     // reported only for unaugmented (validation) clouds.
-    augment(&mut cloud, augment_cfg, &mut rng);
-    (cloud, obj.plane_normals.clone())
+    let linear = augment(&mut cloud, augment_cfg, &mut rng);
+    let base_plane = base.map(|z| {
+        // The base plane z = z0, outward normal −z, through the cloud's transforms: a point of
+        // it moves with the points, the normal with the inverse transpose.
+        let c = norm.centroid.map(f64::from);
+        let on_plane = DVec3::new(0.0, 0.0, z - c[2]) * f64::from(norm.scale);
+        let point = linear * on_plane;
+        let normal = (linear.inverse().transpose() * DVec3::NEG_Z).normalize_or_zero();
+        [normal.x, normal.y, normal.z, normal.dot(point)]
+    });
+    (cloud, obj.plane_normals.clone(), base_plane)
+}
+
+/// Replaces the labels of `cloud` (object frame) with the upright base's: `stable` for the
+/// points within `fraction` of the object's height of its lowest surface point, no instances.
+/// Returns the base's height z0.
+fn upright_base(obj: &ObjectData, cloud: &mut Cloud, fraction: f64) -> f64 {
+    let (lo, hi) = obj
+        .surface
+        .points
+        .iter()
+        .chain(&cloud.points)
+        .fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+            (lo.min(f64::from(p[2])), hi.max(f64::from(p[2])))
+        });
+    let limit = lo + fraction * (hi - lo).max(0.0);
+    for (p, s) in cloud.points.iter().zip(cloud.stable.iter_mut()) {
+        *s = f64::from(p[2]) <= limit;
+    }
+    cloud.instance.iter_mut().for_each(|l| *l = -1);
+    lo
 }
 
 /// The batches of one epoch, in order, computed on a background thread. `train` shuffles and
@@ -194,7 +264,7 @@ pub fn epoch_batches(
         };
         for (bi, chunk) in list.chunks(cfg.batch_size.max(1)).enumerate() {
             let base = bi * cfg.batch_size.max(1);
-            let samples: Vec<(Cloud, Vec<[f64; 3]>)> = chunk
+            let samples: Vec<Sample> = chunk
                 .par_iter()
                 .enumerate()
                 .map(|(j, it)| {
@@ -212,11 +282,12 @@ pub fn epoch_batches(
                 n: cfg.points,
                 points: samples
                     .iter()
-                    .flat_map(|(c, _)| c.points.iter().flatten().copied())
+                    .flat_map(|(c, _, _)| c.points.iter().flatten().copied())
                     .collect(),
-                stable: samples.iter().map(|(c, _)| c.stable.clone()).collect(),
-                instance: samples.iter().map(|(c, _)| c.instance.clone()).collect(),
-                plane_normals: samples.into_iter().map(|(_, n)| n).collect(),
+                stable: samples.iter().map(|(c, _, _)| c.stable.clone()).collect(),
+                instance: samples.iter().map(|(c, _, _)| c.instance.clone()).collect(),
+                base_planes: samples.iter().map(|(_, _, p)| *p).collect(),
+                plane_normals: samples.into_iter().map(|(_, n, _)| n).collect(),
             };
             if tx.send(batch).is_err() {
                 return;

@@ -10,4 +10,4 @@ pub mod synth_view;
 
 pub use augment::AugmentConfig;
 pub use cloud::{Cloud, ObjectData};
-pub use loader::{epoch_batches, Batch, DataConfig};
+pub use loader::{epoch_batches, Batch, DataConfig, Labels};

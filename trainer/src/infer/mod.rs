@@ -7,6 +7,7 @@ pub mod meanshift;
 pub mod params;
 pub mod plane;
 pub mod settle;
+pub mod upright;
 
 use std::path::Path;
 
@@ -304,19 +305,7 @@ impl Predictor {
         points: &[[f32; 3]],
         resample_to: usize,
     ) -> Result<CloudEvidence, InferError> {
-        if points.is_empty() {
-            return Err(InferError::EmptyCloud);
-        }
-        if let Some(index) = points.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
-            return Err(InferError::NonFinite { index });
-        }
-        let min = self.min_points();
-        if points.len() < min {
-            return Err(InferError::TooFewPoints {
-                got: points.len(),
-                min,
-            });
-        }
+        check_cloud(points, self.min_points())?;
         let chosen = resample(points.len(), resample_to, self.params.seed);
         let sample: Vec<[f32; 3]> = chosen.iter().map(|&i| points[i]).collect();
         let norm = Normalisation::of(&sample);
@@ -339,6 +328,23 @@ impl Predictor {
             dim,
         })
     }
+}
+
+/// Refuses an empty cloud, a non-finite coordinate, or fewer than `min` points.
+pub(crate) fn check_cloud(points: &[[f32; 3]], min: usize) -> Result<(), InferError> {
+    if points.is_empty() {
+        return Err(InferError::EmptyCloud);
+    }
+    if let Some(index) = points.iter().position(|p| p.iter().any(|c| !c.is_finite())) {
+        return Err(InferError::NonFinite { index });
+    }
+    if points.len() < min {
+        return Err(InferError::TooFewPoints {
+            got: points.len(),
+            min,
+        });
+    }
+    Ok(())
 }
 
 /// [`PointEvidence`] that owns its arrays: what [`Predictor::evidence`] returns.

@@ -19,6 +19,7 @@ mod autodiff_ops;
 mod flex_ops;
 mod norm;
 pub mod ops;
+pub mod upright;
 
 use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
@@ -26,13 +27,38 @@ use serde::{Deserialize, Serialize};
 
 pub use norm::BatchNormLast;
 pub use ops::UopBackend;
+pub use upright::UprightNet;
 
 /// The slope of every LeakyReLU in the reference DGCNN.
 const LEAKY_SLOPE: f64 = 0.2;
 
+/// Which network a configuration builds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Arch {
+    /// UOP-Net: stable points and their plane instances (every checkpoint before this field).
+    #[default]
+    UopNet,
+    /// Upright-Net: the points of the object's natural base ([`upright`]).
+    UprightNet,
+}
+
+impl Arch {
+    /// The name `uop train --arch` takes and errors print.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arch::UopNet => "uop-net",
+            Arch::UprightNet => "upright-net",
+        }
+    }
+}
+
 /// Architecture hyper-parameters; stored in every checkpoint.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelConfig {
+    /// The network; UOP-Net in checkpoints written before other architectures existed.
+    #[serde(default)]
+    pub arch: Arch,
     /// Neighbours per point in each EdgeConv (reference: 40).
     pub k: usize,
     /// Width of the shared layer (reference: 1024).
@@ -44,25 +70,34 @@ pub struct ModelConfig {
     /// whose true variance is tiny stays mis-scaled in inference until `(1 − m)^steps` is small.
     #[serde(default = "default_bn_momentum")]
     pub bn_momentum: f64,
+    /// Upright-Net only: the width of its self-attention layers (its paper does not state it).
+    #[serde(default = "default_attention_dims")]
+    pub attention_dims: usize,
 }
 
 fn default_bn_momentum() -> f64 {
     0.1
 }
 
+fn default_attention_dims() -> usize {
+    128
+}
+
 impl Default for ModelConfig {
     fn default() -> Self {
         ModelConfig {
+            arch: Arch::UopNet,
             k: 40,
             shared_dims: 1024,
             embedding_dims: 32,
             bn_momentum: default_bn_momentum(),
+            attention_dims: default_attention_dims(),
         }
     }
 }
 
 impl ModelConfig {
-    /// A freshly initialised network of this architecture (see `train::init_model` for a
+    /// A freshly initialised UOP-Net of this configuration (see `train::init_model` for a
     /// seeded one).
     pub fn init<B: Backend>(&self, device: &B::Device) -> UopNet<B> {
         let m = self.bn_momentum;
@@ -300,8 +335,34 @@ impl<B: UopBackend> UopNet<B> {
     }
 }
 
+/// A network the trainer builds from a [`ModelConfig`] and stores in checkpoints.
+pub trait Network<B: Backend>: Module<B> {
+    /// The architecture this type is.
+    const ARCH: Arch;
+    /// A freshly initialised network of `cfg`.
+    fn fresh(cfg: &ModelConfig, device: &B::Device) -> Self;
+}
+
+impl<B: Backend> Network<B> for UopNet<B> {
+    const ARCH: Arch = Arch::UopNet;
+    fn fresh(cfg: &ModelConfig, device: &B::Device) -> Self {
+        cfg.init(device)
+    }
+}
+
+impl<B: Backend> Network<B> for UprightNet<B> {
+    const ARCH: Arch = Arch::UprightNet;
+    fn fresh(cfg: &ModelConfig, device: &B::Device) -> Self {
+        cfg.init_upright(device)
+    }
+}
+
 /// `[points · k, c]` edge rows → `[points, c]`, the maximum over each point's `k` edges.
-fn max_over_neighbours<B: Backend>(x: Tensor<B, 2>, points: usize, k: usize) -> Tensor<B, 2> {
+pub(crate) fn max_over_neighbours<B: Backend>(
+    x: Tensor<B, 2>,
+    points: usize,
+    k: usize,
+) -> Tensor<B, 2> {
     let c = x.dims()[1];
     x.reshape([points, k, c]).max_dim(1).reshape([points, c])
 }

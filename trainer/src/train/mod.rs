@@ -17,14 +17,18 @@ use burn::tensor::backend::AutodiffBackend;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::checkpoint::{save_model, CheckpointMeta, Provenance, CHECKPOINT_FORMAT};
+use crate::checkpoint::{format_of, save_model, CheckpointMeta, Provenance};
+use crate::data::Labels;
 use crate::data::{epoch_batches, DataConfig, ObjectData};
 use crate::infer::InferParams;
 use crate::loss::LossConfig;
-use crate::model::{ModelConfig, UopBackend, UopNet};
+use crate::model::{Arch, ModelConfig, Network, UopBackend, UopNet};
 use crate::TrainerError;
 pub use metrics::EpochMetrics;
-pub use step::{batch_tensors, evaluate, train_step, BatchTensors, Evaluation};
+pub use step::{
+    batch_tensors, evaluate, evaluate_upright, train_step, BatchTensors, Evaluation, Trainable,
+    Validate,
+};
 
 /// Everything that decides what a training run computes: its recipe, saved with the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -102,6 +106,16 @@ impl TrainConfig {
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.weight_decay < 0.0 {
             return bad("learning rates and weight decay must be finite and non-negative".into());
+        }
+        match (self.model.arch, self.data.labels) {
+            (Arch::UopNet, Labels::Stable) => {}
+            (Arch::UprightNet, Labels::UprightBase { fraction }) if fraction > 0.0 && fraction < 1.0 => {}
+            (arch, labels) => {
+                return bad(format!(
+                    "{} does not train on {labels:?} labels (UOP-Net: stable, Upright-Net: an upright base fraction in (0, 1))",
+                    arch.name()
+                ))
+            }
         }
         Ok(())
     }
@@ -210,11 +224,20 @@ impl<B: Backend> burn::module::ModuleVisitor<B> for Materialise {
     }
 }
 
-/// A freshly initialised network, the same for the same seed.
+/// A freshly initialised UOP-Net, the same for the same seed.
 pub fn init_model<B: Backend>(cfg: &ModelConfig, seed: u64, device: &B::Device) -> UopNet<B> {
+    init_network::<B, UopNet<B>>(cfg, seed, device)
+}
+
+/// A freshly initialised network of type `M`, the same for the same seed.
+pub fn init_network<B: Backend, M: Network<B>>(
+    cfg: &ModelConfig,
+    seed: u64,
+    device: &B::Device,
+) -> M {
     let _guard = INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
     B::seed(device, seed);
-    let model = cfg.init(device);
+    let model = M::fresh(cfg, device);
     model.visit(&mut Materialise);
     model
 }
@@ -227,8 +250,8 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainerError> {
     std::fs::rename(&tmp, path).map_err(|e| TrainerError::io(path, e))
 }
 
-/// Trains on `train` objects, validating on `val`, writing into `out`.
-pub fn train<B: AutodiffBackend + UopBackend>(
+/// Trains the network `M` on `train` objects, validating on `val`, writing into `out`.
+pub fn train<B, M>(
     train: Vec<ObjectData>,
     val: Vec<ObjectData>,
     cfg: &TrainConfig,
@@ -237,8 +260,18 @@ pub fn train<B: AutodiffBackend + UopBackend>(
     device: &B::Device,
 ) -> Result<TrainSummary, TrainerError>
 where
+    B: AutodiffBackend + UopBackend,
     B::InnerBackend: UopBackend,
+    M: Trainable<B> + AutodiffModule<B>,
+    M::InnerModule: Validate<B::InnerBackend>,
 {
+    if M::ARCH != cfg.model.arch {
+        return Err(TrainerError::Config(format!(
+            "the recipe is for {}, the network {}",
+            cfg.model.arch.name(),
+            M::ARCH.name()
+        )));
+    }
     cfg.validate()?;
     if train.is_empty() || val.is_empty() {
         return Err(TrainerError::NoData(
@@ -252,8 +285,8 @@ where
     let recorder = NamedMpkFileRecorder::<FullPrecisionSettings>::new();
     let adam =
         AdamConfig::new().with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay as f32)));
-    let mut optim = adam.init::<B, UopNet<B>>();
-    let mut model = init_model::<B>(&cfg.model, cfg.seed, device);
+    let mut optim = adam.init::<B, M>();
+    let mut model = init_network::<B, M>(&cfg.model, cfg.seed, device);
     let mut state = TrainState {
         config: cfg.clone(),
         epoch: 0,
@@ -352,17 +385,7 @@ where
             }
         }
         let seen = seen.max(1) as f64;
-        let eval = evaluate(
-            &model.valid(),
-            val.clone(),
-            &cfg.data,
-            &cfg.loss,
-            &cfg.infer,
-            cfg.normal_check_clouds,
-            cfg.seed,
-            cfg.micro_batch,
-            &device.clone(),
-        );
+        let eval = model.valid().validate(val.clone(), cfg, &device.clone());
         let m = EpochMetrics {
             epoch: epoch + 1,
             lr,
@@ -385,7 +408,7 @@ where
         ));
         if plain {
             eprintln!(
-                "epoch {}/{} done: train loss {:.4}, val loss {:.4}, stable accuracy {:.3}, {:.0} s",
+                "epoch {}/{} done: train loss {:.4}, val loss {:.4}, point accuracy {:.3}, {:.0} s",
                 m.epoch, cfg.epochs, m.train_loss, m.val_loss, m.val_accuracy, m.epoch_s
             );
         }
@@ -401,7 +424,7 @@ where
 
         state.epoch = epoch + 1;
         let meta = CheckpointMeta {
-            format: CHECKPOINT_FORMAT.into(),
+            format: format_of(M::ARCH).into(),
             model: cfg.model.clone(),
             points: cfg.data.points,
             infer: InferParams {

@@ -11,8 +11,11 @@ use glam::DVec3;
 use super::metrics::SemanticCounts;
 use crate::data::{epoch_batches, Batch, DataConfig, ObjectData};
 use crate::infer::{extract_planes, InferParams, PointEvidence};
-use crate::loss::{one_hot_stable, total_loss, InstanceTargets, LossConfig};
-use crate::model::{UopBackend, UopNet};
+use crate::loss::{
+    one_hot_stable, total_loss, upright_loss, BaseTargets, InstanceTargets, LossConfig, Losses,
+};
+use crate::model::{Network, UopBackend, UopNet, UprightNet};
+use crate::train::TrainConfig;
 
 /// A batch on the device.
 pub struct BatchTensors<B: Backend> {
@@ -22,6 +25,8 @@ pub struct BatchTensors<B: Backend> {
     pub semantic: Tensor<B, 3>,
     /// The instance bookkeeping of the discriminative loss.
     pub instances: InstanceTargets<B>,
+    /// The true base planes of Upright-Net's loss (all absent with stable labels).
+    pub base: BaseTargets<B>,
 }
 
 impl<B: Backend> std::fmt::Debug for BatchTensors<B> {
@@ -42,6 +47,82 @@ pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTens
         ),
         semantic: one_hot_stable(&batch.stable, device),
         instances: InstanceTargets::new(&batch.instance, device),
+        base: BaseTargets::new(&batch.base_planes, &batch.stable, device),
+    }
+}
+
+/// A network the training loop can fit: its losses on a batch.
+pub trait Trainable<B: UopBackend>: Network<B> {
+    /// The losses of the network on `batch` (in training mode when `B` is an autodiff backend).
+    fn losses(&self, batch: &BatchTensors<B>, cfg: &LossConfig) -> Losses<B>;
+}
+
+impl<B: UopBackend> Trainable<B> for UopNet<B> {
+    fn losses(&self, batch: &BatchTensors<B>, cfg: &LossConfig) -> Losses<B> {
+        let out = self.forward(batch.points.clone());
+        total_loss(
+            out.semantic_logits,
+            out.embeddings,
+            batch.semantic.clone(),
+            &batch.instances,
+            cfg,
+        )
+    }
+}
+
+impl<B: UopBackend> Trainable<B> for UprightNet<B> {
+    fn losses(&self, batch: &BatchTensors<B>, cfg: &LossConfig) -> Losses<B> {
+        let logits = self.forward(batch.points.clone());
+        upright_loss(
+            logits,
+            batch.points.clone(),
+            batch.semantic.clone(),
+            &batch.base,
+            &cfg.upright,
+        )
+    }
+}
+
+/// The validation pass of a network (inference mode), once per epoch.
+pub trait Validate<B: UopBackend> {
+    /// Losses and metrics on the fixed views of `objects`.
+    fn validate(
+        &self,
+        objects: Arc<Vec<ObjectData>>,
+        cfg: &TrainConfig,
+        device: &B::Device,
+    ) -> Evaluation;
+}
+
+impl<B: UopBackend> Validate<B> for UopNet<B> {
+    fn validate(
+        &self,
+        objects: Arc<Vec<ObjectData>>,
+        cfg: &TrainConfig,
+        device: &B::Device,
+    ) -> Evaluation {
+        evaluate(
+            self,
+            objects,
+            &cfg.data,
+            &cfg.loss,
+            &cfg.infer,
+            cfg.normal_check_clouds,
+            cfg.seed,
+            cfg.micro_batch,
+            device,
+        )
+    }
+}
+
+impl<B: UopBackend> Validate<B> for UprightNet<B> {
+    fn validate(
+        &self,
+        objects: Arc<Vec<ObjectData>>,
+        cfg: &TrainConfig,
+        device: &B::Device,
+    ) -> Evaluation {
+        evaluate_upright(self, objects, cfg, device)
     }
 }
 
@@ -54,26 +135,24 @@ fn scalar<B: Backend>(t: Tensor<B, 1>) -> f64 {
 /// part's loss is weighted by its share of the batch's clouds, so the summed gradients are the
 /// whole batch's (BatchNorm statistics are each part's own). Returns the updated model and the
 /// batch's (total, semantic, instance) losses.
-pub fn train_step<B: AutodiffBackend + UopBackend, O: Optimizer<UopNet<B>, B>>(
-    model: UopNet<B>,
+pub fn train_step<B, M, O>(
+    model: M,
     optim: &mut O,
     parts: &[BatchTensors<B>],
     loss_cfg: &LossConfig,
     lr: f64,
-) -> (UopNet<B>, (f64, f64, f64)) {
+) -> (M, (f64, f64, f64))
+where
+    B: AutodiffBackend + UopBackend,
+    M: Trainable<B> + burn::module::AutodiffModule<B>,
+    O: Optimizer<M, B>,
+{
     let clouds: usize = parts.iter().map(|p| p.points.dims()[0]).sum();
-    let mut accumulated = GradientsAccumulator::<UopNet<B>>::new();
+    let mut accumulated = GradientsAccumulator::<M>::new();
     let mut values = (0.0, 0.0, 0.0);
     for part in parts {
         let share = part.points.dims()[0] as f64 / clouds.max(1) as f64;
-        let out = model.forward(part.points.clone());
-        let losses = total_loss(
-            out.semantic_logits,
-            out.embeddings,
-            part.semantic.clone(),
-            &part.instances,
-            loss_cfg,
-        );
+        let losses = model.losses(part, loss_cfg);
         let grads =
             GradientsParams::from_grads(losses.total.clone().mul_scalar(share).backward(), &model);
         accumulated.accumulate(&model, grads);
@@ -200,6 +279,77 @@ pub fn evaluate<B: UopBackend>(
                 }
                 (None, _) => e.no_plane += 1,
                 _ => {}
+            }
+        }
+    }
+    let seen = seen.max(1) as f64;
+    e.loss /= seen;
+    e.semantic /= seen;
+    e.instance /= seen;
+    e.normal_error_deg = if err_n > 0 {
+        err_sum / err_n as f64
+    } else {
+        f64::NAN
+    };
+    e
+}
+
+/// Upright-Net's validation: its loss, the base points' classification and, on the first
+/// `normal_check_clouds` clouds showing the base, the angle between its placement and the true
+/// base's normal (a cloud where it places nothing counts in `no_plane`).
+pub fn evaluate_upright<B: UopBackend>(
+    model: &UprightNet<B>,
+    objects: Arc<Vec<ObjectData>>,
+    cfg: &TrainConfig,
+    device: &B::Device,
+) -> Evaluation {
+    let mut e = Evaluation::default();
+    let (mut seen, mut checked, mut err_sum, mut err_n) = (0usize, 0usize, 0.0, 0usize);
+    let parts = epoch_batches(objects, cfg.data.clone(), cfg.seed, 0, false)
+        .into_iter()
+        .flat_map(|batch| batch.split(cfg.micro_batch));
+    for batch in parts {
+        let bt = batch_tensors::<B>(&batch, device);
+        let losses = model.losses(&bt, &cfg.loss);
+        let b = batch.b as f64;
+        e.loss += scalar(losses.total) * b;
+        e.semantic += scalar(losses.semantic) * b;
+        e.instance += scalar(losses.instance) * b;
+        seen += batch.b;
+        let prob: Vec<f32> = softmax(model.forward(bt.points), 2)
+            .slice([0..batch.b, 0..batch.n, 1..2])
+            .into_data()
+            .to_vec()
+            .unwrap_or_default();
+        for (bi, truth) in batch.stable.iter().enumerate() {
+            let n = batch.n;
+            for (i, &t) in truth.iter().enumerate() {
+                e.counts
+                    .add(f64::from(prob[bi * n + i]) > cfg.infer.stable_threshold, t);
+            }
+            let Some(plane) = batch.base_planes[bi] else {
+                continue;
+            };
+            if checked >= cfg.normal_check_clouds || !truth.iter().any(|&t| t) {
+                continue;
+            }
+            checked += 1;
+            let pts: Vec<DVec3> = batch.points[bi * n * 3..(bi + 1) * n * 3]
+                .chunks_exact(3)
+                .map(|p| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
+                .collect();
+            let pr: Vec<f64> = prob[bi * n..(bi + 1) * n]
+                .iter()
+                .map(|&p| f64::from(p))
+                .collect();
+            match crate::infer::upright::upright_placement(&pts, &pr, &cfg.infer) {
+                Some(normal) => {
+                    err_sum += normal
+                        .angle_between(DVec3::new(plane[0], plane[1], plane[2]))
+                        .to_degrees();
+                    err_n += 1;
+                }
+                None => e.no_plane += 1,
             }
         }
     }
