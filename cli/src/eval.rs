@@ -21,6 +21,12 @@ pub enum Method {
     Rpf,
     /// UOP-Net through the trainer's inference (--model, or the model shipped in the binary).
     Uop,
+    /// Upright-Net: a RANSAC plane through the points it calls the natural base
+    /// (--upright-model, or the model shipped in the binary).
+    Upright,
+    /// CHSA on the cloud completed by the completion network (--completion-model, or the model
+    /// shipped in the binary), joined to the observed points.
+    ChsaCompletion,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -64,6 +70,14 @@ pub struct EvalArgs {
     /// UOP-Net checkpoint for the `uop` method [default: the model shipped in this binary].
     #[arg(long, value_name = "M")]
     pub model: Option<PathBuf>,
+    /// Upright-Net checkpoint for the `upright` method (`uop train --arch upright-net`)
+    /// [default: the model shipped in this binary].
+    #[arg(long, value_name = "M")]
+    pub upright_model: Option<PathBuf>,
+    /// Completion checkpoint for the `chsa-completion` method (`uop train --arch completion`)
+    /// [default: the model shipped in this binary].
+    #[arg(long, value_name = "M")]
+    pub completion_model: Option<PathBuf>,
     /// Methods, comma-separated [default: chsa,bbf,rpf, and uop when --model is given].
     #[arg(long, value_enum, value_delimiter = ',')]
     pub methods: Vec<Method>,
@@ -100,6 +114,127 @@ pub struct EvalArgs {
     pub threads: Option<usize>,
 }
 
+/// How a protocol names a checkpoint file: its path and the SHA-256 of its bytes, so two
+/// tables of one method can be told apart.
+fn checkpoint_name(model: &Path, what: &str) -> anyhow::Result<String> {
+    let bytes = std::fs::read(model)
+        .with_context(|| format!("cannot read the {what} model {}", model.display()))?;
+    Ok(format!(
+        "checkpoint {} with SHA-256 {}",
+        model.display(),
+        hex::encode(sha2::Sha256::digest(&bytes))
+    ))
+}
+
+/// Upright-Net as a placement method: the checkpoint `model`, or the shipped one.
+fn upright_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
+    let (predictor, checkpoint) = match model {
+        None => (
+            uop_trainer::shipped::upright_predictor()
+                .context("loading the Upright-Net shipped in this binary")?,
+            format!(
+                "{} with SHA-256 {}",
+                uop_trainer::shipped::UPRIGHT_NAME,
+                uop_trainer::shipped::upright_sha256()
+            ),
+        ),
+        Some(model) => (
+            uop_trainer::infer::upright::UprightPredictor::load(model).with_context(|| {
+                format!("cannot load the Upright-Net model {}", model.display())
+            })?,
+            checkpoint_name(model, "Upright-Net")?,
+        ),
+    };
+    Ok(Box::new(UprightPlacement {
+        predictor,
+        checkpoint,
+    }))
+}
+
+/// Upright-Net as a placement method: the normal of the plane through its base points.
+struct UprightPlacement {
+    predictor: uop_trainer::infer::upright::UprightPredictor,
+    /// The checkpoint's path and SHA-256, for the protocol.
+    checkpoint: String,
+}
+
+impl PlacementMethod for UprightPlacement {
+    fn name(&self) -> &str {
+        "upright"
+    }
+
+    fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError> {
+        let normal = self.predictor.place(cloud).map_err(method_error)?;
+        Ok(normal.map(|n| Placement {
+            normal: n.to_array(),
+        }))
+    }
+
+    fn protocol(&self) -> String {
+        self.checkpoint.clone()
+    }
+}
+
+/// The completion network for `chsa-completion`: the checkpoint `model`, or the shipped one.
+fn completion_method(
+    model: Option<&Path>,
+) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
+    let (completer, checkpoint) = match model {
+        None => (
+            uop_trainer::shipped::completer()
+                .context("loading the completion network shipped in this binary")?,
+            format!(
+                "{} with SHA-256 {}",
+                uop_trainer::shipped::COMPLETION_NAME,
+                uop_trainer::shipped::completion_sha256()
+            ),
+        ),
+        Some(model) => (
+            uop_trainer::infer::completion::Completer::load(model)
+                .with_context(|| format!("cannot load the completion model {}", model.display()))?,
+            checkpoint_name(model, "completion")?,
+        ),
+    };
+    Ok(Box::new(CompletedChsa {
+        completer,
+        checkpoint,
+    }))
+}
+
+/// CHSA on a completed cloud: the network's points joined to the observed ones (PoinTr, the
+/// paper's completion network, likewise joins its prediction of the missing part to the input).
+struct CompletedChsa {
+    completer: uop_trainer::infer::completion::Completer,
+    /// The checkpoint's path and SHA-256, for the protocol.
+    checkpoint: String,
+}
+
+impl PlacementMethod for CompletedChsa {
+    fn name(&self) -> &str {
+        "chsa-completion"
+    }
+
+    fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError> {
+        let mut completed = self.completer.complete(cloud).map_err(method_error)?;
+        completed.extend_from_slice(cloud);
+        Chsa.place(&completed)
+    }
+
+    fn protocol(&self) -> String {
+        self.checkpoint.clone()
+    }
+}
+
+/// The trainer's reasons a cloud cannot be predicted on, as the evaluation's.
+fn method_error(e: uop_trainer::infer::InferError) -> MethodError {
+    use uop_trainer::infer::InferError;
+    match e {
+        InferError::EmptyCloud => MethodError::EmptyCloud,
+        InferError::TooFewPoints { got, min } => MethodError::TooFewPoints { got, min },
+        InferError::NonFinite { index } => MethodError::NonFinite { index },
+    }
+}
+
 /// UOP-Net as a placement method: the checkpoint `model`, or the shipped one.
 fn uop_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + Send + Sync>> {
     let Some(model) = model else {
@@ -116,14 +251,7 @@ fn uop_method(model: Option<&Path>) -> anyhow::Result<Box<dyn PlacementMethod + 
     };
     let predictor = uop_trainer::infer::Predictor::load(model)
         .with_context(|| format!("cannot load the UOP-Net model {}", model.display()))?;
-    // The tables name the checkpoint by its bytes, so two tables of "uop" can be told apart.
-    let bytes = std::fs::read(model)
-        .with_context(|| format!("cannot read the UOP-Net model {}", model.display()))?;
-    let checkpoint = format!(
-        "checkpoint {} with SHA-256 {}",
-        model.display(),
-        hex::encode(sha2::Sha256::digest(&bytes))
-    );
+    let checkpoint = checkpoint_name(model, "UOP-Net")?;
     Ok(Box::new(UopNetPlacement {
         predictor,
         checkpoint,
@@ -144,12 +272,7 @@ impl PlacementMethod for UopNetPlacement {
     }
 
     fn place(&self, cloud: &[[f32; 3]]) -> Result<Option<Placement>, MethodError> {
-        use uop_trainer::infer::InferError;
-        let prediction = self.predictor.predict(cloud).map_err(|e| match e {
-            InferError::EmptyCloud => MethodError::EmptyCloud,
-            InferError::TooFewPoints { got, min } => MethodError::TooFewPoints { got, min },
-            InferError::NonFinite { index } => MethodError::NonFinite { index },
-        })?;
+        let prediction = self.predictor.predict(cloud).map_err(method_error)?;
         Ok(prediction.planes.first().map(|best| Placement {
             normal: best.normal,
         }))
@@ -210,6 +333,8 @@ pub fn run(a: EvalArgs) -> Result<ExitCode> {
             Method::Bbf => Box::new(Bbf),
             Method::Rpf => Box::new(Rpf::with_seed(a.seed)),
             Method::Uop => uop_method(a.model.as_deref())?,
+            Method::Upright => upright_method(a.upright_model.as_deref())?,
+            Method::ChsaCompletion => completion_method(a.completion_model.as_deref())?,
         });
     }
     anyhow::ensure!(

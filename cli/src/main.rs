@@ -1,6 +1,7 @@
 //! `uop`: the uop-farm command line.
 
 mod bench;
+mod complete;
 mod dataset;
 mod eval;
 mod farm;
@@ -45,10 +46,14 @@ enum Command {
     /// Inspect, verify, print and export MCAP dataset shards.
     #[command(subcommand)]
     Dataset(dataset::DatasetCommand),
-    /// Evaluate placement methods (CHSA, BBF, RPF, UOP-Net) in simulation: tables and plots.
+    /// Evaluate placement methods (CHSA, BBF, RPF, UOP-Net, Upright-Net, CHSA on a completed
+    /// cloud) in simulation: tables and plots.
     Eval(eval::EvalArgs),
-    /// Train UOP-Net on a dataset directory of MCAP shards.
+    /// Train UOP-Net (or Upright-Net, or the completion network) on a dataset directory of MCAP
+    /// shards.
     Train(train::TrainArgs),
+    /// Chamfer distances of the completion network's clouds on a dataset's partial views.
+    Complete(complete::CompleteArgs),
     /// Placement planes and rotation for a point cloud from a trained UOP-Net.
     Predict(train::PredictArgs),
     /// Choose a trained UOP-Net's inference setting (stable threshold, points, fallback, resting
@@ -97,6 +102,7 @@ fn main() -> ExitCode {
         Command::Dataset(d) => dataset::run(d),
         Command::Eval(a) => eval::run(a),
         Command::Train(a) => train::run_train(a),
+        Command::Complete(a) => complete::run(a),
         Command::Predict(a) => train::run_predict(a),
         Command::Calibrate(a) => train::run_calibrate(a),
         Command::Bench(b) => bench::run(b),

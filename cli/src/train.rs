@@ -19,6 +19,9 @@ pub enum ArchArg {
     /// Upright-Net (Pang et al. 2022): the points of the object's natural base, labelled from
     /// the mesh's own upright pose (its bottom 5 %), for `uop eval --methods upright`.
     UprightNet,
+    /// Point-cloud completion (PCN's encoder and coarse decoder): the whole labelled surface
+    /// from a partial view, by Chamfer distance, for `uop eval --methods chsa-completion`.
+    Completion,
 }
 
 #[derive(Args)]
@@ -87,9 +90,16 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     cfg.data.synth_views = a.synth_views;
     cfg.infer.points = a.points;
     cfg.model.k = a.k;
-    if a.arch == ArchArg::UprightNet {
-        cfg.model.arch = uop_trainer::model::Arch::UprightNet;
-        cfg.data.labels = uop_trainer::data::Labels::UPRIGHT;
+    match a.arch {
+        ArchArg::UopNet => {}
+        ArchArg::UprightNet => {
+            cfg.model.arch = uop_trainer::model::Arch::UprightNet;
+            cfg.data.labels = uop_trainer::data::Labels::UPRIGHT;
+        }
+        ArchArg::Completion => {
+            cfg.model.arch = uop_trainer::model::Arch::Completion;
+            cfg.data.labels = uop_trainer::data::Labels::SURFACE;
+        }
     }
     if a.no_augment {
         cfg.data.augment = uop_trainer::data::AugmentConfig::none();
@@ -113,6 +123,7 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
         let what = match a.arch {
             ArchArg::UopNet => "stable",
             ArchArg::UprightNet => "base",
+            ArchArg::Completion => "(no points classified)",
         };
         println!(
             "epoch {}: train loss {:.4}, val loss {:.4}, {what} accuracy {:.3}, IoU {:.3}, normal error {:.1}°",

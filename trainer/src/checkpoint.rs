@@ -17,12 +17,15 @@ use crate::TrainerError;
 pub const CHECKPOINT_FORMAT: &str = "uop-net/1";
 /// The `format` of an Upright-Net checkpoint.
 pub const UPRIGHT_FORMAT: &str = "upright-net/1";
+/// The `format` of a completion network's checkpoint.
+pub const COMPLETION_FORMAT: &str = "completion/1";
 
 /// The `format` a checkpoint of `arch` carries.
 pub fn format_of(arch: Arch) -> &'static str {
     match arch {
         Arch::UopNet => CHECKPOINT_FORMAT,
         Arch::UprightNet => UPRIGHT_FORMAT,
+        Arch::Completion => COMPLETION_FORMAT,
     }
 }
 /// Metadata key holding [`CheckpointMeta`] as JSON.

@@ -5,7 +5,9 @@ use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use serde::{Deserialize, Serialize};
 
+pub mod chamfer;
 pub mod upright;
+pub use chamfer::{chamfer, chamfer_per_cloud};
 pub use upright::{upright_loss, BaseTargets, UprightLossConfig};
 
 /// Weights and margins; defaults are the paper's.

@@ -16,7 +16,7 @@ use crate::data::source::{load_dir, split_objects};
 use crate::data::Batch;
 use crate::infer::calibrate::{calibrate_threshold, threshold_grid, LabelledView};
 use crate::infer::ThresholdCalibration;
-use crate::model::{Arch, UopBackend, UopNet, UprightNet};
+use crate::model::{Arch, CompletionNet, UopBackend, UopNet, UprightNet};
 use crate::train::{
     batch_tensors, init_model, train, train_step, RunOptions, TrainConfig, TrainSummary,
 };
@@ -100,6 +100,9 @@ where
     match cfg.model.arch {
         Arch::UopNet => train::<B, UopNet<B>>(train_set, val_set, cfg, out, opts, &device),
         Arch::UprightNet => train::<B, UprightNet<B>>(train_set, val_set, cfg, out, opts, &device),
+        Arch::Completion => {
+            train::<B, CompletionNet<B>>(train_set, val_set, cfg, out, opts, &device)
+        }
     }
 }
 
@@ -219,6 +222,8 @@ pub fn random_batch(b: usize, n: usize, seed: u64) -> Batch {
         instance,
         plane_normals: vec![Vec::new(); b],
         base_planes: vec![None; b],
+        target_points: 0,
+        targets: Vec::new(),
     }
 }
 

@@ -53,11 +53,20 @@ pub enum Labels {
         /// Fraction of the object's height.
         fraction: f64,
     },
+    /// The whole surface, for completion: the labelled surface cloud resampled to `points`,
+    /// in the cloud's frame (normalised by the partial cloud, turned and sheared with it, not
+    /// jittered).
+    Surface {
+        /// Points of the target cloud.
+        points: usize,
+    },
 }
 
 impl Labels {
     /// The upright base at the stable labels' 5 %.
     pub const UPRIGHT: Labels = Labels::UprightBase { fraction: 0.05 };
+    /// The whole surface at 1,024 points.
+    pub const SURFACE: Labels = Labels::Surface { points: 1024 };
 }
 
 impl Default for DataConfig {
@@ -94,6 +103,11 @@ pub struct Batch {
     /// augmented) frame as an outward (downward) unit normal `n` and offset `d`, the plane
     /// `n · x = d`; `None` with stable labels.
     pub base_planes: Vec<Option<[f64; 4]>>,
+    /// With surface labels: points of each cloud's target (0 otherwise).
+    pub target_points: usize,
+    /// With surface labels: `b · target_points · 3` coordinates of the whole surfaces, in
+    /// each cloud's frame; empty otherwise.
+    pub targets: Vec<f32>,
 }
 
 impl Batch {
@@ -113,6 +127,13 @@ impl Batch {
                     instance: self.instance[start..end].to_vec(),
                     plane_normals: self.plane_normals[start..end].to_vec(),
                     base_planes: self.base_planes[start..end].to_vec(),
+                    target_points: self.target_points,
+                    targets: if self.targets.is_empty() {
+                        Vec::new()
+                    } else {
+                        let t = self.target_points * 3;
+                        self.targets[start * t..end * t].to_vec()
+                    },
                 }
             })
             .collect()
@@ -183,8 +204,9 @@ pub fn epoch_len(objects: &[ObjectData], cfg: &DataConfig) -> usize {
     items(objects, cfg, 0, 0, false).len()
 }
 
-/// One training sample: the cloud, the object's plane normals, the base plane (upright labels).
-type Sample = (Cloud, Vec<[f64; 3]>, Option<[f64; 4]>);
+/// One training sample: the cloud, the object's plane normals, the base plane (upright labels),
+/// the whole surface (surface labels).
+type Sample = (Cloud, Vec<[f64; 3]>, Option<[f64; 4]>, Vec<[f32; 3]>);
 
 fn sample(
     obj: &ObjectData,
@@ -204,8 +226,8 @@ fn sample(
     let idx = resample(cloud.len(), cfg.points, mix(seed, 1, 0));
     let mut cloud = cloud.pick(&idx);
     let base = match cfg.labels {
-        Labels::Stable => None,
         Labels::UprightBase { fraction } => Some(upright_base(obj, &mut cloud, fraction)),
+        Labels::Stable | Labels::Surface { .. } => None,
     };
     let norm = normalise(&mut cloud.points);
     // Normals transform with the points' linear part; recover it from the augmentation by
@@ -221,7 +243,20 @@ fn sample(
         let normal = (linear.inverse().transpose() * DVec3::NEG_Z).normalize_or_zero();
         [normal.x, normal.y, normal.z, normal.dot(point)]
     });
-    (cloud, obj.plane_normals.clone(), base_plane)
+    let target = match cfg.labels {
+        Labels::Surface { points } => {
+            let idx = resample(obj.surface.len(), points, mix(seed, 2, 0));
+            idx.iter()
+                .map(|&i| {
+                    let p = norm.apply(obj.surface.points[i]);
+                    let v = linear * DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    [v.x as f32, v.y as f32, v.z as f32]
+                })
+                .collect()
+        }
+        Labels::Stable | Labels::UprightBase { .. } => Vec::new(),
+    };
+    (cloud, obj.plane_normals.clone(), base_plane, target)
 }
 
 /// Replaces the labels of `cloud` (object frame) with the upright base's: `stable` for the
@@ -282,12 +317,26 @@ pub fn epoch_batches(
                 n: cfg.points,
                 points: samples
                     .iter()
-                    .flat_map(|(c, _, _)| c.points.iter().flatten().copied())
+                    .flat_map(|(c, _, _, _)| c.points.iter().flatten().copied())
                     .collect(),
-                stable: samples.iter().map(|(c, _, _)| c.stable.clone()).collect(),
-                instance: samples.iter().map(|(c, _, _)| c.instance.clone()).collect(),
-                base_planes: samples.iter().map(|(_, _, p)| *p).collect(),
-                plane_normals: samples.into_iter().map(|(_, n, _)| n).collect(),
+                stable: samples
+                    .iter()
+                    .map(|(c, _, _, _)| c.stable.clone())
+                    .collect(),
+                instance: samples
+                    .iter()
+                    .map(|(c, _, _, _)| c.instance.clone())
+                    .collect(),
+                base_planes: samples.iter().map(|(_, _, p, _)| *p).collect(),
+                target_points: match cfg.labels {
+                    Labels::Surface { points } => points,
+                    Labels::Stable | Labels::UprightBase { .. } => 0,
+                },
+                targets: samples
+                    .iter()
+                    .flat_map(|(_, _, _, t)| t.iter().flatten().copied())
+                    .collect(),
+                plane_normals: samples.into_iter().map(|(_, n, _, _)| n).collect(),
             };
             if tx.send(batch).is_err() {
                 return;

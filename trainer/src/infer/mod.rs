@@ -3,6 +3,7 @@
 //! the best one on the table.
 
 pub mod calibrate;
+pub mod completion;
 pub mod meanshift;
 pub mod params;
 pub mod plane;

@@ -16,6 +16,7 @@
 //! - kNN picks each point's `k` nearest by a selection, not a sort.
 
 mod autodiff_ops;
+pub mod completion;
 mod flex_ops;
 mod norm;
 pub mod ops;
@@ -25,6 +26,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use completion::CompletionNet;
 pub use norm::BatchNormLast;
 pub use ops::UopBackend;
 pub use upright::UprightNet;
@@ -41,6 +43,8 @@ pub enum Arch {
     UopNet,
     /// Upright-Net: the points of the object's natural base ([`upright`]).
     UprightNet,
+    /// Point-cloud completion (PCN, [`completion`]): the whole surface from a partial view.
+    Completion,
 }
 
 impl Arch {
@@ -49,6 +53,7 @@ impl Arch {
         match self {
             Arch::UopNet => "uop-net",
             Arch::UprightNet => "upright-net",
+            Arch::Completion => "completion",
         }
     }
 }
@@ -73,6 +78,13 @@ pub struct ModelConfig {
     /// Upright-Net only: the width of its self-attention layers (its paper does not state it).
     #[serde(default = "default_attention_dims")]
     pub attention_dims: usize,
+    /// Completion only: points of the completed cloud.
+    #[serde(default = "default_completion_points")]
+    pub completion_points: usize,
+}
+
+fn default_completion_points() -> usize {
+    512
 }
 
 fn default_bn_momentum() -> f64 {
@@ -92,6 +104,7 @@ impl Default for ModelConfig {
             embedding_dims: 32,
             bn_momentum: default_bn_momentum(),
             attention_dims: default_attention_dims(),
+            completion_points: default_completion_points(),
         }
     }
 }
@@ -354,6 +367,13 @@ impl<B: Backend> Network<B> for UprightNet<B> {
     const ARCH: Arch = Arch::UprightNet;
     fn fresh(cfg: &ModelConfig, device: &B::Device) -> Self {
         cfg.init_upright(device)
+    }
+}
+
+impl<B: Backend> Network<B> for CompletionNet<B> {
+    const ARCH: Arch = Arch::Completion;
+    fn fresh(cfg: &ModelConfig, device: &B::Device) -> Self {
+        cfg.init_completion(device)
     }
 }
 

@@ -109,10 +109,13 @@ impl TrainConfig {
         }
         match (self.model.arch, self.data.labels) {
             (Arch::UopNet, Labels::Stable) => {}
-            (Arch::UprightNet, Labels::UprightBase { fraction }) if fraction > 0.0 && fraction < 1.0 => {}
+            (Arch::UprightNet, Labels::UprightBase { fraction })
+                if fraction > 0.0 && fraction < 1.0 => {}
+            (Arch::Completion, Labels::Surface { points }) if points > 0 => {}
             (arch, labels) => {
                 return bad(format!(
-                    "{} does not train on {labels:?} labels (UOP-Net: stable, Upright-Net: an upright base fraction in (0, 1))",
+                    "{} does not train on {labels:?} labels (uop-net: stable, upright-net: an \
+                     upright base fraction in (0, 1), completion: a surface of some points)",
                     arch.name()
                 ))
             }

@@ -12,9 +12,10 @@ use super::metrics::SemanticCounts;
 use crate::data::{epoch_batches, Batch, DataConfig, ObjectData};
 use crate::infer::{extract_planes, InferParams, PointEvidence};
 use crate::loss::{
-    one_hot_stable, total_loss, upright_loss, BaseTargets, InstanceTargets, LossConfig, Losses,
+    chamfer, one_hot_stable, total_loss, upright_loss, BaseTargets, InstanceTargets, LossConfig,
+    Losses,
 };
-use crate::model::{Network, UopBackend, UopNet, UprightNet};
+use crate::model::{CompletionNet, Network, UopBackend, UopNet, UprightNet};
 use crate::train::TrainConfig;
 
 /// A batch on the device.
@@ -27,6 +28,8 @@ pub struct BatchTensors<B: Backend> {
     pub instances: InstanceTargets<B>,
     /// The true base planes of Upright-Net's loss (all absent with stable labels).
     pub base: BaseTargets<B>,
+    /// The whole surfaces `[b, t, 3]` the completion network is fitted to (surface labels).
+    pub surfaces: Option<Tensor<B, 3>>,
 }
 
 impl<B: Backend> std::fmt::Debug for BatchTensors<B> {
@@ -48,6 +51,12 @@ pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTens
         semantic: one_hot_stable(&batch.stable, device),
         instances: InstanceTargets::new(&batch.instance, device),
         base: BaseTargets::new(&batch.base_planes, &batch.stable, device),
+        surfaces: (!batch.targets.is_empty()).then(|| {
+            Tensor::from_data(
+                TensorData::new(batch.targets.clone(), [batch.b, batch.target_points, 3]),
+                device,
+            )
+        }),
     }
 }
 
@@ -83,6 +92,23 @@ impl<B: UopBackend> Trainable<B> for UprightNet<B> {
     }
 }
 
+impl<B: UopBackend> Trainable<B> for CompletionNet<B> {
+    /// The Chamfer distance to the whole surface as `total` and `semantic`; `instance` is 0.
+    /// A batch without surfaces (which `TrainConfig::validate` rules out) has a zero loss.
+    fn losses(&self, batch: &BatchTensors<B>, _cfg: &LossConfig) -> Losses<B> {
+        let device = batch.points.device();
+        let cd = match &batch.surfaces {
+            Some(surfaces) => chamfer(self.forward(batch.points.clone()), surfaces.clone()),
+            None => Tensor::zeros([1], &device),
+        };
+        Losses {
+            total: cd.clone(),
+            semantic: cd,
+            instance: Tensor::zeros([1], &device),
+        }
+    }
+}
+
 /// The validation pass of a network (inference mode), once per epoch.
 pub trait Validate<B: UopBackend> {
     /// Losses and metrics on the fixed views of `objects`.
@@ -112,6 +138,35 @@ impl<B: UopBackend> Validate<B> for UopNet<B> {
             cfg.micro_batch,
             device,
         )
+    }
+}
+
+impl<B: UopBackend> Validate<B> for CompletionNet<B> {
+    /// The mean Chamfer distance (normalised frame) as the loss; no point metrics.
+    fn validate(
+        &self,
+        objects: Arc<Vec<ObjectData>>,
+        cfg: &TrainConfig,
+        device: &B::Device,
+    ) -> Evaluation {
+        let mut e = Evaluation {
+            normal_error_deg: f64::NAN,
+            ..Evaluation::default()
+        };
+        let mut seen = 0usize;
+        let parts = epoch_batches(objects, cfg.data.clone(), cfg.seed, 0, false)
+            .into_iter()
+            .flat_map(|batch| batch.split(cfg.micro_batch));
+        for batch in parts {
+            let bt = batch_tensors::<B>(&batch, device);
+            let cd = scalar(self.losses(&bt, &cfg.loss).total) * batch.b as f64;
+            e.loss += cd;
+            e.semantic += cd;
+            seen += batch.b;
+        }
+        e.loss /= seen.max(1) as f64;
+        e.semantic /= seen.max(1) as f64;
+        e
     }
 }
 
