@@ -62,6 +62,11 @@ pub struct TrainArgs {
     /// Views synthesised per object and epoch from the labelled surface, besides stored ones.
     #[arg(long, default_value_t = 2)]
     pub synth_views: usize,
+    /// Upright-Net: turn every cloud into its principal frame (covariance axes, signed by
+    /// skew) before the network, in training and in inference, so that it learns from clouds
+    /// of any rotation in a CPU budget (without it, a 2-hour run stays at the label prior).
+    #[arg(long)]
+    pub pca_frame: bool,
     /// Train without rotation, shear, jitter, noise and dropout.
     #[arg(long)]
     pub no_augment: bool,
@@ -90,6 +95,8 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     cfg.data.synth_views = a.synth_views;
     cfg.infer.points = a.points;
     cfg.model.k = a.k;
+    cfg.data.pca_frame = a.pca_frame;
+    cfg.infer.pca_frame = a.pca_frame;
     match a.arch {
         ArchArg::UopNet => {}
         ArchArg::UprightNet => {

@@ -113,24 +113,26 @@ pub fn tables(run: &EvalRun) -> Vec<Table> {
         "both".into(),
         g2,
     );
-    let g3: Vec<(String, Filter<'static>)> = vec![
-        (
-            "seen".into(),
-            Box::new(move |t: &TrialRecord| t.view == pv && t.seen),
-        ),
-        (
-            "unseen".into(),
-            Box::new(move |t: &TrialRecord| t.view == pv && !t.seen),
-        ),
-    ];
+    // The paper's Table III: seen and unseen categories, for each kind of cloud evaluated.
+    let g3: Vec<(String, Filter<'static>)> = run
+        .views
+        .iter()
+        .flat_map(|v| {
+            let v = *v;
+            [true, false].map(|seen| {
+                (
+                    format!("{} {}", v.name(), if seen { "seen" } else { "unseen" }),
+                    Box::new(move |t: &TrialRecord| t.view == v && t.seen == seen)
+                        as Filter<'static>,
+                )
+            })
+        })
+        .collect();
     let t3 = build(
         run,
         "table_iii",
-        format!(
-            "Table III: seen against unseen categories ({} clouds)",
-            pv.name()
-        ),
-        pv.name().into(),
+        "Table III: seen against unseen categories, per kind of cloud".into(),
+        "both".into(),
         g3,
     );
     vec![t1, t2, t3]

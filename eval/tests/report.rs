@@ -104,8 +104,16 @@ fn tables_and_plots_hold_every_method_and_split() {
     assert_eq!(ts.len(), 3);
     assert_eq!(ts[0].groups, ["synth", "ycb", "total"]);
     assert_eq!(ts[1].groups, ["partial", "whole"]);
-    assert_eq!(ts[2].groups, ["seen", "unseen"]);
-    // Seen (object a) for bbf: 3° + 1.
+    assert_eq!(
+        ts[2].groups,
+        [
+            "partial seen",
+            "partial unseen",
+            "whole seen",
+            "whole unseen"
+        ]
+    );
+    // Partial, seen (object a) for bbf: 3° + 1.
     let bbf = &ts[2].rows[1];
     assert_eq!(bbf.0, "bbf");
     assert!((bbf.1[0].rotation_deg.unwrap() - 4.0).abs() < 1e-12);
@@ -174,7 +182,15 @@ fn tables_and_plots_hold_every_method_and_split() {
     for (file, groups) in [
         ("table_i.csv", vec!["synth", "ycb", "total"]),
         ("table_ii.csv", vec!["partial", "whole"]),
-        ("table_iii.csv", vec!["seen", "unseen"]),
+        (
+            "table_iii.csv",
+            vec![
+                "partial seen",
+                "partial unseen",
+                "whole seen",
+                "whole unseen",
+            ],
+        ),
     ] {
         let mut rd = csv::Reader::from_path(dir.path().join(file)).unwrap();
         let rows: Vec<csv::StringRecord> = rd.records().map(|r| r.unwrap()).collect();

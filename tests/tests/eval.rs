@@ -376,3 +376,126 @@ fn shipped_model_scores_as_recorded() {
         check.tolerance_pct
     );
 }
+
+/// The recorded check of the Upright-Net and completion network shipped in the binary
+/// (`trainer/model/table3-check.json`).
+#[derive(serde::Deserialize)]
+struct Table3Check {
+    /// `uop synth --categories --train T --eval 1`: index T of every category, an object that
+    /// neither model trained on (they trained on indices below 40) and outside the evaluation's.
+    categories_train: usize,
+    params_toml: String,
+    duration_s: f64,
+    /// Per method: trials and success rate over partial and whole clouds.
+    methods: std::collections::BTreeMap<String, MethodCheck>,
+    /// `uop complete --json`: the mean Chamfer distance of completed + observed views (mm).
+    completed_and_observed_mean_mm: f64,
+    /// Relative tolerance of the Chamfer figure.
+    chamfer_tolerance: f64,
+    tolerance_pct: f64,
+}
+
+#[derive(serde::Deserialize)]
+struct MethodCheck {
+    trials: usize,
+    success_rate_pct: f64,
+}
+
+/// Upright-Net and CHSA on completed clouds, as shipped (no `--upright-model` or
+/// `--completion-model`), place held-out objects of the category split as well as they did when
+/// they were shipped, and the completion network's Chamfer distance is as recorded.
+#[test]
+fn shipped_table3_models_score_as_recorded() {
+    let check_path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/model/table3-check.json");
+    let check: Table3Check =
+        serde_json::from_str(&std::fs::read_to_string(&check_path).unwrap()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cats = dir.path().join("cats");
+    ok(&uop(&[
+        "synth",
+        "--categories",
+        "--train",
+        &check.categories_train.to_string(),
+        "--eval",
+        "1",
+        "--out",
+        cats.to_str().unwrap(),
+    ]));
+    // Only the evaluation objects, in their category folders (which name the categories).
+    let meshes = dir.path().join("meshes");
+    let split: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(cats.join("split.json")).unwrap()).unwrap();
+    for o in split["objects"].as_array().unwrap() {
+        if o["split"] != "eval" {
+            continue;
+        }
+        let file = o["file"].as_str().unwrap();
+        let to = meshes.join(file);
+        std::fs::create_dir_all(to.parent().unwrap()).unwrap();
+        std::fs::copy(cats.join(file), to).unwrap();
+    }
+    let shard = label(&meshes, &check.params_toml, dir.path());
+    let out = dir.path().join("eval");
+    let methods: Vec<&str> = check.methods.keys().map(String::as_str).collect();
+    ok(&uop(&[
+        "eval",
+        "--data",
+        shard.to_str().unwrap(),
+        "--meshes",
+        meshes.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--methods",
+        &methods.join(","),
+        "--views",
+        "both",
+        "--duration",
+        &check.duration_s.to_string(),
+    ]));
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut rows = csv::Reader::from_reader(trials.as_bytes());
+    let header = rows.headers().unwrap().clone();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (method, success) = (col("method"), col("success"));
+    let records: Vec<csv::StringRecord> = rows.records().map(|r| r.unwrap()).collect();
+    for (name, expected) in &check.methods {
+        let mine: Vec<&csv::StringRecord> = records
+            .iter()
+            .filter(|r| &r[method] == name.as_str())
+            .collect();
+        let won = mine.iter().filter(|r| &r[success] == "true").count();
+        let rate = 100.0 * won as f64 / mine.len().max(1) as f64;
+        eprintln!(
+            "shipped {name}: {won} of {} placements ({rate:.1} %)",
+            mine.len()
+        );
+        assert_eq!(
+            mine.len(),
+            expected.trials,
+            "{name}: the held-out set changed"
+        );
+        assert!(
+            (rate - expected.success_rate_pct).abs() <= check.tolerance_pct,
+            "{name}: success rate {rate:.1} %, recorded {:.1} % ± {:.1}",
+            expected.success_rate_pct,
+            check.tolerance_pct
+        );
+    }
+    let o = uop(&["complete", "--data", shard.to_str().unwrap(), "--json"]);
+    ok(&o);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let mean = v["completed_and_observed"]["mean_mm"].as_f64().unwrap();
+    let observed = v["observed_view"]["mean_mm"].as_f64().unwrap();
+    eprintln!("shipped completion: Chamfer {mean:.2} mm with the views, {observed:.2} mm without");
+    let recorded = check.completed_and_observed_mean_mm;
+    assert!(
+        (mean - recorded).abs() <= check.chamfer_tolerance * recorded,
+        "Chamfer {mean:.2} mm, recorded {recorded:.2} mm ± {:.0} %",
+        100.0 * check.chamfer_tolerance
+    );
+    assert!(
+        mean < observed,
+        "completion brings the views no closer: {mean} ≥ {observed}"
+    );
+}

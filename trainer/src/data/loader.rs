@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::augment::{augment, AugmentConfig};
 use super::cloud::{Cloud, ObjectData};
-use super::normalise::{normalise, resample};
+use super::normalise::{normalise, resample, to_principal_frame};
 use super::synth_view::{random_direction, visible_points};
 
 /// What the loader feeds the network: cloud size, batch, which views, augmentation.
@@ -35,6 +35,10 @@ pub struct DataConfig {
     /// this field).
     #[serde(default)]
     pub labels: Labels,
+    /// Turn each cloud, after augmentation, into its principal frame (and its labels' planes
+    /// and targets with it); see [`super::normalise::principal_frame`].
+    #[serde(default)]
+    pub pca_frame: bool,
 }
 
 /// What the per-point label of a training cloud is.
@@ -79,6 +83,7 @@ impl Default for DataConfig {
             augment: AugmentConfig::default(),
             prefetch: 4,
             labels: Labels::Stable,
+            pca_frame: false,
         }
     }
 }
@@ -233,7 +238,11 @@ fn sample(
     // Normals transform with the points' linear part; recover it from the augmentation by
     // augmenting unit vectors alongside the cloud is overkill for a metric, so normals are
     // reported only for unaugmented (validation) clouds.
-    let linear = augment(&mut cloud, augment_cfg, &mut rng);
+    let mut linear = augment(&mut cloud, augment_cfg, &mut rng);
+    if cfg.pca_frame {
+        // A rotation: it moves planes and targets as it moves the points.
+        linear = to_principal_frame(&mut cloud.points) * linear;
+    }
     let base_plane = base.map(|z| {
         // The base plane z = z0, outward normal −z, through the cloud's transforms: a point of
         // it moves with the points, the normal with the inverse transpose.

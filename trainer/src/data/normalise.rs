@@ -75,3 +75,50 @@ pub fn resample(have: usize, want: usize, seed: u64) -> Vec<usize> {
         out
     }
 }
+
+/// The rotation (rows: the axes) into the principal frame of centred `points`: the
+/// eigenvectors of their covariance, largest variance first, each signed so that the points'
+/// third moment along it is not negative, the last the cross product of the first two (a proper
+/// rotation). A turned copy of a cloud has the same principal frame turned with it, so the cloud
+/// seen in that frame is the same whatever its rotation (up to ties of variance or of skew).
+pub fn principal_frame(points: &[[f32; 3]]) -> glam::DMat3 {
+    use glam::DVec3;
+    let v = |p: &[f32; 3]| DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let n = points.len().max(1) as f64;
+    let centre = points.iter().map(v).sum::<DVec3>() / n;
+    let mut c = nalgebra::Matrix3::<f64>::zeros();
+    for p in points {
+        let d = v(p) - centre;
+        let d = nalgebra::Vector3::new(d.x, d.y, d.z);
+        c += d * d.transpose();
+    }
+    let e = nalgebra::SymmetricEigen::new(c / n);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| e.eigenvalues[b].total_cmp(&e.eigenvalues[a]));
+    let axis = |i: usize| {
+        let col = e.eigenvectors.column(order[i]);
+        let a = DVec3::new(col[0], col[1], col[2]).normalize_or_zero();
+        let skew: f64 = points.iter().map(|p| (v(p) - centre).dot(a).powi(3)).sum();
+        if skew < 0.0 {
+            -a
+        } else {
+            a
+        }
+    };
+    let (x, y) = (axis(0), axis(1));
+    let z = x.cross(y);
+    if !(x.is_finite() && y.is_finite() && z.length_squared() > 0.5) {
+        return glam::DMat3::IDENTITY;
+    }
+    glam::DMat3::from_cols(x, y, z).transpose()
+}
+
+/// `points` turned into their [`principal_frame`], in place.
+pub fn to_principal_frame(points: &mut [[f32; 3]]) -> glam::DMat3 {
+    let r = principal_frame(points);
+    for p in points.iter_mut() {
+        let q = r * glam::DVec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+        *p = [q.x as f32, q.y as f32, q.z as f32];
+    }
+    r
+}

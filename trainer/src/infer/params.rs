@@ -33,6 +33,11 @@ pub struct InferParams {
     /// views.
     #[serde(default)]
     pub settle: bool,
+    /// Turn each normalised cloud into its principal frame before the network
+    /// ([`crate::data::normalise::principal_frame`]); the shipped Upright-Net's choice, off for
+    /// UOP-Net and in checkpoints written before it existed.
+    #[serde(default)]
+    pub pca_frame: bool,
 }
 
 impl Default for InferParams {
@@ -47,6 +52,7 @@ impl Default for InferParams {
             seed: 0,
             fallback: false,
             settle: false,
+            pca_frame: false,
         }
     }
 }

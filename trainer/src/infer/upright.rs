@@ -9,7 +9,7 @@ use burn::tensor::activation::softmax;
 use glam::DVec3;
 
 use super::{cloud_points, plane, InferError, InferParams};
-use crate::data::normalise::{resample, Normalisation};
+use crate::data::normalise::{resample, to_principal_frame, Normalisation};
 use crate::model::UprightNet;
 use crate::{CpuBackend, TrainerError};
 
@@ -114,7 +114,11 @@ impl UprightPredictor {
         let chosen = resample(points.len(), self.params.points, self.params.seed);
         let sample: Vec<[f32; 3]> = chosen.iter().map(|&i| points[i]).collect();
         let norm = Normalisation::of(&sample);
-        let flat: Vec<f32> = sample.iter().flat_map(|p| norm.apply(*p)).collect();
+        let mut input: Vec<[f32; 3]> = sample.iter().map(|p| norm.apply(*p)).collect();
+        if self.params.pca_frame {
+            to_principal_frame(&mut input);
+        }
+        let flat: Vec<f32> = input.into_iter().flatten().collect();
         let n = sample.len();
         let input =
             Tensor::<CpuBackend, 3>::from_data(TensorData::new(flat, [1, n, 3]), &self.device);

@@ -107,6 +107,12 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.weight_decay < 0.0 {
             return bad("learning rates and weight decay must be finite and non-negative".into());
         }
+        if self.data.pca_frame != self.infer.pca_frame {
+            return bad(
+                "the principal frame must be on in both training and inference, or in neither"
+                    .into(),
+            );
+        }
         match (self.model.arch, self.data.labels) {
             (Arch::UopNet, Labels::Stable) => {}
             (Arch::UprightNet, Labels::UprightBase { fraction })
