@@ -34,6 +34,9 @@ pub struct CompleteArgs {
     pub json: bool,
 }
 
+/// A partial view's points, with its object's labelled surface (shared by the object's views).
+type ViewAndSurface = (Vec<[f32; 3]>, std::sync::Arc<Vec<[f32; 3]>>);
+
 /// The Chamfer distances of one view, in metres.
 struct ViewDistances {
     observed: f64,
@@ -55,14 +58,18 @@ pub fn run(a: CompleteArgs) -> Result<ExitCode> {
         None => uop_trainer::shipped::completer()
             .context("loading the completion network shipped in this binary")?,
     };
-    let paths = uop_dataset::shard_paths(&a.data)
-        .with_context(|| format!("listing shards in {}", a.data.display()))?;
+    let paths = if a.data.is_file() {
+        vec![a.data.clone()]
+    } else {
+        uop_dataset::shard_paths(&a.data)
+            .with_context(|| format!("listing shards in {}", a.data.display()))?
+    };
     anyhow::ensure!(
         !paths.is_empty(),
         "no *.mcap shards in {}",
         a.data.display()
     );
-    let mut views: Vec<(Vec<[f32; 3]>, std::sync::Arc<Vec<[f32; 3]>>)> = Vec::new();
+    let mut views: Vec<ViewAndSurface> = Vec::new();
     for path in &paths {
         let rec = uop_dataset::ShardReader::open(path)
             .with_context(|| format!("opening {}", path.display()))?

@@ -139,6 +139,45 @@ fn eval_explains_bad_arguments() {
         "chsa,chsa"
     ])
     .contains("twice"));
+    let e = err(&[
+        "eval",
+        "--data",
+        data,
+        "--out",
+        out,
+        "--methods",
+        "upright",
+        "--upright-model",
+        "m.ckpt",
+    ]);
+    assert!(
+        e.contains("cannot load the Upright-Net model m.ckpt"),
+        "{e}"
+    );
+    // A UOP-Net checkpoint where a completion network is needed: refused by its architecture.
+    let uop_net =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../trainer/model/uop-net.safetensors");
+    let e = err(&[
+        "eval",
+        "--data",
+        data,
+        "--out",
+        out,
+        "--methods",
+        "chsa-completion",
+        "--completion-model",
+        uop_net.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("architecture uop-net; this needs completion"),
+        "{e}"
+    );
+    let e = err(&[
+        "complete",
+        "--data",
+        dir.path().join("nowhere").to_str().unwrap(),
+    ]);
+    assert!(e.contains("nowhere"), "{e}");
     assert!(
         err(&["eval", "--data", data, "--out", out, "--methods", "foo"]).contains("invalid value")
     );
@@ -301,6 +340,23 @@ struct ShippedCheck {
     tolerance_pct: f64,
 }
 
+/// Per method in an evaluation's `trials.csv`: (successful placements, trials).
+fn outcomes_by_method(out: &Path) -> std::collections::BTreeMap<String, (usize, usize)> {
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let mut rows = csv::Reader::from_reader(trials.as_bytes());
+    let header = rows.headers().unwrap().clone();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let (method, success) = (col("method"), col("success"));
+    let mut by = std::collections::BTreeMap::new();
+    for r in rows.records() {
+        let r = r.unwrap();
+        let e: &mut (usize, usize) = by.entry(r[method].to_string()).or_default();
+        e.0 += usize::from(&r[success] == "true");
+        e.1 += 1;
+    }
+    by
+}
+
 /// The model shipped in the binary (no `--model`) places generated objects of kinds it never
 /// saw in training as well as it did when it was shipped.
 #[test]
@@ -355,20 +411,12 @@ fn shipped_model_scores_as_recorded() {
         "--duration",
         &check.duration_s.to_string(),
     ]));
-    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
-    let mut rows = csv::Reader::from_reader(trials.as_bytes());
-    let header = rows.headers().unwrap().clone();
-    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    let (method, success) = (col("method"), col("success"));
-    let records: Vec<csv::StringRecord> = rows.records().map(|r| r.unwrap()).collect();
-    assert!(records.iter().all(|r| &r[method] == "uop"));
-    let won = records.iter().filter(|r| &r[success] == "true").count();
-    let rate = 100.0 * won as f64 / records.len().max(1) as f64;
-    eprintln!(
-        "shipped UOP-Net: {won} of {} partial-view placements succeeded ({rate:.1} %)",
-        records.len()
-    );
-    assert_eq!(records.len(), check.trials, "the held-out set changed");
+    let outcomes = outcomes_by_method(&out);
+    assert_eq!(outcomes.keys().collect::<Vec<_>>(), ["uop"]);
+    let (won, trials) = outcomes["uop"];
+    let rate = 100.0 * won as f64 / trials.max(1) as f64;
+    eprintln!("shipped UOP-Net: {won} of {trials} partial-view placements succeeded ({rate:.1} %)");
+    assert_eq!(trials, check.trials, "the held-out set changed");
     assert!(
         (rate - check.success_rate_pct).abs() <= check.tolerance_pct,
         "success rate {rate:.1} %, recorded {:.1} % ± {:.1}",
@@ -453,28 +501,12 @@ fn shipped_table3_models_score_as_recorded() {
         "--duration",
         &check.duration_s.to_string(),
     ]));
-    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
-    let mut rows = csv::Reader::from_reader(trials.as_bytes());
-    let header = rows.headers().unwrap().clone();
-    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    let (method, success) = (col("method"), col("success"));
-    let records: Vec<csv::StringRecord> = rows.records().map(|r| r.unwrap()).collect();
+    let outcomes = outcomes_by_method(&out);
     for (name, expected) in &check.methods {
-        let mine: Vec<&csv::StringRecord> = records
-            .iter()
-            .filter(|r| &r[method] == name.as_str())
-            .collect();
-        let won = mine.iter().filter(|r| &r[success] == "true").count();
-        let rate = 100.0 * won as f64 / mine.len().max(1) as f64;
-        eprintln!(
-            "shipped {name}: {won} of {} placements ({rate:.1} %)",
-            mine.len()
-        );
-        assert_eq!(
-            mine.len(),
-            expected.trials,
-            "{name}: the held-out set changed"
-        );
+        let (won, trials) = outcomes.get(name).copied().unwrap_or_default();
+        let rate = 100.0 * won as f64 / trials.max(1) as f64;
+        eprintln!("shipped {name}: {won} of {trials} placements ({rate:.1} %)");
+        assert_eq!(trials, expected.trials, "{name}: the held-out set changed");
         assert!(
             (rate - expected.success_rate_pct).abs() <= check.tolerance_pct,
             "{name}: success rate {rate:.1} %, recorded {:.1} % ± {:.1}",

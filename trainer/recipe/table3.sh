@@ -3,15 +3,17 @@
 # 7 unseen categories, 40 training and 10 evaluation objects each), the shipped Upright-Net's
 # training, and the evaluation of every method, on the split and on the shared objects outside
 # the generator (random_urdfs 100-149 and the mug). Run from the repository root:
-#   bash trainer/recipe/table3.sh [data|upright|eval|objects|all]      (default: all)
+#   bash trainer/recipe/table3.sh [data|upright|completion|eval|objects|all]   (default: all)
 # Environment:
 #   UOP      the binary (default: the release build in $CARGO_TARGET_DIR or target/)
 #   WORK     where data, runs and tables go (default: /tmp/uop-table3)
 #   SHARED   the shared meshes (default: ../shared/meshes; the `objects` stage needs them)
-#   EPOCHS, POINTS, K, BATCH, SYNTH_VIEWS, SEED   Upright-Net's training knobs (defaults below)
+#   EPOCHS, LR, POINTS, K, BATCH, SYNTH_VIEWS, SEED   Upright-Net's training knobs (defaults below)
+#   COMPLETION_EPOCHS   the completion network's epochs (default 6)
 #   METHODS  the methods evaluated (default: every one built)
 #
-# Upright-Net trains on the seen categories' training objects only, as in the paper; the
+# Upright-Net and the completion network train on the seen categories' training objects only,
+# as in the paper; the
 # evaluation objects of all 22 categories are never trained on. UOP-Net is the model shipped in
 # the binary (trainer/model/README.md), trained on UOP-Sim's generated kinds, not on this split.
 set -euo pipefail
@@ -22,13 +24,15 @@ target="${CARGO_TARGET_DIR:-target}"
 UOP="${UOP:-$target/release/uop}"
 WORK="${WORK:-/tmp/uop-table3}"
 SHARED="${SHARED:-../shared/meshes}"
-EPOCHS="${EPOCHS:-8}"
+EPOCHS="${EPOCHS:-5}"
+LR="${LR:-2e-3}"
+COMPLETION_EPOCHS="${COMPLETION_EPOCHS:-6}"
 POINTS="${POINTS:-256}"
 K="${K:-16}"
 BATCH="${BATCH:-16}"
 SYNTH_VIEWS="${SYNTH_VIEWS:-1}"
 SEED="${SEED:-15}"
-METHODS="${METHODS:-chsa,bbf,rpf,upright,uop}"
+METHODS="${METHODS:-chsa,bbf,rpf,chsa-completion,upright,uop}"
 UNSEEN="basket,helicopter,lamp,pot,skateboard,sofa,tower"
 
 if [ ! -x "$UOP" ]; then
@@ -62,18 +66,34 @@ PY
   "$UOP" dataset split "$WORK/train" --seed "$SEED"
 }
 
-upright() {
+revision() {
   rev="$(git rev-parse HEAD 2>/dev/null || echo unknown)"
   git diff --quiet HEAD 2>/dev/null || rev="$rev-dirty"
-  "$UOP" train --arch upright-net --data "$WORK/train" --out "$WORK/upright" --epochs "$EPOCHS" \
-    --points "$POINTS" --k "$K" --batch-size "$BATCH" --micro-batch "$BATCH" \
-    --synth-views "$SYNTH_VIEWS" --seed "$SEED" --patience "$EPOCHS" --source-revision "$rev"
+  echo "$rev"
 }
 
-# The model under test: the run's own when it exists, else the one shipped in the binary.
+upright() {
+  "$UOP" train --arch upright-net --pca-frame --data "$WORK/train" --out "$WORK/upright" \
+    --epochs "$EPOCHS" --lr "$LR" --points "$POINTS" --k "$K" --batch-size "$BATCH" \
+    --micro-batch "$BATCH" --synth-views "$SYNTH_VIEWS" --seed "$SEED" --patience "$EPOCHS" \
+    --source-revision "$(revision)"
+}
+
+completion() {
+  "$UOP" train --arch completion --data "$WORK/train" --out "$WORK/completion" \
+    --epochs "$COMPLETION_EPOCHS" --points "$POINTS" --batch-size "$BATCH" --micro-batch "$BATCH" \
+    --synth-views "$SYNTH_VIEWS" --seed "$SEED" --patience "$COMPLETION_EPOCHS" \
+    --source-revision "$(revision)"
+  "$UOP" complete --data "$WORK/eval" --model "$WORK/completion/best.safetensors" --max-views 2
+}
+
+# The models under test: the run's own when they exist, else the ones shipped in the binary.
 upright_model() {
   if [ -f "$WORK/upright/best.safetensors" ]; then
     echo "--upright-model $WORK/upright/best.safetensors"
+  fi
+  if [ -f "$WORK/completion/best.safetensors" ]; then
+    echo "--completion-model $WORK/completion/best.safetensors"
   fi
 }
 
@@ -105,8 +125,9 @@ objects() {
 case "$stage" in
   data) data ;;
   upright) upright ;;
+  completion) completion ;;
   eval) evaluate ;;
   objects) objects ;;
-  all) data; upright; evaluate; objects ;;
-  *) echo "usage: $0 [data|upright|eval|objects|all]" >&2; exit 2 ;;
+  all) data; upright; completion; evaluate; objects ;;
+  *) echo "usage: $0 [data|upright|completion|eval|objects|all]" >&2; exit 2 ;;
 esac

@@ -157,8 +157,11 @@ fn the_geometric_terms_vanish_on_the_true_base_and_measure_a_wrong_one() {
     let pts = cube_points();
     let n = pts.len();
     let base: Vec<bool> = pts.iter().map(|p| p[2] == 0.0).collect();
-    let targets =
-        BaseTargets::<CpuBackend>::new(&[Some([0.0, 0.0, -1.0, 0.0])], &[base.clone()], &device);
+    let targets = BaseTargets::<CpuBackend>::new(
+        &[Some([0.0, 0.0, -1.0, 0.0])],
+        std::slice::from_ref(&base),
+        &device,
+    );
     let points = Tensor::<CpuBackend, 3>::from_data(
         TensorData::new(
             pts.iter().flatten().copied().collect::<Vec<f32>>(),
@@ -175,7 +178,7 @@ fn the_geometric_terms_vanish_on_the_true_base_and_measure_a_wrong_one() {
         let l = upright_loss(
             logits,
             points.clone(),
-            one_hot_stable(&[base.clone()], &device),
+            one_hot_stable(std::slice::from_ref(&base), &device),
             &targets,
             &UprightLossConfig::default(),
         );

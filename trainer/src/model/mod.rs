@@ -315,19 +315,14 @@ impl<B: UopBackend> UopNet<B> {
         );
         let x = points.matmul(t);
 
-        let edge_conv = |x: Tensor<B, 2>, first: &ConvBn<B>, second: Option<&ConvBn<B>>| {
-            let c = x.dims()[1];
-            let idx = knn(x.clone().reshape([b, n, c]), k);
-            let e = first.forward_edges(x, idx, k);
-            let e = match second {
-                Some(layer) => layer.forward(e),
-                None => e,
-            };
-            max_over_neighbours(e, rows, k)
-        };
-        let x1 = edge_conv(x.reshape([rows, 3]), &self.edge1a, Some(&self.edge1b));
-        let x2 = edge_conv(x1.clone(), &self.edge2a, Some(&self.edge2b));
-        let x3 = edge_conv(x2.clone(), &self.edge3, None);
+        let x1 = edge_conv(
+            x.reshape([rows, 3]),
+            [b, n, k],
+            &self.edge1a,
+            Some(&self.edge1b),
+        );
+        let x2 = edge_conv(x1.clone(), [b, n, k], &self.edge2a, Some(&self.edge2b));
+        let x3 = edge_conv(x2.clone(), [b, n, k], &self.edge3, None);
         let local = Tensor::cat(vec![x1, x2, x3], 1);
 
         let shared = self.shared.forward(local.clone());
@@ -377,12 +372,27 @@ impl<B: Backend> Network<B> for CompletionNet<B> {
     }
 }
 
-/// `[points · k, c]` edge rows → `[points, c]`, the maximum over each point's `k` edges.
-pub(crate) fn max_over_neighbours<B: Backend>(
+/// One EdgeConv block on `x` `[b · n, c]` (`bnk`: clouds, points, neighbours): the kNN graph
+/// in feature space, the edge layer `first`, optionally a second layer, the max over each
+/// point's neighbours; `[b · n, d_out]`.
+pub(crate) fn edge_conv<B: UopBackend>(
     x: Tensor<B, 2>,
-    points: usize,
-    k: usize,
+    [b, n, k]: [usize; 3],
+    first: &ConvBn<B>,
+    second: Option<&ConvBn<B>>,
 ) -> Tensor<B, 2> {
+    let c = x.dims()[1];
+    let idx = knn(x.clone().reshape([b, n, c]), k);
+    let e = first.forward_edges(x, idx, k);
+    let e = match second {
+        Some(layer) => layer.forward(e),
+        None => e,
+    };
+    max_over_neighbours(e, b * n, k)
+}
+
+/// `[points · k, c]` edge rows → `[points, c]`, the maximum over each point's `k` edges.
+fn max_over_neighbours<B: Backend>(x: Tensor<B, 2>, points: usize, k: usize) -> Tensor<B, 2> {
     let c = x.dims()[1];
     x.reshape([points, k, c]).max_dim(1).reshape([points, c])
 }

@@ -16,7 +16,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
-use super::{knn, max_over_neighbours, ConvBn, ModelConfig, UopBackend};
+use super::{edge_conv, ConvBn, ModelConfig, UopBackend};
 
 /// Stacked self-attention layers of Upright-Net.
 pub const ATTENTION_LAYERS: usize = 4;
@@ -113,19 +113,14 @@ impl<B: UopBackend> UprightNet<B> {
         let [b, n, _] = points.dims();
         let rows = b * n;
         let k = self.k.min(n);
-        let edge_conv = |x: Tensor<B, 2>, first: &ConvBn<B>, second: Option<&ConvBn<B>>| {
-            let c = x.dims()[1];
-            let idx = knn(x.clone().reshape([b, n, c]), k);
-            let e = first.forward_edges(x, idx, k);
-            let e = match second {
-                Some(layer) => layer.forward(e),
-                None => e,
-            };
-            max_over_neighbours(e, rows, k)
-        };
-        let x1 = edge_conv(points.reshape([rows, 3]), &self.edge1a, Some(&self.edge1b));
-        let x2 = edge_conv(x1.clone(), &self.edge2a, Some(&self.edge2b));
-        let x3 = edge_conv(x2.clone(), &self.edge3, None);
+        let x1 = edge_conv(
+            points.reshape([rows, 3]),
+            [b, n, k],
+            &self.edge1a,
+            Some(&self.edge1b),
+        );
+        let x2 = edge_conv(x1.clone(), [b, n, k], &self.edge2a, Some(&self.edge2b));
+        let x3 = edge_conv(x2.clone(), [b, n, k], &self.edge3, None);
         let edges = Tensor::cat(vec![x1, x2, x3], 1);
 
         let mut h = self.project.forward(edges.clone());
