@@ -1647,6 +1647,17 @@ fn a_worker_fetching_from_a_frozen_coordinator_drops_the_shard_when_its_lease_la
     wait_for(&url, Duration::from_secs(60), "a lease", |s| {
         s["shards"]["leased"] == 1
     });
+    // The coordinator counts the lease before its answer reaches the worker: freezing it in
+    // between (a loaded machine) would leave a worker that never held the shard.
+    let start = std::time::Instant::now();
+    while !w.log_text().contains("working on shard") {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the worker never received its lease:\n{}",
+            w.log_text()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     c.signal("-STOP");
     let start = std::time::Instant::now();
     while !w
