@@ -125,22 +125,26 @@ pub fn run(a: CompleteArgs) -> Result<ExitCode> {
         let mut v: Vec<f64> = measured.iter().map(f).collect();
         summary(&mut v)
     };
+    // (what the table calls the cloud, its JSON key, (mean, median))
     let rows = [
-        ("observed view", pick(|d| d.observed)),
-        ("completed", pick(|d| d.completed)),
-        ("completed + observed", pick(|d| d.joined)),
+        ("observed view", "observed_view", pick(|d| d.observed)),
+        ("completed", "completed", pick(|d| d.completed)),
+        (
+            "completed + observed",
+            "completed_and_observed",
+            pick(|d| d.joined),
+        ),
     ];
     if a.json {
-        let obj: serde_json::Map<String, serde_json::Value> = rows
+        let mut obj: serde_json::Map<String, serde_json::Value> = rows
             .iter()
-            .map(|(name, (mean, median))| {
+            .map(|(_, key, (mean, median))| {
                 (
-                    name.replace(' ', "_").replace("_+_", "_and_"),
+                    key.to_string(),
                     serde_json::json!({"mean_mm": mean, "median_mm": median}),
                 )
             })
             .collect();
-        let mut obj = obj;
         obj.insert("views".into(), measured.len().into());
         println!("{}", serde_json::Value::Object(obj));
     } else {
@@ -149,7 +153,7 @@ pub fn run(a: CompleteArgs) -> Result<ExitCode> {
             measured.len()
         );
         println!("  {:<22} {:>8} {:>8}", "cloud", "mean", "median");
-        for (name, (mean, median)) in rows {
+        for (name, _, (mean, median)) in rows {
             println!("  {name:<22} {mean:>8.2} {median:>8.2}");
         }
     }

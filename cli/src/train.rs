@@ -62,9 +62,9 @@ pub struct TrainArgs {
     /// Views synthesised per object and epoch from the labelled surface, besides stored ones.
     #[arg(long, default_value_t = 2)]
     pub synth_views: usize,
-    /// Upright-Net: turn every cloud into its principal frame (covariance axes, signed by
-    /// skew) before the network, in training and in inference, so that it learns from clouds
-    /// of any rotation in a CPU budget (without it, a 2-hour run stays at the label prior).
+    /// Upright-Net only: turn every cloud into its principal frame (covariance axes, signed by
+    /// skew) before the network, in training and in inference, so that clouds of any rotation
+    /// look alike to it (recorded in the checkpoint; the shipped Upright-Net has it on).
     #[arg(long)]
     pub pca_frame: bool,
     /// Train without rotation, shear, jitter, noise and dropout.
@@ -127,20 +127,22 @@ pub fn run_train(a: TrainArgs) -> Result<ExitCode> {
     )
     .with_context(|| format!("training on {}", a.data.display()))?;
     if let Some(last) = summary.history.last() {
-        let what = match a.arch {
-            ArchArg::UopNet => "stable",
-            ArchArg::UprightNet => "base",
-            ArchArg::Completion => "(no points classified)",
-        };
-        println!(
-            "epoch {}: train loss {:.4}, val loss {:.4}, {what} accuracy {:.3}, IoU {:.3}, normal error {:.1}°",
-            last.epoch,
-            last.train_loss,
-            last.val_loss,
-            last.val_accuracy,
-            last.val_stable_iou,
-            last.val_normal_error_deg
-        );
+        match a.arch {
+            ArchArg::Completion => println!(
+                "epoch {}: train Chamfer {:.4}, val Chamfer {:.4} (unit-sphere frame)",
+                last.epoch, last.train_loss, last.val_loss
+            ),
+            ArchArg::UopNet | ArchArg::UprightNet => println!(
+                "epoch {}: train loss {:.4}, val loss {:.4}, {} accuracy {:.3}, IoU {:.3}, normal error {:.1}°",
+                last.epoch,
+                last.train_loss,
+                last.val_loss,
+                if a.arch == ArchArg::UopNet { "stable" } else { "base" },
+                last.val_accuracy,
+                last.val_stable_iou,
+                last.val_normal_error_deg
+            ),
+        }
     }
     println!(
         "best val loss {:.4} at epoch {}{}; model {}",

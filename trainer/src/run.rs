@@ -222,7 +222,6 @@ pub fn random_batch(b: usize, n: usize, seed: u64) -> Batch {
         instance,
         plane_normals: vec![Vec::new(); b],
         base_planes: vec![None; b],
-        target_points: 0,
         targets: Vec::new(),
     }
 }

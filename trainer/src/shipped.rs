@@ -47,11 +47,6 @@ pub fn upright_predictor() -> Result<UprightPredictor, TrainerError> {
     UprightPredictor::from_bytes(UPRIGHT_MODEL.to_vec(), Path::new(UPRIGHT_NAME))
 }
 
-/// The shipped Upright-Net's metadata.
-pub fn upright_meta() -> Result<CheckpointMeta, TrainerError> {
-    meta_of_bytes(UPRIGHT_MODEL, Path::new(UPRIGHT_NAME))
-}
-
 /// SHA-256 (hex) of the shipped Upright-Net checkpoint.
 pub fn upright_sha256() -> String {
     hex::encode(Sha256::digest(UPRIGHT_MODEL))
@@ -68,11 +63,6 @@ pub const COMPLETION_NAME: &str =
 /// The shipped completion network, ready on the CPU.
 pub fn completer() -> Result<Completer, TrainerError> {
     Completer::from_bytes(COMPLETION_MODEL.to_vec(), Path::new(COMPLETION_NAME))
-}
-
-/// The shipped completion network's metadata.
-pub fn completion_meta() -> Result<CheckpointMeta, TrainerError> {
-    meta_of_bytes(COMPLETION_MODEL, Path::new(COMPLETION_NAME))
 }
 
 /// SHA-256 (hex) of the shipped completion checkpoint.

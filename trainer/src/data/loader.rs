@@ -108,14 +108,18 @@ pub struct Batch {
     /// augmented) frame as an outward (downward) unit normal `n` and offset `d`, the plane
     /// `n · x = d`; `None` with stable labels.
     pub base_planes: Vec<Option<[f64; 4]>>,
-    /// With surface labels: points of each cloud's target (0 otherwise).
-    pub target_points: usize,
-    /// With surface labels: `b · target_points · 3` coordinates of the whole surfaces, in
-    /// each cloud's frame; empty otherwise.
+    /// With surface labels: the whole surfaces, the same number of points for each cloud
+    /// ([`Batch::target_points`]), `b · that · 3` coordinates in each cloud's frame; empty
+    /// otherwise.
     pub targets: Vec<f32>,
 }
 
 impl Batch {
+    /// Points of each cloud's surface target (0 without surface labels).
+    pub fn target_points(&self) -> usize {
+        self.targets.len() / (3 * self.b).max(1)
+    }
+
     /// The batch cut into consecutive parts of at most `size` clouds (micro-batches), in
     /// order; `size` 0 is taken as 1.
     pub fn split(&self, size: usize) -> Vec<Batch> {
@@ -132,11 +136,8 @@ impl Batch {
                     instance: self.instance[start..end].to_vec(),
                     plane_normals: self.plane_normals[start..end].to_vec(),
                     base_planes: self.base_planes[start..end].to_vec(),
-                    target_points: self.target_points,
-                    targets: if self.targets.is_empty() {
-                        Vec::new()
-                    } else {
-                        let t = self.target_points * 3;
+                    targets: {
+                        let t = self.target_points() * 3;
                         self.targets[start * t..end * t].to_vec()
                     },
                 }
@@ -337,10 +338,6 @@ pub fn epoch_batches(
                     .map(|(c, _, _, _)| c.instance.clone())
                     .collect(),
                 base_planes: samples.iter().map(|(_, _, p, _)| *p).collect(),
-                target_points: match cfg.labels {
-                    Labels::Surface { points } => points,
-                    Labels::Stable | Labels::UprightBase { .. } => 0,
-                },
                 targets: samples
                     .iter()
                     .flat_map(|(_, _, _, t)| t.iter().flatten().copied())

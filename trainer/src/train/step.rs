@@ -12,8 +12,8 @@ use super::metrics::SemanticCounts;
 use crate::data::{epoch_batches, Batch, DataConfig, ObjectData};
 use crate::infer::{extract_planes, InferParams, PointEvidence};
 use crate::loss::{
-    chamfer, one_hot_stable, total_loss, upright_loss, BaseTargets, InstanceTargets, LossConfig,
-    Losses,
+    chamfer, one_hot_stable, semantic_cross_entropy, total_loss, upright_loss, BaseTargets,
+    InstanceTargets, LossConfig, Losses,
 };
 use crate::model::{CompletionNet, Network, UopBackend, UopNet, UprightNet};
 use crate::train::TrainConfig;
@@ -26,8 +26,8 @@ pub struct BatchTensors<B: Backend> {
     pub semantic: Tensor<B, 3>,
     /// The instance bookkeeping of the discriminative loss.
     pub instances: InstanceTargets<B>,
-    /// The true base planes of Upright-Net's loss (all absent with stable labels).
-    pub base: BaseTargets<B>,
+    /// The true base planes of Upright-Net's loss (upright-base labels only).
+    pub base: Option<BaseTargets<B>>,
     /// The whole surfaces `[b, t, 3]` the completion network is fitted to (surface labels).
     pub surfaces: Option<Tensor<B, 3>>,
 }
@@ -50,10 +50,14 @@ pub fn batch_tensors<B: Backend>(batch: &Batch, device: &B::Device) -> BatchTens
         ),
         semantic: one_hot_stable(&batch.stable, device),
         instances: InstanceTargets::new(&batch.instance, device),
-        base: BaseTargets::new(&batch.base_planes, &batch.stable, device),
+        base: batch
+            .base_planes
+            .iter()
+            .any(Option::is_some)
+            .then(|| BaseTargets::new(&batch.base_planes, &batch.stable, device)),
         surfaces: (!batch.targets.is_empty()).then(|| {
             Tensor::from_data(
-                TensorData::new(batch.targets.clone(), [batch.b, batch.target_points, 3]),
+                TensorData::new(batch.targets.clone(), [batch.b, batch.target_points(), 3]),
                 device,
             )
         }),
@@ -81,14 +85,33 @@ impl<B: UopBackend> Trainable<B> for UopNet<B> {
 
 impl<B: UopBackend> Trainable<B> for UprightNet<B> {
     fn losses(&self, batch: &BatchTensors<B>, cfg: &LossConfig) -> Losses<B> {
-        let logits = self.forward(batch.points.clone());
-        upright_loss(
+        upright_losses(self.forward(batch.points.clone()), batch, cfg)
+    }
+}
+
+/// Upright-Net's loss on its `logits` for `batch`; a batch without base planes (which
+/// `TrainConfig::validate` rules out for this network) has the cross-entropy alone.
+fn upright_losses<B: Backend>(
+    logits: Tensor<B, 3>,
+    batch: &BatchTensors<B>,
+    cfg: &LossConfig,
+) -> Losses<B> {
+    match &batch.base {
+        Some(base) => upright_loss(
             logits,
             batch.points.clone(),
             batch.semantic.clone(),
-            &batch.base,
+            base,
             &cfg.upright,
-        )
+        ),
+        None => {
+            let bce = semantic_cross_entropy(logits, batch.semantic.clone());
+            Losses {
+                total: bce.clone().mul_scalar(cfg.upright.bce_weight),
+                semantic: bce,
+                instance: Tensor::zeros([1], &batch.points.device()),
+            }
+        }
     }
 }
 
@@ -365,13 +388,14 @@ pub fn evaluate_upright<B: UopBackend>(
         .flat_map(|batch| batch.split(cfg.micro_batch));
     for batch in parts {
         let bt = batch_tensors::<B>(&batch, device);
-        let losses = model.losses(&bt, &cfg.loss);
+        let logits = model.forward(bt.points.clone());
+        let losses = upright_losses(logits.clone(), &bt, &cfg.loss);
         let b = batch.b as f64;
         e.loss += scalar(losses.total) * b;
         e.semantic += scalar(losses.semantic) * b;
         e.instance += scalar(losses.instance) * b;
         seen += batch.b;
-        let prob: Vec<f32> = softmax(model.forward(bt.points), 2)
+        let prob: Vec<f32> = softmax(logits, 2)
             .slice([0..batch.b, 0..batch.n, 1..2])
             .into_data()
             .to_vec()
