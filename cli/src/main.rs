@@ -74,17 +74,38 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 /// headers (`libmimalloc-sys` names no constant for it).
 const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
 
-/// Freed memory goes back to the system at once instead of a second later (mimalloc v3's
-/// default): a training step frees and allocates tensors of hundreds of megabytes within
-/// milliseconds, and the delay kept both mapped (peak 2.07 GB against 1.74 GB at once, `uop bench train --batch-size 8 --points
-/// 2048 --k 40`).
-fn purge_at_once() {
-    // SAFETY: sets an integer option of the allocator; any value is valid for it.
-    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, 0) }
+/// How soon mimalloc gives freed memory back to the system, by command.
+///
+/// Training: at once instead of a second later (mimalloc v3's default). A training step frees
+/// and allocates tensors of hundreds of megabytes within milliseconds, and the delay kept both
+/// mapped (peak 2.07 GB against 1.74 GB at once, `uop bench train --batch-size 8 --points 2048
+/// --k 40`).
+///
+/// Inference (`predict`, `eval`, `calibrate`, `complete`, `bench infer`): never. A view's
+/// tensors are a few megabytes, freed and asked for again every few milliseconds; at once, or
+/// even a second later, their pages went back and came again as fresh ones that the kernel
+/// faulted in and zeroed: 3,309 page faults and 2,671 ms of CPU against 673 and 2,341 ms for
+/// `uop predict` on 128 views (`perf stat -e page-faults,task-clock`), and a fifth of its CPU
+/// when the delay was 0. What it keeps is its peak, about 150 MB.
+fn purge_delay_ms(command: &Command) -> Option<std::os::raw::c_long> {
+    match command {
+        Command::Train(_) | Command::Bench(bench::BenchCommand::Train(_)) => Some(0),
+        Command::Predict(_)
+        | Command::Eval(_)
+        | Command::Calibrate(_)
+        | Command::Complete(_)
+        | Command::Bench(bench::BenchCommand::Infer(_)) => Some(-1),
+        _ => None,
+    }
+}
+
+fn set_purge_delay(ms: std::os::raw::c_long) {
+    // SAFETY: sets an integer option of the allocator; any value is valid for it (negative:
+    // never purge).
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, ms) }
 }
 
 fn main() -> ExitCode {
-    purge_at_once();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -93,6 +114,9 @@ fn main() -> ExitCode {
         )
         .init();
     let cli = Cli::parse();
+    if let Some(ms) = purge_delay_ms(&cli.command) {
+        set_purge_delay(ms);
+    }
     let result = match cli.command {
         Command::Synth(a) => synth::run(a),
         Command::Label(a) => label::run(a),
@@ -124,10 +148,12 @@ mod tests {
         // SAFETY: reads and sets integer options of the allocator.
         unsafe {
             // Its default in the mimalloc built (v3: 1,000 ms, `src/options.c`; no neighbour
-            // of index 15 has it), then what `purge_at_once` sets, read back.
+            // of index 15 has it), then what `set_purge_delay` sets, read back.
             assert_eq!(mi_option_get(super::MI_OPTION_PURGE_DELAY), 1000);
-            super::purge_at_once();
+            super::set_purge_delay(0);
             assert_eq!(mi_option_get(super::MI_OPTION_PURGE_DELAY), 0);
+            super::set_purge_delay(-1);
+            assert_eq!(mi_option_get(super::MI_OPTION_PURGE_DELAY), -1);
             mi_option_set(super::MI_OPTION_PURGE_DELAY, 1000);
         }
     }

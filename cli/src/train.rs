@@ -4,6 +4,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::ProgressBar;
+use rayon::prelude::*;
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -429,23 +430,34 @@ pub fn run_predict(a: PredictArgs) -> Result<ExitCode> {
         ProgressBar::hidden()
     };
     let mut failed = 0;
-    for input in &inputs {
-        let result = predictor.predict(&input.points);
-        bar.inc(1);
-        let p = match result {
-            Ok(p) => p,
-            Err(e) => {
-                failed += 1;
-                bar.suspend(|| eprintln!("{}: {e}", input.label));
-                continue;
-            }
-        };
-        let text = if a.json {
-            json_line(&a, input, &p)
-        } else {
-            table(input, &p)
-        };
-        bar.suspend(|| print!("{text}"));
+    // Views run side by side, a window at a time, and print in input order: one view's
+    // operations are too small to keep both cores busy, and each waits on the other's.
+    let window = rayon::current_num_threads() * 4;
+    for chunk in inputs.chunks(window) {
+        let results: Vec<_> = chunk
+            .par_iter()
+            .map(|input| {
+                let r = predictor.predict(&input.points);
+                bar.inc(1);
+                r
+            })
+            .collect();
+        for (input, result) in chunk.iter().zip(results) {
+            let p = match result {
+                Ok(p) => p,
+                Err(e) => {
+                    failed += 1;
+                    bar.suspend(|| eprintln!("{}: {e}", input.label));
+                    continue;
+                }
+            };
+            let text = if a.json {
+                json_line(&a, input, &p)
+            } else {
+                table(input, &p)
+            };
+            bar.suspend(|| print!("{text}"));
+        }
     }
     bar.finish_and_clear();
     Ok(if failed == 0 {

@@ -123,6 +123,7 @@ pub fn extract_planes(e: &PointEvidence<'_>, params: &InferParams) -> Vec<Predic
         .iter()
         .map(|&i| &e.embeddings[i * e.dim..(i + 1) * e.dim])
         .collect();
+    let emb = meanshift::Embeddings::new(&emb);
     let bw = meanshift::estimate_bandwidth(&emb, params.bandwidth_quantile);
     // Identical embeddings give a zero estimate: they are one cluster.
     let bw = if bw > 0.0 { bw } else { 1e-6 };

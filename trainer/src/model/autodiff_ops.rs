@@ -85,7 +85,39 @@ impl<B: UopBackend> Backward<B, 4> for EdgeNormActBackward {
     }
 }
 
+/// Backward step of [`UopBackend::max_over_rows`]; parent: x.
+#[derive(Debug)]
+struct MaxOverRowsBackward;
+
+impl<B: UopBackend> Backward<B, 1> for MaxOverRowsBackward {
+    /// The row each output value came from, and the input's rows.
+    type State = (IntTensor<B>, usize);
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let (from, rows) = ops.state;
+        let grad = grads.consume::<B>(&ops.node);
+        if let [Some(node)] = ops.parents {
+            grads.register::<B>(node.id, B::max_over_rows_backward(grad, from, rows));
+        }
+    }
+}
+
 impl<B: UopBackend, C: CheckpointStrategy> UopBackend for Autodiff<B, C> {
+    fn max_over_rows(x: FloatTensor<Self>, k: usize) -> FloatTensor<Self> {
+        let rows = burn::tensor::TensorMetadata::shape(&x.primitive)[0];
+        match MaxOverRowsBackward
+            .prepare::<C>([x.node.clone()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (value, from) = B::max_over_rows_with_rows(x.primitive, k);
+                prep.finish((from, rows), value)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::max_over_rows(x.primitive, k)),
+        }
+    }
+
     fn knn(x: FloatTensor<Self>, k: usize) -> IntTensor<Self> {
         // No gradient flows through the neighbour choice.
         B::knn(x.primitive, k)

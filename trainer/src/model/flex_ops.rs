@@ -10,12 +10,16 @@ use burn::tensor::{DType, TensorData, TensorMetadata};
 use rayon::prelude::*;
 
 use super::ops::{
-    edge_norm_act_backward_tensor, float, knn_tensor, neg_sq_dist, prim, EdgeGrads, EdgeInput,
-    NormAct, NormGrads, NormOutput, UopBackend,
+    self, edge_norm_act_backward_tensor, float, knn_tensor, max_over_rows_tensor, prim, EdgeGrads,
+    EdgeInput, NormAct, NormGrads, NormOutput, UopBackend,
 };
 
 /// Rows per rayon task: large enough that the per-task channel vectors cost nothing.
 const BLOCK_ROWS: usize = 2048;
+
+/// Points whose neighbours one kNN task finds: a `[KNN_ROWS, n]` block of distances (2 MB at
+/// n = 2048) stays in cache while it is searched.
+const KNN_ROWS: usize = 256;
 
 fn f32_data(t: &FlexTensor) -> Option<FlexTensor> {
     (t.dtype() == DType::F32).then(|| t.to_contiguous())
@@ -129,13 +133,87 @@ where
         .for_each(|(bi, block)| {
             for (ri, o) in block.chunks_exact_mut(c).enumerate() {
                 row(bi * BLOCK_ROWS + ri, o);
-                for ((v, s), t) in o.iter_mut().zip(scale).zip(shift) {
-                    let y = *v * s + t;
-                    *v = if y > 0.0 { y } else { y * slope };
-                }
+                affine_act_row(o, scale, shift, slope);
             }
         });
     out
+}
+
+/// The maximum over each group of `k` rows of `x` `[rows, c]`, and with `rows_wanted` the row
+/// each value came from (the first of equal values; NaN wins, as in burn's max).
+fn group_max(
+    x: &[f32],
+    rows: usize,
+    c: usize,
+    k: usize,
+    rows_wanted: bool,
+) -> (Vec<f32>, Vec<u32>) {
+    let groups = rows / k;
+    let per_task = (BLOCK_ROWS / k).max(1);
+    let mut out = vec![0f32; groups * c];
+    let mut from = vec![0u32; if rows_wanted { groups * c } else { 0 }];
+    let task = |bi: usize, block: &mut [f32], from: &mut [u32]| {
+        for (gi, o) in block.chunks_exact_mut(c).enumerate() {
+            let g = bi * per_task + gi;
+            o.copy_from_slice(&x[g * k * c..g * k * c + c]);
+            if rows_wanted {
+                max_rows_tracked(x, g, k, c, o, &mut from[gi * c..gi * c + c]);
+            } else {
+                for j in 1..k {
+                    max_row(o, &x[(g * k + j) * c..(g * k + j + 1) * c]);
+                }
+            }
+        }
+    };
+    if rows_wanted {
+        out.par_chunks_mut(per_task * c)
+            .zip(from.par_chunks_mut(per_task * c))
+            .enumerate()
+            .for_each(|(bi, (block, from))| task(bi, block, from));
+    } else {
+        out.par_chunks_mut(per_task * c)
+            .enumerate()
+            .for_each(|(bi, block)| task(bi, block, &mut []));
+    }
+    (out, from)
+}
+
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+fn max_row(o: &mut [f32], r: &[f32]) {
+    for (o, &v) in o.iter_mut().zip(r) {
+        *o = if v > *o || v.is_nan() { v } else { *o };
+    }
+}
+
+/// The max of group `g` into `o` (holding its first row), with each value's row into `from`.
+#[inline]
+fn max_rows_tracked(x: &[f32], g: usize, k: usize, c: usize, o: &mut [f32], from: &mut [u32]) {
+    from.iter_mut().for_each(|f| *f = (g * k) as u32);
+    for j in 1..k {
+        let row = (g * k + j) as u32;
+        let r = &x[(g * k + j) * c..(g * k + j + 1) * c];
+        for ((o, f), &v) in o.iter_mut().zip(from.iter_mut()).zip(r) {
+            // Once NaN is held nothing replaces it (`v > NaN` is false, and NaN is not taken
+            // twice), as burn keeps its first NaN.
+            if v > *o || (v.is_nan() && !o.is_nan()) {
+                *o = v;
+                *f = row;
+            }
+        }
+    }
+}
+
+/// `v = LeakyReLU(v · scale + shift)` in place. Its own function, with `slope` by value, so
+/// that it compiles to vector selects: inlined into the closure above it was a scalar loop
+/// with a branch on every value's sign (a coin toss, mispredicted half the time) and `slope`
+/// re-read from memory, a third of `uop predict`'s CPU time. Rust never fuses the multiply
+/// and the add, so every target gives the same bits.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+fn affine_act_row(v: &mut [f32], scale: &[f32], shift: &[f32], slope: f32) {
+    for ((v, s), t) in v.iter_mut().zip(scale).zip(shift) {
+        let y = *v * s + t;
+        *v = y * if y > 0.0 { 1.0 } else { slope };
+    }
 }
 
 /// An edge row: `neighbour[idx[r]] + centre[r / k]`.
@@ -266,9 +344,7 @@ impl NormBackward {
     fn pre(&self, x: &mut [f32], g: &mut [f32]) {
         for j in 0..x.len() {
             let pre = x[j] * self.scale[j] + self.shift[j];
-            if pre <= 0.0 {
-                g[j] *= self.slope;
-            }
+            g[j] *= if pre <= 0.0 { self.slope } else { 1.0 };
             x[j] = (x[j] - self.mean[j]) * self.inv_std[j];
         }
     }
@@ -333,32 +409,47 @@ impl NormBackward {
 impl UopBackend for Flex {
     fn knn(x: FloatTensor<Self>, k: usize) -> IntTensor<Self> {
         let x: Tensor<Flex, 3> = float(x);
-        let [b, n, _] = x.dims();
-        let Some(d) = f32_data(&prim(neg_sq_dist(x.clone()))) else {
+        let [b, n, c] = x.dims();
+        let sq = x.clone().square().sum_dim(2);
+        let (Some(sq), Some(_)) = (f32_data(&prim(sq)), f32_data(&prim(x.clone()))) else {
             return knn_tensor(x, k);
         };
-        let d = slice(&d);
+        let sq = slice(&sq);
+        // The `[b, n, n]` distances a block of rows at a time, never all at once: at a batch
+        // of 8 × 2048 points they were 134 MB per tensor, four tensors per kNN, each written
+        // once and read once (a fifth of a training step, mostly zeroing fresh memory). The
+        // arithmetic is the reference's, in its order: `(2 x_i·x_j − ‖x_i‖²) − ‖x_j‖²`.
         let mut out = vec![0i64; b * n * k];
-        // A selection per row (O(n)) instead of sorting it; the k found are in no order.
-        out.par_chunks_mut(k)
-            .zip(d.par_chunks(n))
+        out.par_chunks_mut(n * k)
             .enumerate()
-            .for_each_init(
-                || Vec::with_capacity(n),
-                |order: &mut Vec<u32>, (row, (dst, dist))| {
-                    order.clear();
-                    order.extend(0..n as u32);
-                    if k < n {
-                        order.select_nth_unstable_by(k - 1, |a, b| {
-                            dist[*b as usize].total_cmp(&dist[*a as usize])
-                        });
-                    }
-                    let base = (row / n * n) as i64;
-                    for (o, &j) in dst.iter_mut().zip(&order[..k]) {
-                        *o = base + i64::from(j);
-                    }
-                },
-            );
+            .for_each(|(cloud, dst)| {
+                let all: Tensor<Flex, 2> = x.clone().narrow(0, cloud, 1).reshape([n, c]);
+                let sq = &sq[cloud * n..(cloud + 1) * n];
+                let base = (cloud * n) as i64;
+                dst.par_chunks_mut(KNN_ROWS * k)
+                    .enumerate()
+                    .for_each(|(block, dst)| {
+                        let r0 = block * KNN_ROWS;
+                        let r1 = (r0 + KNN_ROWS).min(n);
+                        let inner = all
+                            .clone()
+                            .narrow(0, r0, r1 - r0)
+                            .matmul(all.clone().transpose());
+                        let inner = f32_data(&prim(inner)).expect("an f32 product of f32 tensors");
+                        let inner = slice(&inner);
+                        let mut neg = vec![0f32; n];
+                        let (mut best, mut keys) = (Vec::with_capacity(k), Vec::with_capacity(n));
+                        let mut sel = Vec::with_capacity(n);
+                        for (i, dst) in (r0..r1).zip(dst.chunks_exact_mut(k)) {
+                            let row = &inner[(i - r0) * n..(i - r0 + 1) * n];
+                            neg_sq_dist_row(&mut neg, row, sq[i], sq);
+                            nearest(&neg, k, &mut best, &mut keys, &mut sel);
+                            for (o, &j) in dst.iter_mut().zip(best.iter()) {
+                                *o = base + i64::from(j);
+                            }
+                        }
+                    });
+            });
         Tensor::<Flex, 1, Int>::from_data(TensorData::new(out, [b * n * k]), &Default::default())
             .into_primitive()
     }
@@ -490,6 +581,64 @@ impl UopBackend for Flex {
         }
     }
 
+    fn max_over_rows(x: FloatTensor<Self>, k: usize) -> FloatTensor<Self> {
+        let [rows, c] = shape2(&x);
+        let Some(x) = f32_data(&x) else {
+            return max_over_rows_tensor::<Self>(float(x), k);
+        };
+        let (out, _) = group_max(slice(&x), rows, c, k, false);
+        tensor(out, vec![rows / k, c])
+    }
+
+    fn max_over_rows_with_rows(
+        x: FloatTensor<Self>,
+        k: usize,
+    ) -> (FloatTensor<Self>, IntTensor<Self>) {
+        let [rows, c] = shape2(&x);
+        let Some(x) = f32_data(&x) else {
+            return ops::max_over_rows_with_rows_tensor::<Self>(float(x), k);
+        };
+        let (out, from) = group_max(slice(&x), rows, c, k, true);
+        let from: Vec<i64> = from.into_iter().map(i64::from).collect();
+        (
+            tensor(out, vec![rows / k, c]),
+            Tensor::<Flex, 1, Int>::from_data(
+                TensorData::new(from, [rows / k * c]),
+                &Default::default(),
+            )
+            .into_primitive(),
+        )
+    }
+
+    fn max_over_rows_backward(
+        grad: FloatTensor<Self>,
+        from: IntTensor<Self>,
+        rows: usize,
+    ) -> FloatTensor<Self> {
+        let [groups, c] = shape2(&grad);
+        let Some(g) = f32_data(&grad) else {
+            return ops::max_over_rows_backward_tensor::<Self>(float(grad), from, rows);
+        };
+        let (g, from) = (slice(&g), indices(&from));
+        let k = rows / groups.max(1);
+        let mut out = vec![0f32; rows * c];
+        // Each group's rows are its own, so the groups write disjoint blocks.
+        let per_task = (BLOCK_ROWS / k).max(1);
+        out.par_chunks_mut(per_task * k * c)
+            .enumerate()
+            .for_each(|(bi, block)| {
+                let first = bi * per_task;
+                let groups_here = block.len() / (k * c);
+                for gi in first..first + groups_here {
+                    for ch in 0..c {
+                        let r = from[gi * c + ch] - first * k;
+                        block[r * c + ch] += g[gi * c + ch];
+                    }
+                }
+            });
+        tensor(out, vec![rows, c])
+    }
+
     fn affine_act(
         x: FloatTensor<Self>,
         scale: FloatTensor<Self>,
@@ -525,8 +674,139 @@ impl UopBackend for Flex {
     }
 }
 
+/// `neg[j] = (2 inner[j] − sq_i) − sq[j]`, the reference's negative squared distance.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+fn neg_sq_dist_row(neg: &mut [f32], inner: &[f32], sq_i: f32, sq: &[f32]) {
+    for ((d, &p), &s) in neg.iter_mut().zip(inner).zip(sq) {
+        *d = (p * 2.0 - sq_i) - s;
+    }
+}
+
+/// The indices of the `k` largest of `neg_dist` (the nearest points) into `best`, in index
+/// order; among equal values at the `k`-th, the earlier indices. `keys` and `sel` are scratch.
+///
+/// The values become integers that order as `f32::total_cmp` does (NaN included, as the
+/// selection before it), one selection on a copy finds the `k`-th largest, and one scan takes
+/// what lies above it and then the earliest of what equals it. The tie rule matters: a view
+/// rendered on a pixel grid has distinct points at exactly equal distances, and a selection
+/// alone would choose among them by its own internal order.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2"))]
+fn nearest(
+    neg_dist: &[f32],
+    k: usize,
+    best: &mut Vec<u32>,
+    keys: &mut Vec<i32>,
+    sel: &mut Vec<i32>,
+) {
+    let key = |v: f32| {
+        let b = v.to_bits() as i32;
+        b ^ (((b >> 31) as u32) >> 1) as i32
+    };
+    let n = neg_dist.len();
+    best.clear();
+    if k >= n {
+        best.extend(0..n as u32);
+        return;
+    }
+    keys.clear();
+    keys.extend(neg_dist.iter().map(|&v| key(v)));
+    // A floor under the k-th largest: the smallest of the maxima of at least k blocks (as many
+    // distinct values, so their smallest is at most the k-th largest). Only what reaches it can
+    // be among the k, a few dozen of hundreds, so the selection runs on those few.
+    let floor = keys
+        .chunks(n / k)
+        .map(|b| b.iter().copied().max().unwrap_or(i32::MIN))
+        .min()
+        .unwrap_or(i32::MIN);
+    sel.clear();
+    sel.extend(keys.iter().copied().filter(|&v| v >= floor));
+    let m = sel.len();
+    let kth = *sel.select_nth_unstable(m - k).1;
+    best.extend((0..n as u32).filter(|&j| keys[j as usize] > kth));
+    let tied = k - best.len();
+    let at = best.len();
+    best.extend(
+        (0..n as u32)
+            .filter(|&j| keys[j as usize] == kth)
+            .take(tied),
+    );
+    // One ordered list, as the indices came.
+    if at > 0 && tied > 0 {
+        best.sort_unstable();
+    }
+}
+
 fn shape2(t: &FlexTensor) -> [usize; 2] {
     let s = t.shape();
     assert_eq!(s.num_dims(), 2, "a [rows, channels] tensor");
     [s[0], s[1]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The CPU kernels of the max over rows and its gradient against the default versions
+    /// built from burn's operations, which the CUDA backend runs and no CPU test reaches
+    /// otherwise.
+    #[test]
+    fn max_over_rows_kernels_match_the_tensor_versions() {
+        let (groups, k, c) = (37usize, 5usize, 19usize);
+        let values: Vec<f32> = (0..groups * k * c)
+            // Repeats within a group, so that the first of equal values is tested.
+            .map(|i| ((i * 7919) % 61) as f32 - 30.0)
+            .collect();
+        let x = tensor(values, vec![groups * k, c]);
+        let (v, from) = Flex::max_over_rows_with_rows(x.clone(), k);
+        let (v_ref, from_ref) = ops::max_over_rows_with_rows_tensor::<Flex>(float(x.clone()), k);
+        let f32s = |t: FlexTensor| t.into_data().to_vec::<f32>().expect("f32");
+        assert_eq!(f32s(v.clone()), f32s(v_ref));
+        assert_eq!(f32s(Flex::max_over_rows(x, k)), f32s(v));
+        assert_eq!(indices(&from), indices(&from_ref));
+        let grad = tensor(
+            (0..groups * c).map(|i| i as f32 * 0.5 - 3.0).collect(),
+            vec![groups, c],
+        );
+        let g = Flex::max_over_rows_backward(grad.clone(), from, groups * k);
+        let g_ref = ops::max_over_rows_backward_tensor::<Flex>(float(grad), from_ref, groups * k);
+        assert_eq!(f32s(g), f32s(g_ref));
+    }
+
+    #[test]
+    fn nearest_keeps_the_k_largest_and_the_earlier_of_equal_values() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let (mut best, mut keys, mut sel) = (Vec::new(), Vec::new(), Vec::new());
+        for (n, k) in [
+            (1usize, 1usize),
+            (7, 7),
+            (64, 5),
+            (100, 40),
+            (99, 98),
+            (512, 16),
+            (512, 40),
+        ] {
+            // Values from a small set, so that many are equal, as duplicated points are; and
+            // both zeros, which `total_cmp` orders.
+            let v: Vec<f32> = (0..n)
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    match state % 25 {
+                        23 => 0.0,
+                        24 => -0.0,
+                        r => -(r as f32) + 11.5,
+                    }
+                })
+                .collect();
+            let mut want: Vec<(f32, u32)> =
+                v.iter().enumerate().map(|(j, &x)| (x, j as u32)).collect();
+            // Largest first, earlier index first among equals (a stable sort keeps it).
+            want.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let mut want: Vec<u32> = want[..k].iter().map(|w| w.1).collect();
+            want.sort_unstable();
+            nearest(&v, k, &mut best, &mut keys, &mut sel);
+            assert_eq!(best, want, "n {n}, k {k}");
+        }
+    }
 }

@@ -13,7 +13,9 @@
 //!   cloud instead of one per point.
 //! - BatchNorm + LeakyReLU is one fused operation ([`ops::UopBackend`]); in inference
 //!   BatchNorm's running statistics fold into a per-channel scale and shift.
-//! - kNN picks each point's `k` nearest by a selection, not a sort.
+//! - kNN picks each point's `k` nearest a block of rows at a time, by a selection, not a sort
+//!   (on the CPU, `flex_ops`); the max over neighbours keeps where each maximum came from for
+//!   its backward step.
 
 mod autodiff_ops;
 pub mod completion;
@@ -247,13 +249,8 @@ impl<B: UopBackend> TransformNet<B> {
     ) -> Tensor<B, 3> {
         let rows = points.dims()[0];
         let x = self.conv2.forward(self.conv1.forward_edges(points, idx, k));
-        let x = max_over_neighbours(x, rows, k);
-        let x = self.conv3.forward(x);
-        let width = x.dims()[1];
-        let x: Tensor<B, 2> = x
-            .reshape([b, rows / b, width])
-            .max_dim(1)
-            .reshape([b, width]);
+        let x = max_over_rows(x, rows, k);
+        let x = max_over_rows(self.conv3.forward(x), b, rows / b);
         let x = self.fc2.forward(self.fc1.forward(x));
         self.out.forward(x).reshape([b, 3, 3])
     }
@@ -326,8 +323,7 @@ impl<B: UopBackend> UopNet<B> {
         let local = Tensor::cat(vec![x1, x2, x3], 1);
 
         let shared = self.shared.forward(local.clone());
-        let width = shared.dims()[1];
-        let global: Tensor<B, 2> = shared.reshape([b, n, width]).max_dim(1).reshape([b, width]);
+        let global = max_over_rows(shared, b, n);
         let x = self
             .seg2
             .forward(self.seg1.forward_global_local(global, local));
@@ -388,13 +384,21 @@ pub(crate) fn edge_conv<B: UopBackend>(
         Some(layer) => layer.forward(e),
         None => e,
     };
-    max_over_neighbours(e, b * n, k)
+    max_over_rows(e, b * n, k)
 }
 
-/// `[points · k, c]` edge rows → `[points, c]`, the maximum over each point's `k` edges.
-fn max_over_neighbours<B: Backend>(x: Tensor<B, 2>, points: usize, k: usize) -> Tensor<B, 2> {
-    let c = x.dims()[1];
-    x.reshape([points, k, c]).max_dim(1).reshape([points, c])
+/// `[groups · k, c]` rows → `[groups, c]`, the maximum over each group of `k` (a point's
+/// edges, a cloud's points).
+pub(crate) fn max_over_rows<B: UopBackend>(
+    x: Tensor<B, 2>,
+    groups: usize,
+    k: usize,
+) -> Tensor<B, 2> {
+    debug_assert_eq!(x.dims()[0], groups * k);
+    Tensor::from_primitive(burn::tensor::TensorPrimitive::Float(B::max_over_rows(
+        x.into_primitive().tensor(),
+        k,
+    )))
 }
 
 /// Indices (into the flattened `[b·n]` points) of each point's `k` nearest neighbours in

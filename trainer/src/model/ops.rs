@@ -155,6 +155,32 @@ pub trait UopBackend: Backend {
         edge_norm_act_backward_tensor(input, gamma, beta, mean, var, grad, p)
     }
 
+    /// The maximum over each group of `k` consecutive rows: `x` `[groups · k, c]` →
+    /// `[groups, c]` (an EdgeConv's max over each point's neighbours, a max-pool over points).
+    fn max_over_rows(x: FloatTensor<Self>, k: usize) -> FloatTensor<Self> {
+        max_over_rows_tensor::<Self>(float(x), k)
+    }
+
+    /// [`UopBackend::max_over_rows`] and, for every output value, the row of `x` it came from
+    /// (the first of equal values), `[groups · c]` row after row.
+    fn max_over_rows_with_rows(
+        x: FloatTensor<Self>,
+        k: usize,
+    ) -> (FloatTensor<Self>, IntTensor<Self>) {
+        max_over_rows_with_rows_tensor::<Self>(float(x), k)
+    }
+
+    /// The gradient of [`UopBackend::max_over_rows`]: `grad` `[groups, c]` back to the rows
+    /// its values came from (`from`, as [`UopBackend::max_over_rows_with_rows`] gives), zero
+    /// elsewhere; `[rows, c]`.
+    fn max_over_rows_backward(
+        grad: FloatTensor<Self>,
+        from: IntTensor<Self>,
+        rows: usize,
+    ) -> FloatTensor<Self> {
+        max_over_rows_backward_tensor::<Self>(float(grad), from, rows)
+    }
+
     /// Inference-mode BatchNorm folded into a per-channel affine, and LeakyReLU:
     /// `LeakyReLU(x · scale + shift)`, `x` `[m, c]`.
     fn affine_act(
@@ -190,6 +216,51 @@ pub(crate) fn knn_tensor<B: Backend>(x: Tensor<B, 3>, k: usize) -> IntTensor<B> 
         .mul_scalar(n as i64)
         .reshape([b, 1, 1]);
     (idx + offsets).reshape([b * n * k]).into_primitive()
+}
+
+pub(crate) fn max_over_rows_tensor<B: Backend>(x: Tensor<B, 2>, k: usize) -> FloatTensor<B> {
+    let [rows, c] = x.dims();
+    prim(
+        x.reshape([rows / k, k, c])
+            .max_dim(1)
+            .reshape([rows / k, c]),
+    )
+}
+
+pub(crate) fn max_over_rows_with_rows_tensor<B: Backend>(
+    x: Tensor<B, 2>,
+    k: usize,
+) -> (FloatTensor<B>, IntTensor<B>) {
+    let [rows, c] = x.dims();
+    let groups = rows / k;
+    let device = x.device();
+    let (value, at) = x.reshape([groups, k, c]).max_dim_with_indices(1);
+    let first =
+        Tensor::<B, 1, Int>::arange_step(0..rows as i64, k, &device).reshape([groups, 1, 1]);
+    (
+        prim(value.reshape([groups, c])),
+        (at + first).reshape([groups * c]).into_primitive(),
+    )
+}
+
+pub(crate) fn max_over_rows_backward_tensor<B: Backend>(
+    grad: Tensor<B, 2>,
+    from: IntTensor<B>,
+    rows: usize,
+) -> FloatTensor<B> {
+    let [groups, c] = grad.dims();
+    let device = grad.device();
+    let from: Tensor<B, 1, Int> = Tensor::from_primitive(from);
+    let channel = Tensor::<B, 1, Int>::arange(0..c as i64, &device)
+        .reshape([1, c])
+        .expand([groups, c])
+        .reshape([groups * c]);
+    let flat = from.mul_scalar(c as i64) + channel;
+    prim(
+        Tensor::<B, 1>::zeros([rows * c], &device)
+            .select_assign(0, flat, grad.reshape([groups * c]), IndexingUpdateOp::Add)
+            .reshape([rows, c]),
+    )
 }
 
 pub(crate) fn edge_norm_act_backward_tensor<B: Backend>(

@@ -132,8 +132,7 @@ impl<B: UopBackend> UprightNet<B> {
         }
         let attended = Tensor::cat(stacked, 1);
         let shared = self.shared.forward(attended.clone());
-        let width = shared.dims()[1];
-        let global: Tensor<B, 2> = shared.reshape([b, n, width]).max_dim(1).reshape([b, width]);
+        let global = super::max_over_rows(shared, b, n);
         let local = Tensor::cat(vec![edges, attended], 1);
         let x = self
             .head2
