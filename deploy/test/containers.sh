@@ -524,7 +524,7 @@ case_partition_worker() {
   finish_and_verify
   commits=$(logs "$COORD" | grep "shard committed" | grep -c "shard=$shard " || true)
   expect_eq "$commits" 1 "commits of shard $shard"
-  if logs "$COORD" | grep "shard committed" | grep "shard=$shard " | grep -q "worker=$id "; then
+  if logs "$COORD" | grep "shard committed" | grep "shard=$shard " | grep "worker=$id " >/dev/null; then
     fail "the cut-off worker's publish of shard $shard landed"
   fi
   redo=$(logs -t "$COORD" | python3 -c '
@@ -632,7 +632,9 @@ case_unshared_output() {
     fail "the status does not name the stray worker: $(status)"
   st 'd["shards"]["quarantined"] == 0 and d["shards"]["leased"] == 0' ||
     fail "a shard was charged: $(status)"
-  docker exec "$COORD" uop farm status http://127.0.0.1:50051 | grep -q stray ||
+  # `grep` reads it all (not `-q`): quitting at the first match let the status's later lines
+  # meet a closed pipe, and under pipefail that failed the case now and then.
+  docker exec "$COORD" uop farm status http://127.0.0.1:50051 | grep stray >/dev/null ||
     fail "uop farm status does not list the stray worker"
   say "stray worker said: $(grep -m1 "output is not the coordinator's" <<<"$log" | cut -c1-400)"
   run_worker w1
