@@ -411,7 +411,7 @@ impl UopBackend for Flex {
         let x: Tensor<Flex, 3> = float(x);
         let [b, n, c] = x.dims();
         let sq = x.clone().square().sum_dim(2);
-        let (Some(sq), Some(_)) = (f32_data(&prim(sq)), f32_data(&prim(x.clone()))) else {
+        let Some(sq) = f32_data(&prim(sq)).filter(|_| x.dtype() == DType::F32) else {
             return knn_tensor(x, k);
         };
         let sq = slice(&sq);
@@ -753,8 +753,9 @@ mod tests {
     fn max_over_rows_kernels_match_the_tensor_versions() {
         let (groups, k, c) = (37usize, 5usize, 19usize);
         let values: Vec<f32> = (0..groups * k * c)
-            // Repeats within a group, so that the first of equal values is tested.
-            .map(|i| ((i * 7919) % 61) as f32 - 30.0)
+            // Three levels only, so that most groups hold equal values in a channel and the
+            // row of the first of them is what is compared.
+            .map(|i| (((i * 7919) % 61) / 20) as f32 - 1.0)
             .collect();
         let x = tensor(values, vec![groups * k, c]);
         let (v, from) = Flex::max_over_rows_with_rows(x.clone(), k);

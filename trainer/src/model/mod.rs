@@ -312,15 +312,17 @@ impl<B: UopBackend> UopNet<B> {
         );
         let x = points.matmul(t);
 
-        let x1 = edge_conv(
+        let local = edge_blocks(
             x.reshape([rows, 3]),
             [b, n, k],
-            &self.edge1a,
-            Some(&self.edge1b),
+            [
+                &self.edge1a,
+                &self.edge1b,
+                &self.edge2a,
+                &self.edge2b,
+                &self.edge3,
+            ],
         );
-        let x2 = edge_conv(x1.clone(), [b, n, k], &self.edge2a, Some(&self.edge2b));
-        let x3 = edge_conv(x2.clone(), [b, n, k], &self.edge3, None);
-        let local = Tensor::cat(vec![x1, x2, x3], 1);
 
         let shared = self.shared.forward(local.clone());
         let global = max_over_rows(shared, b, n);
@@ -368,10 +370,24 @@ impl<B: Backend> Network<B> for CompletionNet<B> {
     }
 }
 
+/// The three EdgeConv blocks UOP-Net and Upright-Net both start with, on `x` `[b · n, 3]`
+/// (`layers`: the first block's two layers, the second's two, the third's one); the three
+/// blocks' outputs side by side, `[b · n, 192]`.
+pub(crate) fn edge_blocks<B: UopBackend>(
+    x: Tensor<B, 2>,
+    bnk: [usize; 3],
+    [e1a, e1b, e2a, e2b, e3]: [&ConvBn<B>; 5],
+) -> Tensor<B, 2> {
+    let x1 = edge_conv(x, bnk, e1a, Some(e1b));
+    let x2 = edge_conv(x1.clone(), bnk, e2a, Some(e2b));
+    let x3 = edge_conv(x2.clone(), bnk, e3, None);
+    Tensor::cat(vec![x1, x2, x3], 1)
+}
+
 /// One EdgeConv block on `x` `[b · n, c]` (`bnk`: clouds, points, neighbours): the kNN graph
 /// in feature space, the edge layer `first`, optionally a second layer, the max over each
 /// point's neighbours; `[b · n, d_out]`.
-pub(crate) fn edge_conv<B: UopBackend>(
+fn edge_conv<B: UopBackend>(
     x: Tensor<B, 2>,
     [b, n, k]: [usize; 3],
     first: &ConvBn<B>,

@@ -16,7 +16,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
-use super::{edge_conv, ConvBn, ModelConfig, UopBackend};
+use super::{edge_blocks, ConvBn, ModelConfig, UopBackend};
 
 /// Stacked self-attention layers of Upright-Net.
 pub const ATTENTION_LAYERS: usize = 4;
@@ -113,15 +113,17 @@ impl<B: UopBackend> UprightNet<B> {
         let [b, n, _] = points.dims();
         let rows = b * n;
         let k = self.k.min(n);
-        let x1 = edge_conv(
+        let edges = edge_blocks(
             points.reshape([rows, 3]),
             [b, n, k],
-            &self.edge1a,
-            Some(&self.edge1b),
+            [
+                &self.edge1a,
+                &self.edge1b,
+                &self.edge2a,
+                &self.edge2b,
+                &self.edge3,
+            ],
         );
-        let x2 = edge_conv(x1.clone(), [b, n, k], &self.edge2a, Some(&self.edge2b));
-        let x3 = edge_conv(x2.clone(), [b, n, k], &self.edge3, None);
-        let edges = Tensor::cat(vec![x1, x2, x3], 1);
 
         let mut h = self.project.forward(edges.clone());
         let d = h.dims()[1];
